@@ -1,0 +1,101 @@
+"""The ``ukgen`` command line: a thin layer over the library API."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+from typing import Callable, Sequence
+
+from . import __version__
+from .errors import UkgenError
+
+#: Subcommands register themselves here: name -> (add_arguments, run)
+COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int], str]] = {}
+
+
+def command(name: str, help: str):
+    """Decorator pairing an argument-adder with a runner for subcommand ``name``."""
+
+    def wrap(add: Callable[[argparse.ArgumentParser], None]):
+        def with_run(run: Callable[[argparse.Namespace], int]):
+            COMMANDS[name] = (add, run, help)
+            return run
+
+        return with_run
+
+    return wrap
+
+
+def _add_derive(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="spec file (YAML)")
+    p.add_argument("--format", choices=["text", "latex", "json"], default="text")
+    p.add_argument("--check", action="store_true", help="cross-check SymPy against CasADi at random valid states")
+    p.add_argument("--states", type=int, default=200, help="states for --check (default 200)")
+
+
+@command("derive", "derive A, b, c symbolically and print them")(_add_derive)
+def _run_derive(args: argparse.Namespace) -> int:
+    from . import derive_file
+    from .derivation import to_json, to_latex, to_text
+
+    d = derive_file(args.spec)
+    out = {"text": to_text, "latex": to_latex, "json": to_json}[args.format](d)
+    sys.stdout.write(out)
+    if args.check:
+        from .casadi_check import check_against_casadi
+
+        rep = check_against_casadi(d, args.states)
+        tol = 1e-10
+        status = "ok" if rep.worst <= tol and rep.states > 0 else "FAILED"
+        print(f"check: SymPy vs CasADi at {rep.states} valid states: max relative error "
+              f"A {rep.max_rel_A:.2e}, b {rep.max_rel_b:.2e}, c {rep.max_rel_c:.2e} (tolerance {tol:g}): {status}",
+              file=sys.stderr)
+        return 0 if status == "ok" else 1
+    return 0
+
+
+def _load_plugins() -> None:
+    """Import the modules that register further subcommands."""
+    import importlib
+
+    for mod in ("ukgen.build", "ukgen.simulation_cli", "ukgen.embed", "ukgen.scaffold"):
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    _load_plugins()
+    parser = argparse.ArgumentParser(prog="ukgen", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"ukgen {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (add, _run, help_text) in COMMANDS.items():
+        add(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    run = COMMANDS[args.command][1]
+    try:
+        return run(args)
+    except UkgenError as exc:
+        print(f"ukgen: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ukgen: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug in ukgen, not in the input
+        if os.environ.get("UKGEN_DEBUG"):
+            traceback.print_exc()
+        print(f"ukgen: internal error: {type(exc).__name__}: {exc} (set UKGEN_DEBUG=1 for a traceback)",
+              file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

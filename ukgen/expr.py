@@ -1,0 +1,258 @@
+"""Safe expressions: a whitelist parser over Python's ``ast`` and a neutral tree.
+
+Spec expressions are untrusted. They are parsed with ``ast.parse`` (which only
+builds a syntax tree, it runs nothing) and every node is checked against a
+whitelist before anything else sees it. The result is a small neutral tree,
+:class:`Expr`, that is lowered separately to SymPy and to CasADi, so the two
+derivations share nothing but the parse.
+"""
+from __future__ import annotations
+
+import ast
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Callable, Iterable, Mapping
+
+#: Functions a spec may call, with their number of arguments.
+FUNCTIONS: dict[str, int] = {
+    "sin": 1, "cos": 1, "tan": 1, "asin": 1, "acos": 1, "atan": 1, "atan2": 2,
+    "sinh": 1, "cosh": 1, "tanh": 1, "exp": 1, "log": 1, "sqrt": 1, "abs": 1,
+    "sign": 1, "min": 2, "max": 2,
+}
+#: Named constants a spec may use.
+CONSTANTS: dict[str, float] = {"pi": math.pi}
+MAX_SOURCE_LEN = 20_000
+MAX_DEPTH = 200
+
+
+class ExprError(ValueError):
+    """An expression that is not allowed; ``col`` is 0-based in the source text."""
+
+    def __init__(self, message: str, col: int = 0) -> None:
+        super().__init__(message)
+        self.col = col
+
+
+@dataclass(frozen=True)
+class Expr:
+    """A node of the neutral expression tree.
+
+    ``op`` is one of ``num`` (``value`` is a :class:`fractions.Fraction`),
+    ``sym`` (``value`` is the name), ``add``, ``mul``, ``pow``, ``neg`` or
+    ``call`` (``value`` is the function name).
+    """
+
+    op: str
+    args: tuple["Expr", ...] = ()
+    value: object = None
+
+    # -- construction helpers -------------------------------------------
+    @staticmethod
+    def num(x: int | float | Fraction | str) -> "Expr":
+        return Expr("num", (), Fraction(x) if not isinstance(x, float) else Fraction(repr(x)))
+
+    @staticmethod
+    def sym(name: str) -> "Expr":
+        return Expr("sym", (), name)
+
+    @staticmethod
+    def call(name: str, *args: "Expr") -> "Expr":
+        return Expr("call", tuple(args), name)
+
+    def __add__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("add", (self, _wrap(other)))
+
+    def __radd__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("add", (_wrap(other), self))
+
+    def __sub__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("add", (self, -_wrap(other)))
+
+    def __rsub__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("add", (_wrap(other), -self))
+
+    def __mul__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("mul", (self, _wrap(other)))
+
+    def __rmul__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("mul", (_wrap(other), self))
+
+    def __truediv__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("mul", (self, Expr("pow", (_wrap(other), Expr.num(-1)))))
+
+    def __pow__(self, other: "Expr | int | float") -> "Expr":
+        return Expr("pow", (self, _wrap(other)))
+
+    def __neg__(self) -> "Expr":
+        return Expr("neg", (self,))
+
+    # -- queries ----------------------------------------------------------
+    def symbols(self) -> set[str]:
+        """Names of all symbols in the tree."""
+        out: set[str] = set()
+        stack = [self]
+        while stack:
+            node = stack.pop()
+            if node.op == "sym":
+                out.add(str(node.value))
+            stack.extend(node.args)
+        return out
+
+    def is_zero(self) -> bool:
+        return self.op == "num" and self.value == 0
+
+
+def _wrap(x: "Expr | int | float") -> Expr:
+    return x if isinstance(x, Expr) else Expr.num(x)
+
+
+ZERO = Expr.num(0)
+ONE = Expr.num(1)
+
+
+# ---------------------------------------------------------------------------
+# Parsing
+# ---------------------------------------------------------------------------
+def parse(source: str, names: Iterable[str]) -> Expr:
+    """Parse ``source`` into an :class:`Expr`, allowing only ``names`` as symbols.
+
+    Raises :class:`ExprError` for anything outside the whitelist: attribute
+    access, subscripts, lambdas, comprehensions, keyword arguments, strings,
+    unknown functions or symbols, and so on. Nothing is evaluated.
+    """
+    if len(source) > MAX_SOURCE_LEN:
+        raise ExprError(f"expression longer than {MAX_SOURCE_LEN} characters")
+    text = source.strip()
+    if not text:
+        raise ExprError("empty expression")
+    if "\n" in text or "\r" in text:
+        text = " ".join(text.split())
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        raise ExprError(f"syntax error in expression {source!r}", max((exc.offset or 1) - 1, 0)) from None
+    except (ValueError, RecursionError, MemoryError):
+        raise ExprError(f"cannot parse expression {source!r}") from None
+    allowed = set(names)
+    try:
+        return _Converter(allowed).visit(tree.body, 0)
+    except RecursionError:
+        raise ExprError("expression nested too deeply") from None
+
+
+class _Converter:
+    _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
+
+    def __init__(self, names: set[str]) -> None:
+        self.names = names
+
+    def visit(self, node: ast.AST, depth: int) -> Expr:
+        col = getattr(node, "col_offset", 0)
+        if depth > MAX_DEPTH:
+            raise ExprError("expression nested too deeply", col)
+        if isinstance(node, ast.Constant):
+            value = node.value
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ExprError(f"only numbers are allowed as literals, not {value!r}", col)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ExprError("non-finite number", col)
+            return Expr.num(value)
+        if isinstance(node, ast.Name):
+            return self._name(node.id, col)
+        if isinstance(node, ast.UnaryOp):
+            if isinstance(node.op, ast.USub):
+                return -self.visit(node.operand, depth + 1)
+            if isinstance(node.op, ast.UAdd):
+                return self.visit(node.operand, depth + 1)
+            raise ExprError("only unary + and - are allowed", col)
+        if isinstance(node, ast.BinOp):
+            kind = self._BINOPS.get(type(node.op))
+            if kind is None:
+                raise ExprError("only + - * / ** are allowed", col)
+            lhs = self.visit(node.left, depth + 1)
+            rhs = self.visit(node.right, depth + 1)
+            if kind == "+":
+                return lhs + rhs
+            if kind == "-":
+                return lhs - rhs
+            if kind == "*":
+                return lhs * rhs
+            if kind == "/":
+                return lhs / rhs
+            if rhs.op == "num" and abs(rhs.value) > 1000:  # type: ignore[arg-type]
+                raise ExprError("exponent too large (at most 1000)", col)
+            return lhs ** rhs
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name):
+                raise ExprError("only plain function names may be called", col)
+            name = node.func.id
+            if name not in FUNCTIONS:
+                raise ExprError(f"unknown function {name!r} (allowed: {', '.join(sorted(FUNCTIONS))})", col)
+            if node.keywords:
+                raise ExprError("keyword arguments are not allowed", col)
+            if any(isinstance(a, ast.Starred) for a in node.args):
+                raise ExprError("starred arguments are not allowed", col)
+            if len(node.args) != FUNCTIONS[name]:
+                raise ExprError(f"{name}() takes {FUNCTIONS[name]} argument(s), got {len(node.args)}", col)
+            return Expr.call(name, *(self.visit(a, depth + 1) for a in node.args))
+        raise ExprError(f"{type(node).__name__} is not allowed in an expression", col)
+
+    def _name(self, name: str, col: int) -> Expr:
+        if name.startswith("__"):
+            raise ExprError(f"name {name!r} is not allowed", col)
+        if name in CONSTANTS:
+            return Expr.sym(name)
+        if name in FUNCTIONS:
+            raise ExprError(f"function {name!r} used without arguments", col)
+        if name not in self.names:
+            raise ExprError(f"unknown symbol {name!r}", col)
+        return Expr.sym(name)
+
+
+# ---------------------------------------------------------------------------
+# Lowering
+# ---------------------------------------------------------------------------
+class Backend:
+    """What a lowering target provides. Subclasses fill in the callables."""
+
+    def number(self, value: Fraction) -> object:
+        raise NotImplementedError
+
+    def symbol(self, name: str) -> object:
+        raise NotImplementedError
+
+    functions: Mapping[str, Callable[..., object]] = {}
+
+
+def lower(expr: Expr, backend: Backend) -> object:
+    """Evaluate the tree with the backend's arithmetic (iteratively, no recursion limit issues)."""
+    cache: dict[int, object] = {}
+    stack: list[tuple[Expr, bool]] = [(expr, False)]
+    while stack:
+        node, ready = stack.pop()
+        if id(node) in cache:
+            continue
+        if not ready and node.args:
+            stack.append((node, True))
+            stack.extend((a, False) for a in node.args)
+            continue
+        vals = [cache[id(a)] for a in node.args]
+        if node.op == "num":
+            out = backend.number(node.value)  # type: ignore[arg-type]
+        elif node.op == "sym":
+            out = backend.symbol(str(node.value))
+        elif node.op == "add":
+            out = vals[0] + vals[1]
+        elif node.op == "mul":
+            out = vals[0] * vals[1]
+        elif node.op == "pow":
+            out = vals[0] ** vals[1]
+        elif node.op == "neg":
+            out = -vals[0]
+        elif node.op == "call":
+            out = backend.functions[str(node.value)](*vals)
+        else:  # pragma: no cover - the parser never builds other nodes
+            raise ValueError(node.op)
+        cache[id(node)] = out
+    return cache[id(expr)]

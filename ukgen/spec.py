@@ -1,0 +1,358 @@
+"""Stage 1: the YAML spec language, parsed and checked into plain dataclasses.
+
+Everything here is syntax and names: which keys exist, which symbols an
+expression may use, sizes of lists. Mathematical checks (symmetry of M, rank,
+initial state inside a band) happen in :mod:`ukgen.model`.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import Location, SpecError
+from .expr import CONSTANTS, FUNCTIONS, Expr
+from .yamlnode import Node, load_yaml
+
+SCHEMA_VERSION = 1
+TIME = "t"
+VEL_SUFFIX = "_dot"
+#: Names that parameters and coordinates may not take.
+RESERVED = {TIME, "E", "I", "S", "N", "O", "Q", "oo", "zoo", "nan", "kappa", "lambda", "k1", "k2",
+            "alpha0", "gamma", "beta"} | set(FUNCTIONS) | set(CONSTANTS)
+CONSTRAINT_KINDS = ("velocity", "servo", "arrival", "band")
+
+
+def velocity_name(coord: str) -> str:
+    """The documented naming rule: the velocity of coordinate ``x1`` is ``x1_dot``."""
+    return coord + VEL_SUFFIX
+
+
+@dataclass
+class Field:
+    """A parsed expression and where it was written."""
+
+    expr: Expr
+    loc: Location
+    path: str
+
+    def error(self, message: str) -> SpecError:
+        return SpecError(message, self.loc, self.path)
+
+
+@dataclass
+class Robot:
+    name: str
+    mass: Field
+    damping: Field
+    position: list[float]
+    velocity: list[float]
+
+
+@dataclass
+class ConstraintSpec:
+    """One entry of ``constraints``; ``fields`` holds the kind's parsed values."""
+
+    name: str
+    kind: str
+    fields: dict[str, object]
+    loc: Location
+    path: str
+
+
+@dataclass
+class ControllerSpec:
+    kappa: float
+    lam: float
+    k1: float
+    k2: float
+    alpha0: list[float]
+    phi_hat: list[Field]
+
+
+@dataclass
+class SimulationSpec:
+    t_final: float = 10.0
+    dt: float = 1e-3
+    q0: list[float] | None = None
+    qd0: list[float] | None = None
+
+
+@dataclass
+class Spec:
+    """A whole spec, every expression parsed, names checked."""
+
+    file: str
+    sha256: str
+    name: str
+    description: str
+    version: int
+    parameters: dict[str, float]
+    coordinates: list[str]
+    M: list[list[Field]]
+    C: list[list[Field]]
+    G: list[Field]
+    f: list[Field]
+    uncertainty: dict[str, list]  # 'dM','dC' -> matrices of Field, 'dG','df' -> vectors
+    constraints: list[ConstraintSpec]
+    controller: ControllerSpec
+    simulation: SimulationSpec
+    robots: list[Robot] | None = None
+    dim: int | None = None
+    root_loc: Location = field(default_factory=lambda: Location("<spec>"))
+
+    @property
+    def velocities(self) -> list[str]:
+        return [velocity_name(c) for c in self.coordinates]
+
+    @property
+    def n(self) -> int:
+        return len(self.coordinates)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check a spec file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
+    return parse_spec(text, str(path))
+
+
+def parse_spec(text: str, filename: str = "<spec>") -> Spec:
+    """Parse spec text (``filename`` is used in error messages)."""
+    root = load_yaml(text, filename)
+    return _SpecReader(root, text).read()
+
+
+class _SpecReader:
+    def __init__(self, root: Node, text: str) -> None:
+        self.root = root
+        self.sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        self.taken: dict[str, str] = {}
+
+    def _claim(self, name: str, node: Node, what: str) -> None:
+        if name in RESERVED:
+            raise node.error(f"{what} name {name!r} is reserved")
+        if name.endswith(VEL_SUFFIX):
+            raise node.error(f"{what} name {name!r} may not end in {VEL_SUFFIX!r} (velocity names use it)")
+        if name in self.taken:
+            raise node.error(f"duplicate name {name!r} (already used as {self.taken[name]})")
+        self.taken[name] = what
+
+    def read(self) -> Spec:
+        top = self.root.mapping(
+            required=["version", "name", "constraints", "controller"],
+            optional=["description", "parameters", "formation", "system", "uncertainty", "simulation"],
+        )
+        version = top["version"].integer()
+        if version != SCHEMA_VERSION:
+            raise top["version"].error(f"unsupported spec version {version} (this ukgen reads version {SCHEMA_VERSION})")
+        name = top["name"].identifier("spec name")
+        description = top["description"].string() if "description" in top else ""
+        params = self._parameters(top.get("parameters"))
+        self.P = list(params)
+        if ("formation" in top) == ("system" in top):
+            raise self.root.error("give exactly one of 'formation' or 'system'")
+        robots = dim = None
+        if "formation" in top:
+            robots, dim, coords, M, C, G, f = self._formation(top["formation"])
+        else:
+            coords, M, C, G, f = self._system(top["system"])
+        self.Q = coords
+        self.V = [velocity_name(c) for c in coords]
+        self.robots = robots
+        self.dim = dim
+        unc = self._uncertainty(top.get("uncertainty"), len(coords))
+        constraints = self._constraints(top["constraints"])
+        ctrl = self._controller(top["controller"])
+        sim = self._simulation(top.get("simulation"), robots)
+        return Spec(
+            file=self.root.file, sha256=self.sha, name=name, description=description, version=version,
+            parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
+            constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
+            root_loc=self.root.loc,
+        )
+
+    # -- sections ---------------------------------------------------------
+    def _parameters(self, node: Node | None) -> dict[str, float]:
+        if node is None or node.value is None:
+            return {}
+        items = node.mapping(optional=list(node.value) if isinstance(node.value, dict) else [])
+        out: dict[str, float] = {}
+        for key, child in items.items():
+            Node(key, child.file, child.path, child.line, child.col).identifier("parameter")
+            self._claim(key, child, "parameter")
+            out[key] = child.number()
+        return out
+
+    def _formation(self, node: Node):
+        m = node.mapping(required=["robots"], optional=["dim"])
+        dim = m["dim"].integer(2, 3) if "dim" in m else 2
+        axes = "xyz"[:dim]
+        robots: list[Robot] = []
+        coords: list[str] = []
+        for i, rn in enumerate(m["robots"].seq(min_len=1), start=1):
+            r = rn.mapping(required=["name", "mass", "position"], optional=["damping", "velocity"])
+            rname = r["name"].identifier("robot name")
+            if any(rb.name == rname for rb in robots):
+                raise r["name"].error(f"duplicate robot name {rname!r}")
+            mass = self._field(r["mass"], self.P)
+            damping = self._field(r["damping"], self.P) if "damping" in r else Field(Expr.num(0), rn.loc, rn.path)
+            pos = [x.number() for x in r["position"].seq(length=dim)]
+            vel = [x.number() for x in r["velocity"].seq(length=dim)] if "velocity" in r else [0.0] * dim
+            for a in axes:
+                self._claim(f"{a}{i}", r["name"], f"coordinate of robot {rname!r}")
+                coords.append(f"{a}{i}")
+            robots.append(Robot(rname, mass, damping, pos, vel))
+        n = len(coords)
+        zero = Field(Expr.num(0), node.loc, node.path)
+        M = [[zero] * n for _ in range(n)]
+        C = [[zero] * n for _ in range(n)]
+        for i, rb in enumerate(robots):
+            for a in range(dim):
+                j = i * dim + a
+                M[j] = M[j][:j] + [rb.mass] + M[j][j + 1:]
+                C[j] = C[j][:j] + [rb.damping] + C[j][j + 1:]
+        return robots, dim, coords, M, C, [zero] * n, [zero] * n
+
+    def _system(self, node: Node):
+        m = node.mapping(required=["coordinates", "M"], optional=["C", "G", "f"])
+        coords = []
+        for cn in m["coordinates"].seq(min_len=1):
+            c = cn.identifier("coordinate")
+            self._claim(c, cn, "coordinate")
+            coords.append(c)
+        n = len(coords)
+        qt = coords + self.P + [TIME]
+        qvt = qt + [velocity_name(c) for c in coords]
+        M = self._matrix(m["M"], n, qt)
+        C = self._matrix(m["C"], n, qvt) if "C" in m else _zeros(n, n, node)
+        G = self._vector(m["G"], n, qt) if "G" in m else _zeros(n, 1, node)[0]
+        f = self._vector(m["f"], n, qvt) if "f" in m else _zeros(n, 1, node)[0]
+        return coords, M, C, G, f
+
+    def _uncertainty(self, node: Node | None, n: int) -> dict[str, list]:
+        if node is None or node.value is None:
+            return {}
+        m = node.mapping(optional=["dM", "dC", "dG", "df"])
+        names = self.Q + self.V + self.P + [TIME]
+        out: dict[str, list] = {}
+        for key, child in m.items():
+            out[key] = self._matrix(child, n, names) if key in ("dM", "dC") else self._vector(child, n, names)
+        return out
+
+    def _constraints(self, node: Node) -> list[ConstraintSpec]:
+        out: list[ConstraintSpec] = []
+        for cn in node.seq(min_len=1):
+            m = cn.mapping(required=["name"], optional=list(CONSTRAINT_KINDS))
+            cname = m["name"].identifier("constraint name")
+            if any(c.name == cname for c in out):
+                raise m["name"].error(f"duplicate constraint name {cname!r}")
+            kinds = [k for k in CONSTRAINT_KINDS if k in m]
+            if len(kinds) != 1:
+                raise cn.error(f"constraint {cname!r} needs exactly one kind key out of {', '.join(CONSTRAINT_KINDS)}")
+            kind = kinds[0]
+            fields = getattr(self, f"_c_{kind}")(m[kind])
+            out.append(ConstraintSpec(cname, kind, fields, m[kind].loc, m[kind].path))
+        return out
+
+    def _c_velocity(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["A", "c"])
+        qt = self.Q + self.P + [TIME]
+        an = m["A"]
+        if an.is_map():
+            entries = an.mapping(optional=self.Q)
+            row = [self._field(entries[c], qt) if c in entries else Field(Expr.num(0), an.loc, an.path) for c in self.Q]
+        else:
+            row = self._vector(an, len(self.Q), qt)
+        return {"A": row, "c": self._field(m["c"], qt)}
+
+    def _c_servo(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["h", "gain"])
+        return {"h": self._field(m["h"], self.Q + self.P + [TIME]), "gain": self._field(m["gain"], self.P)}
+
+    def _c_arrival(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["robot", "target", "radius", "gain"])
+        if self.robots is None:
+            raise node.error("'arrival' constraints need a 'formation' (use 'servo' with a 'system')")
+        rname = m["robot"].identifier("robot name")
+        idx = next((i for i, r in enumerate(self.robots) if r.name == rname), None)
+        if idx is None:
+            raise m["robot"].error(f"unknown robot {rname!r} (robots: {', '.join(r.name for r in self.robots)})")
+        pt = self.P + [TIME]
+        return {
+            "robot": idx,
+            "target": self._vector(m["target"], self.dim or 2, pt),
+            "radius": self._field(m["radius"], self.P),
+            "gain": self._field(m["gain"], self.P),
+        }
+
+    def _c_band(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["d", "lower", "upper"], optional=["gain", "target"])
+        zero = Field(Expr.num(0), node.loc, node.path)
+        return {
+            "d": self._field(m["d"], self.Q + self.P + [TIME]),
+            "lower": self._field(m["lower"], self.P),
+            "upper": self._field(m["upper"], self.P),
+            "gain": self._field(m["gain"], self.P) if "gain" in m else zero,
+            "target": self._field(m["target"], self.P) if "target" in m else zero,
+        }
+
+    def _controller(self, node: Node) -> ControllerSpec:
+        m = node.mapping(required=["kappa", "lambda", "k1", "k2", "alpha0"], optional=["phi_hat"])
+        names = self.Q + self.V + self.P + [TIME]
+        phi = self._vector(m["phi_hat"], None, names) if "phi_hat" in m else [Field(Expr.num(1), node.loc, node.path)]
+        a0n = m["alpha0"]
+        alpha0 = [x.number(positive=True) for x in a0n.seq(length=len(phi))] if a0n.is_seq() else [a0n.number(positive=True)] * len(phi)
+        return ControllerSpec(
+            kappa=m["kappa"].number(positive=True), lam=m["lambda"].number(positive=True),
+            k1=m["k1"].number(positive=True), k2=m["k2"].number(positive=True), alpha0=alpha0, phi_hat=phi,
+        )
+
+    def _simulation(self, node: Node | None, robots: list[Robot] | None) -> SimulationSpec:
+        sim = SimulationSpec()
+        if robots is not None:
+            sim.q0 = [x for r in robots for x in r.position]
+            sim.qd0 = [x for r in robots for x in r.velocity]
+        if node is None or node.value is None:
+            if robots is None:
+                raise self.root.error("a 'system' spec needs 'simulation.initial' (q and qd)")
+            return sim
+        m = node.mapping(optional=["t_final", "dt", "initial"])
+        if "t_final" in m:
+            sim.t_final = m["t_final"].number(positive=True)
+        if "dt" in m:
+            sim.dt = m["dt"].number(positive=True)
+        if sim.dt > sim.t_final:
+            raise (m.get("dt") or node).error("dt is larger than t_final")
+        if "initial" in m:
+            im = m["initial"].mapping(required=["q"], optional=["qd"])
+            n = len(self.Q)
+            sim.q0 = [x.number() for x in im["q"].seq(length=n)]
+            sim.qd0 = [x.number() for x in im["qd"].seq(length=n)] if "qd" in im else [0.0] * n
+        elif robots is None:
+            raise node.error("a 'system' spec needs 'simulation.initial' (q and qd)")
+        return sim
+
+    # -- helpers ----------------------------------------------------------
+    def _field(self, node: Node, names: list[str]) -> Field:
+        return Field(node.expr(names), node.loc, node.path)
+
+    def _vector(self, node: Node, n: int | None, names: list[str]) -> list[Field]:
+        return [self._field(x, names) for x in node.seq(min_len=1, length=n)]
+
+    def _matrix(self, node: Node, n: int, names: list[str]) -> list[list[Field]]:
+        if node.is_map():
+            m = node.mapping(required=["diag"])
+            diag = self._vector(m["diag"], n, names)
+            zero = Field(Expr.num(0), node.loc, node.path)
+            return [[diag[i] if i == j else zero for j in range(n)] for i in range(n)]
+        rows = node.seq(length=n)
+        return [[self._field(x, names) for x in r.seq(length=n)] for r in rows]
+
+
+def _zeros(rows: int, cols: int, node: Node) -> list[list[Field]]:
+    z = Field(Expr.num(0), node.loc, node.path)
+    return [[z] * cols for _ in range(rows)] if cols > 1 else [[z] * rows]

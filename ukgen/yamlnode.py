@@ -1,0 +1,214 @@
+"""Reading YAML with positions: every value knows its file, line, column and key path."""
+from __future__ import annotations
+
+import keyword
+import math
+import re
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, Iterable
+
+from ruamel.yaml import YAML
+from ruamel.yaml.comments import CommentedMap, CommentedSeq
+from ruamel.yaml.scalarstring import DoubleQuotedScalarString, SingleQuotedScalarString
+
+from .errors import Location, SpecError
+from .expr import Expr, ExprError, parse
+
+IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+C_KEYWORDS = set(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
+
+
+def load_yaml(text: str, filename: str) -> "Node":
+    """Parse YAML text into a :class:`Node`; YAML syntax errors become :class:`SpecError`."""
+    yaml = YAML(typ="rt")
+    yaml.allow_duplicate_keys = False
+    try:
+        data = yaml.load(text)
+    except Exception as exc:  # ruamel raises many types; all are the user's input problem
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        col = mark.column + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
+    return Node(data, filename, "", 1, 1)
+
+
+def read_spec_file(path: str | Path) -> "Node":
+    """Read a spec file from disk into a :class:`Node`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
+    return load_yaml(text, str(path))
+
+
+class Node:
+    """A YAML value with the place it came from."""
+
+    def __init__(self, value: Any, file: str, path: str, line: int | None, col: int | None) -> None:
+        self.value = value
+        self.file = file
+        self.path = path
+        self.line = line
+        self.col = col
+
+    # -- errors ---------------------------------------------------------
+    @property
+    def loc(self) -> Location:
+        return Location(self.file, self.line, self.col)
+
+    def error(self, message: str, col_offset: int = 0) -> SpecError:
+        col = None if self.col is None else self.col + col_offset
+        return SpecError(message, Location(self.file, self.line, col), self.path)
+
+    # -- structure --------------------------------------------------------
+    def is_map(self) -> bool:
+        return isinstance(self.value, dict)
+
+    def is_seq(self) -> bool:
+        return isinstance(self.value, list)
+
+    def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, "Node"]:
+        """The children of a mapping; unknown or missing keys are errors."""
+        if not isinstance(self.value, dict):
+            raise self.error(f"expected a mapping, got {_kind(self.value)}")
+        req, opt = list(required), list(optional)
+        known = set(req) | set(opt)
+        out: dict[str, Node] = {}
+        for key in self.value:
+            if not isinstance(key, str):
+                raise self.error(f"keys must be strings, got {key!r}")
+            kline, kcol = _pos(self.value, key, "key")
+            if key not in known:
+                hint = f" (expected one of: {', '.join(sorted(known))})" if known else ""
+                raise SpecError(f"unknown key {key!r}{hint}", Location(self.file, kline, kcol), self._child(key))
+            vline, vcol = _pos(self.value, key, "value")
+            out[key] = Node(self.value[key], self.file, self._child(key), vline or kline, vcol or kcol)
+        missing = [k for k in req if k not in out]
+        if missing:
+            raise self.error(f"missing required key {missing[0]!r}")
+        return out
+
+    def seq(self, min_len: int = 0, length: int | None = None) -> list["Node"]:
+        if not isinstance(self.value, list):
+            raise self.error(f"expected a list, got {_kind(self.value)}")
+        if length is not None and len(self.value) != length:
+            raise self.error(f"expected a list of {length} item(s), got {len(self.value)}")
+        if len(self.value) < min_len:
+            raise self.error(f"expected at least {min_len} item(s), got {len(self.value)}")
+        items = []
+        for i, v in enumerate(self.value):
+            line, col = self.line, self.col
+            if isinstance(self.value, CommentedSeq):
+                try:
+                    li, ci = self.value.lc.item(i)
+                    line, col = li + 1, ci + 1
+                except (KeyError, TypeError, AttributeError):
+                    pass
+            items.append(Node(v, self.file, f"{self.path}[{i}]", line, col))
+        return items
+
+    def _child(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    # -- scalars ----------------------------------------------------------
+    def string(self) -> str:
+        if not isinstance(self.value, str):
+            raise self.error(f"expected a string, got {_kind(self.value)}")
+        return str(self.value)
+
+    def identifier(self, what: str = "name") -> str:
+        s = self.string()
+        if not IDENT.match(s) or s in C_KEYWORDS or keyword.iskeyword(s) or len(s) > 63:
+            raise self.error(f"{what} {s!r} is not a valid identifier (letters, digits, '_'; not a C or Python keyword)")
+        return s
+
+    def integer(self, lo: int | None = None, hi: int | None = None) -> int:
+        if isinstance(self.value, bool) or not isinstance(self.value, int):
+            raise self.error(f"expected an integer, got {_kind(self.value)}")
+        v = int(self.value)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self.error(f"expected an integer in [{lo}, {hi}], got {v}")
+        return v
+
+    def number(self, positive: bool = False, nonnegative: bool = False) -> float:
+        """A plain number (a constant expression such as ``1/3`` or ``2*pi`` is accepted)."""
+        v = self.value
+        if isinstance(v, bool):
+            raise self.error("expected a number, got a boolean")
+        if isinstance(v, (int, float)):
+            x = float(v)
+        elif isinstance(v, str):
+            x = evaluate_constant(self.expr(()), self)
+        else:
+            raise self.error(f"expected a number, got {_kind(v)}")
+        if not math.isfinite(x):
+            raise self.error("expected a finite number")
+        if positive and not x > 0:
+            raise self.error(f"expected a positive number, got {x:g}")
+        if nonnegative and x < 0:
+            raise self.error(f"expected a non-negative number, got {x:g}")
+        return x
+
+    def expr(self, names: Iterable[str]) -> Expr:
+        """Parse the value as an expression over ``names`` (numbers are expressions too)."""
+        v = self.value
+        if isinstance(v, bool):
+            raise self.error("expected an expression, got a boolean")
+        if isinstance(v, int):
+            return Expr.num(int(v))
+        if isinstance(v, float):
+            if not math.isfinite(v):
+                raise self.error("expected a finite number")
+            return Expr.num(Fraction(repr(float(v))))
+        if not isinstance(v, str):
+            raise self.error(f"expected an expression, got {_kind(v)}")
+        try:
+            return parse(str(v), names)
+        except ExprError as exc:
+            offset = 0
+            if "\n" not in str(v):
+                offset = exc.col + (1 if isinstance(v, (DoubleQuotedScalarString, SingleQuotedScalarString)) else 0)
+            raise self.error(str(exc), offset) from None
+
+
+def evaluate_constant(e: Expr, node: Node) -> float:
+    """Evaluate an expression without symbols (other than ``pi``) to a float."""
+    from .numeric import evaluate
+
+    try:
+        return float(evaluate(e, {}))
+    except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:
+        raise node.error(f"cannot evaluate constant: {exc}") from None
+
+
+def _pos(m: Any, key: str, which: str) -> tuple[int | None, int | None]:
+    if isinstance(m, CommentedMap):
+        try:
+            li, ci = (m.lc.key(key) if which == "key" else m.lc.value(key))
+            return li + 1, ci + 1
+        except (KeyError, TypeError, AttributeError):
+            return None, None
+    return None, None
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "nothing (null)"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, dict):
+        return "a mapping"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, str):
+        return f"the string {str(v)!r}"[:80]
+    if isinstance(v, (int, float)):
+        return f"the number {v}"
+    return type(v).__name__
