@@ -1,0 +1,100 @@
+"""The build pipeline (spec -> model -> derivation -> controller -> emitters) and ``ukgen build``."""
+from __future__ import annotations
+
+import argparse
+import difflib
+import sys
+from pathlib import Path
+
+from .cli import command
+from .controller import Plan, synthesize
+from .derivation import derive
+from .errors import UkgenError
+from .model import build_model
+from .spec import load_spec
+
+TARGETS = ("c", "numpy")
+BACKENDS = ("ukgen", "casadi")
+
+
+def plan_for(spec_path: str | Path) -> Plan:
+    """Run the pipeline up to the controller plan."""
+    return synthesize(derive(build_model(load_spec(spec_path))))
+
+
+def generate_files(spec_path: str | Path, targets: tuple[str, ...] = TARGETS, precision: str = "double",
+                   backend: str = "ukgen") -> dict[str, str]:
+    """Generate the code for one spec: ``{file name: text}`` (nothing is written)."""
+    if precision not in ("double", "float"):
+        raise UkgenError(f"unknown precision {precision!r} (double or float)")
+    if backend == "casadi":
+        from .emitters.casadi_backend import emit_casadi
+
+        spec = load_spec(spec_path)
+        return emit_casadi(build_model(spec), precision)
+    if backend != "ukgen":
+        raise UkgenError(f"unknown backend {backend!r} ({', '.join(BACKENDS)})")
+    plan = plan_for(spec_path)
+    out: dict[str, str] = {}
+    for target in targets:
+        if target == "c":
+            from .emitters.c import emit_c
+
+            out.update(emit_c(plan, precision))
+        elif target == "numpy":
+            from .emitters.numpy_emitter import emit_numpy
+
+            out.update(emit_numpy(plan))
+        else:
+            raise UkgenError(f"unknown target {target!r} ({', '.join(TARGETS)})")
+    return out
+
+
+def spec_name(spec_path: str | Path) -> str:
+    return load_spec(spec_path).name
+
+
+def build(spec_path: str | Path, out_dir: str | Path = "generated", targets: tuple[str, ...] = TARGETS,
+          precision: str = "double", backend: str = "ukgen", check: bool = False) -> tuple[Path, list[str]]:
+    """Write (or with ``check`` compare) the generated files; returns the folder and a list of problems."""
+    files = generate_files(spec_path, targets, precision, backend)
+    folder = Path(out_dir) / spec_name(spec_path)
+    problems: list[str] = []
+    if check:
+        for fname, text in sorted(files.items()):
+            path = folder / fname
+            old = path.read_text(encoding="utf-8") if path.exists() else None
+            if old != text:
+                diff = difflib.unified_diff((old or "").splitlines(True), text.splitlines(True),
+                                            str(path) + " (on disk)", str(path) + " (regenerated)", n=1)
+                problems.append(f"{path}: {'missing' if old is None else 'stale'}\n" + "".join(list(diff)[:60]))
+        return folder, problems
+    folder.mkdir(parents=True, exist_ok=True)
+    for fname, text in sorted(files.items()):
+        (folder / fname).write_text(text, encoding="utf-8")
+    return folder, problems
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("specs", nargs="+", help="spec files (YAML)")
+    p.add_argument("-o", "--out", default="generated", help="output folder (default generated/)")
+    p.add_argument("--target", default="c,numpy", help="comma-separated targets: c, numpy (default both)")
+    p.add_argument("--precision", choices=["double", "float"], default="double")
+    p.add_argument("--backend", choices=list(BACKENDS), default="ukgen",
+                   help="ukgen's own emitters, or CasADi's code generator (C only, a cross-check)")
+    p.add_argument("--check", action="store_true", help="regenerate in memory; fail with a diff if files differ")
+
+
+@command("build", "generate the C99 and NumPy controllers for specs")(_add)
+def _run(args: argparse.Namespace) -> int:
+    targets = tuple(t.strip() for t in args.target.split(",") if t.strip())
+    failed = 0
+    for spec in args.specs:
+        folder, problems = build(spec, args.out, targets, args.precision, args.backend, args.check)
+        if problems:
+            failed += 1
+            for pr in problems:
+                print(pr, file=sys.stderr)
+        else:
+            print(f"{spec}: {'up to date' if args.check else 'wrote'} {folder}/")
+    return 1 if failed else 0

@@ -1,0 +1,229 @@
+"""Stage 4: controller synthesis (the paper's eqs. 15-23) as a backend-neutral plan.
+
+The plan holds straight-line SymPy expressions that the emitters print:
+
+* a *kernel* (CSE'd): entries of A, b, c, the nominal mass matrix (or its
+  inverse when ``Mb`` is diagonal), ``w = Cb q' + Gb + fb``, ``phi_hat`` and the
+  domain guards of barrier constraints;
+* *sparse products* over placeholder symbols that name kernel results
+  (``A__i__j`` and so on), written only where the structure is non-zero:
+  ``beta = A q' - c``, ``S1 = A Mb^-1 A^T`` with ``r = b + A Mb^-1 w``,
+  ``S2 = A A^T``, then ``p1 = A^T x``, ``u = A^T y``, ``v = Mb u``.
+
+Between the two, the emitted code factors ``S1`` and ``S2`` (k x k, Cholesky
+with a rank-loss threshold and a damped fallback) and, for a configuration
+dependent non-diagonal ``Mb``, factors ``Mb`` at run time. The control is then
+
+    tau = p1 - (kappa + gamma phi^2) v,    phi = alpha_hat . phi_hat,
+    gamma = 1/(||beta|| phi) if ||beta|| phi > lambda else 1/lambda,
+    alpha_hat' = k1 phi_hat ||beta|| - k2 alpha_hat,
+
+i.e. ``p1 = A^T (A Mb^-1 A^T)^+ [b + A Mb^-1 (Cb q' + Gb + fb)]`` (eq. 16 with the
+identity ``X^+ = X^T (X X^T)^+`` and ``Mb^-1`` where the paper prints ``M^-1``),
+``p2 = -kappa Mb A^T (A A^T)^-1 beta`` (eq. 17) and
+``p3 = -gamma Mb A^T (A A^T)^-1 beta phi^2`` (eq. 21-22).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from . import __version__
+from .derivation import Derivation
+
+#: Relative pivot threshold below which a k x k factorisation counts as rank deficient,
+#: and the relative damping used then, per precision.
+RANK_TOL = {"double": "1e-10", "float": "1e-5"}
+DAMPING = {"double": "1e-8", "float": "1e-4"}
+
+STATUS_FLAGS = [
+    ("RANK_LOSS_AMA", 1, "A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force)"),
+    ("RANK_LOSS_AAT", 2, "A A^T was rank deficient: solved with damping (p2, p3 are damped)"),
+    ("MASS_NOT_PD", 4, "the nominal mass matrix was not positive definite: outputs are zero"),
+    ("NONFINITE_INPUT", 8, "an input (t, q, qd, alpha_hat or a parameter) was NaN or infinite: outputs are zero"),
+    ("OUTSIDE_DOMAIN", 16, "the state is outside a band (a barrier is undefined there): outputs are zero"),
+    ("NONFINITE_OUTPUT", 32, "a computed value was not finite: outputs are zero"),
+]
+
+
+def ref(kind: str, *idx: int) -> sp.Symbol:
+    """A placeholder symbol standing for element ``kind[idx]`` of an emitted array."""
+    return sp.Symbol("__".join([kind, *map(str, idx)]))
+
+
+def parse_ref(sym: sp.Symbol) -> tuple[str, tuple[int, ...]] | None:
+    parts = sym.name.split("__")
+    if len(parts) < 2 or not all(p.isdigit() for p in parts[1:]):
+        return None
+    return parts[0], tuple(int(p) for p in parts[1:])
+
+
+@dataclass
+class Kernel:
+    """CSE'd straight-line code: temporaries then outputs (placeholder symbol, expression)."""
+
+    temps: list[tuple[sp.Symbol, sp.Expr]]
+    outputs: list[tuple[sp.Symbol, sp.Expr]]
+
+    def op_count(self) -> int:
+        return int(sum(sp.count_ops(e) for _, e in self.temps + self.outputs))
+
+
+@dataclass
+class Plan:
+    """Everything an emitter needs for one spec."""
+
+    name: str
+    spec_file: str
+    spec_sha256: str
+    version: str
+    coordinates: list[str]
+    constraints: list[str]
+    param_names: list[str]
+    defaults: dict[str, float]
+    alpha0: list[float]
+    n: int
+    k: int
+    nalpha: int
+    diag_mass: bool
+    t: sp.Symbol
+    q: list[sp.Symbol]
+    qd: list[sp.Symbol]
+    alpha: list[sp.Symbol]
+    params: dict[str, sp.Symbol]
+    control_kernel: Kernel
+    constraints_kernel: Kernel
+    nguard: int
+    A_nz: list[tuple[int, int]]
+    pre: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
+    post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
+
+    @property
+    def gains(self) -> list[str]:
+        return ["kappa", "lambda", "k1", "k2"]
+
+    def op_count(self) -> int:
+        """Operations in the straight-line parts (kernel and sparse products), after CSE."""
+        return self.control_kernel.op_count() + int(sum(sp.count_ops(e) for _, e in self.pre + self.post))
+
+
+def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
+    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none")
+    hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
+    names = sp.numbered_symbols("h")
+
+    def hoist(e: sp.Expr) -> sp.Expr:
+        """Give non-atomic bases of small integer powers a temporary (they are printed as products)."""
+        def is_target(x: sp.Basic) -> bool:
+            return bool(x.is_Pow and x.exp.is_Integer and 1 < abs(int(x.exp)) <= 4 and not x.base.is_Atom)
+
+        def repl(x: sp.Pow) -> sp.Expr:
+            s = next(names)
+            hoisted.append((s, x.base))
+            return sp.Pow(s, x.exp, evaluate=False)
+
+        return e.replace(is_target, repl)
+
+    new_temps: list[tuple[sp.Symbol, sp.Expr]] = []
+    for s, e in temps:
+        e2 = hoist(e)
+        new_temps.extend(hoisted)
+        hoisted.clear()
+        new_temps.append((s, e2))
+    new_out = []
+    for (s, _), e in zip(outputs, reduced):
+        e2 = hoist(e)
+        new_temps.extend(hoisted)
+        hoisted.clear()
+        new_out.append((s, e2))
+    return Kernel(new_temps, new_out)
+
+
+def synthesize(d: Derivation) -> Plan:
+    """Build the controller plan from a derivation."""
+    m = d.model
+    spec = m.spec
+    n, k = m.n, m.k
+    alpha = [sp.Symbol(f"alpha__{a}") for a in range(len(d.phi_hat))]
+    A_nz = [(i, j) for i in range(k) for j in range(n) if d.A[i, j] != 0]
+    diag_mass = all(d.M[i, j] == 0 for i in range(n) for j in range(n) if i != j)
+    guards = [g for _, g in d.domains]
+
+    abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), d.A[i, j]) for i, j in A_nz]
+    abc += [(ref("b", i), d.b[i]) for i in range(k)] + [(ref("c", i), d.c[i]) for i in range(k)]
+    guard_out = [(ref("guard", g), e) for g, e in enumerate(guards)]
+    w = d.C * sp.Matrix(d.qd) + d.G + d.f
+    dyn: list[tuple[sp.Symbol, sp.Expr]] = [(ref("w", j), w[j]) for j in range(n)]
+    if diag_mass:
+        dyn += [(ref("mass", j, j), d.M[j, j]) for j in range(n)]
+        dyn += [(ref("minv", j), 1 / d.M[j, j]) for j in range(n)]
+    else:
+        dyn += [(ref("mass", i, j), d.M[i, j]) for i in range(n) for j in range(i + 1) if d.M[i, j] != 0]
+    dyn += [(ref("ph", a), d.phi_hat[a]) for a in range(len(alpha))]
+
+    plan = Plan(
+        name=m.name, spec_file=spec.file, spec_sha256=spec.sha256, version=__version__,
+        coordinates=list(m.coordinates), constraints=[c.name for c in m.constraints],
+        param_names=list(m.parameters), defaults={**m.parameters, "kappa": spec.controller.kappa,
+                                                  "lambda": spec.controller.lam, "k1": spec.controller.k1,
+                                                  "k2": spec.controller.k2},
+        alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), diag_mass=diag_mass,
+        t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
+        control_kernel=_cse(abc + guard_out + dyn), constraints_kernel=_cse(abc + guard_out),
+        nguard=len(guards), A_nz=A_nz,
+    )
+    _sparse_products(plan, d)
+    return plan
+
+
+def _sparse_products(plan: Plan, d: Derivation) -> None:
+    n, k = plan.n, plan.k
+    rows: list[dict[int, sp.Symbol]] = [{} for _ in range(k)]
+    for i, j in plan.A_nz:
+        rows[i][j] = ref("A", i, j)
+    pre: list[tuple[sp.Symbol, sp.Expr]] = []
+    for i in range(k):
+        pre.append((ref("beta", i), sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()]) - ref("c", i)))
+    for i in range(k):
+        for l in range(i + 1):
+            common = rows[i].keys() & rows[l].keys()
+            if plan.diag_mass:
+                s1 = sp.Add(*[rows[i][j] * rows[l][j] * ref("minv", j) for j in sorted(common)])
+            else:
+                s1 = sp.Add(*[rows[i][j] * ref("Z", j, l) for j in sorted(rows[i])])
+            if s1 != 0:
+                pre.append((ref("S1", i, l), s1))
+    for i in range(k):
+        if plan.diag_mass:
+            r = ref("b", i) + sp.Add(*[a * ref("minv", j) * ref("w", j) for j, a in rows[i].items()])
+        else:
+            r = ref("b", i) + sp.Add(*[a * ref("Z", j, k) for j, a in rows[i].items()])
+        pre.append((ref("x", i), r))
+    for i in range(k):
+        for l in range(i + 1):
+            common = rows[i].keys() & rows[l].keys()
+            s2 = sp.Add(*[rows[i][j] * rows[l][j] for j in sorted(common)])
+            if s2 != 0:
+                pre.append((ref("S2", i, l), s2))
+    for i in range(k):
+        pre.append((ref("y", i), ref("beta", i)))
+    cols: list[list[tuple[int, sp.Symbol]]] = [[] for _ in range(n)]
+    for i, j in plan.A_nz:
+        cols[j].append((i, ref("A", i, j)))
+    post: list[tuple[sp.Symbol, sp.Expr]] = []
+    for j in range(n):
+        post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
+        post.append((ref("u", j), sp.Add(*[a * ref("y", i) for i, a in cols[j]])))
+    for j in range(n):
+        if plan.diag_mass:
+            post.append((ref("v", j), ref("mass", j, j) * ref("u", j)))
+        else:
+            terms = []
+            for l in range(n):
+                a, b = max(j, l), min(j, l)
+                if d.M[a, b] != 0:
+                    terms.append(ref("mass", a, b) * ref("u", l))
+            post.append((ref("v", j), sp.Add(*terms)))
+    plan.pre = pre
+    plan.post = post

@@ -1,0 +1,102 @@
+"""Strict SymPy printers for the C and NumPy emitters.
+
+Symbols are printed through an explicit name table (anything not in it is an
+error), so no user-chosen name ever becomes an identifier in generated code.
+Small integer powers become products.
+"""
+from __future__ import annotations
+
+from typing import Callable, Mapping
+
+import sympy as sp
+from sympy.codegen.ast import float32, float64, real
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.numpy import NumPyPrinter
+
+from ..errors import UkgenError
+
+MAX_UNROLLED_POWER = 4
+
+
+class PrintError(UkgenError):
+    """An expression the target language cannot express (e.g. a DiracDelta from abs())."""
+
+
+class _NameTable:
+    _names: Mapping[sp.Symbol, str]
+
+    def _print_Symbol(self, expr: sp.Symbol) -> str:  # noqa: N802 - SymPy's naming
+        try:
+            return self._names[expr]
+        except KeyError:
+            raise PrintError(f"internal: no name for symbol {expr}") from None
+
+    def _print_Dummy(self, expr: sp.Dummy) -> str:  # noqa: N802
+        return self._print_Symbol(expr)
+
+
+class CPrinter(_NameTable, C99CodePrinter):
+    """C99 printer; ``precision='float'`` prints ``sinf``, ``1.0F`` and so on."""
+
+    def __init__(self, names: Mapping[sp.Symbol, str], precision: str = "double") -> None:
+        alias = float32 if precision == "float" else float64
+        super().__init__({"type_aliases": {real: alias}, "strict": True})
+        self._names = names
+        self.precision = precision
+
+    def _one(self) -> str:
+        return "1.0F" if self.precision == "float" else "1.0"
+
+    def _print_Pow(self, expr: sp.Pow) -> str:  # noqa: N802
+        base, ex = expr.as_base_exp()
+        if ex.is_Integer and 1 < abs(int(ex)) <= MAX_UNROLLED_POWER:
+            b = self.parenthesize(base, 50)  # tighter than '*'
+            prod = "*".join([b] * abs(int(ex)))
+            # Parenthesised: the Mul printer puts a Pow after '/' without parentheses.
+            return f"({prod})" if ex > 0 else f"({self._one()}/({prod}))"
+        if ex == -1:
+            return f"({self._one()}/{self.parenthesize(base, 50)})"
+        return super()._print_Pow(expr)
+
+    def emptyPrinter(self, expr):  # noqa: N802
+        raise PrintError(f"cannot print {type(expr).__name__} in C: {expr}")
+
+    def _print_not_supported(self, expr):
+        raise PrintError(f"cannot express {expr} in C (is an expression not differentiable twice?)")
+
+
+class NumpyPrinter(_NameTable, NumPyPrinter):
+    """NumPy printer writing ``numpy.sin(...)``; works elementwise on batches."""
+
+    def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
+        super().__init__({"fully_qualified_modules": True, "strict": True})
+        self._names = names
+
+    def _print_Min(self, expr: sp.Min) -> str:  # noqa: N802
+        return self._fold("numpy.minimum", expr.args)
+
+    def _print_Max(self, expr: sp.Max) -> str:  # noqa: N802
+        return self._fold("numpy.maximum", expr.args)
+
+    def _fold(self, fn: str, args) -> str:
+        out = self._print(args[0])
+        for a in args[1:]:
+            out = f"{fn}({out}, {self._print(a)})"
+        return out
+
+    def _print_not_supported(self, expr):
+        raise PrintError(f"cannot express {expr} in NumPy (is an expression not differentiable twice?)")
+
+
+def make_printer(kind: str, names: Mapping[sp.Symbol, str], precision: str = "double") -> Callable[[sp.Expr], str]:
+    p = CPrinter(names, precision) if kind == "c" else NumpyPrinter(names)
+
+    def doprint(e: sp.Expr) -> str:
+        try:
+            return p.doprint(e)
+        except PrintError:
+            raise
+        except Exception as exc:  # SymPy printers raise various types on unsupported input
+            raise PrintError(f"cannot print {e}: {exc}") from None
+
+    return doprint
