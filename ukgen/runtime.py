@@ -60,7 +60,8 @@ def compile_shared(c_path: str | Path, extra_flags: tuple[str, ...] = (), cache_
 class CController:
     """A generated C controller loaded with ctypes, with the NumPy module's call signatures."""
 
-    def __init__(self, c_path: str | Path, extra_flags: tuple[str, ...] = ()) -> None:
+    def __init__(self, c_path: str | Path, extra_flags: tuple[str, ...] = (),
+                 defaults: dict[str, float] | None = None) -> None:
         c_path = Path(c_path)
         header = c_path.with_suffix(".h").read_text(encoding="utf-8")
         m = re.search(r"typedef (double|float) (\w+)_real;", header)
@@ -86,19 +87,21 @@ class CController:
         self._control = getattr(self.lib, f"{self.name}_control")
         self._control.argtypes = [self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]
         self._control.restype = ctypes.c_int
-        self._abc = getattr(self.lib, f"{self.name}_constraints")
-        self._abc.argtypes = [self.real, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]
-        self._abc.restype = ctypes.c_int
-        self._step = getattr(self.lib, f"{self.name}_step")
-        self._step.argtypes = [self.real, self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr]
-        self._step.restype = ctypes.c_int
         self._defaults = self._Params()
-        getattr(self.lib, f"{self.name}_default_params")(ctypes.byref(self._defaults))
-        alpha = np.zeros(self.NALPHA, dtype=self.dtype)
-        fn = getattr(self.lib, f"{self.name}_default_alpha")
-        fn.argtypes = [ptr]
-        fn(alpha)
-        self._alpha0 = alpha
+        self._alpha0 = np.ones(self.NALPHA, dtype=self.dtype)
+        if hasattr(self.lib, f"{self.name}_constraints"):  # a ukgen controller (the CasADi one has control only)
+            self._abc = getattr(self.lib, f"{self.name}_constraints")
+            self._abc.argtypes = [self.real, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]
+            self._abc.restype = ctypes.c_int
+            self._step = getattr(self.lib, f"{self.name}_step")
+            self._step.argtypes = [self.real, self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr]
+            self._step.restype = ctypes.c_int
+            getattr(self.lib, f"{self.name}_default_params")(ctypes.byref(self._defaults))
+            fn = getattr(self.lib, f"{self.name}_default_alpha")
+            fn.argtypes = [ptr]
+            fn(self._alpha0)
+        for key, value in (defaults or {}).items():
+            setattr(self._defaults, key, value)
 
     def default_params(self) -> dict[str, float]:
         return {n: float(getattr(self._defaults, n)) for n in self.PARAMETERS}

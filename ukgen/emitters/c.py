@@ -34,7 +34,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
         real_type="float" if precision == "float" else "double", precision=precision,
-        comment=header_comment(plan), flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
+        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
         rank_tol=RANK_TOL[precision] + ("F" if precision == "float" else ""),
         damping=DAMPING[precision] + ("F" if precision == "float" else ""),
         fn={f: f + suffix for f in _MATH},

@@ -23,7 +23,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     doprint = make_printer("numpy", names)
     fmt = "{lhs} = {rhs}"
     ctx = dict(
-        plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan),
+        plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
         rank_tol=RANK_TOL["double"], damping=DAMPING["double"],
         params=plan.param_names, gains=plan.gains,
