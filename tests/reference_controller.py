@@ -28,7 +28,7 @@ class ReferenceController:
         Mih = np.linalg.inv(Mh)                                    # M^(-1/2)
         Minv = np.linalg.inv(M)
         p1 = Mh @ np.linalg.pinv(A @ Mih) @ (b + A @ Minv @ (C @ qd + G + f))    # eq. 16 with Mbar^-1
-        P = M @ A.T @ np.linalg.inv(A @ A.T)
+        P = M @ A.T @ np.linalg.pinv(A @ A.T)                      # (A A^T)^-1, pinv where singular
         p2 = -self.kappa * P @ beta                                # eq. 17
         phi = float(np.dot(alpha_hat, ph))                         # eq. 19
         nb = float(np.linalg.norm(beta))

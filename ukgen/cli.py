@@ -97,5 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 3
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+if __name__ == "__main__":  # pragma: no cover - `python -m ukgen.cli`: use the registry of the real module
+    from ukgen import cli as _cli
+
+    sys.exit(_cli.main())

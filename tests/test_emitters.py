@@ -1,0 +1,177 @@
+"""The generated C and NumPy controllers against each other and against independent references.
+
+References: SymPy's own A, b, c, M, ... evaluated directly with a pinv-based
+implementation of eqs. 16-23 (tests/reference_controller.py), and the same
+controller built in CasADi and emitted by CasADi's code generator.
+"""
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+
+import ukgen
+from conftest import SPECS, have, spec_ids
+from reference_controller import ReferenceController
+from ukgen.casadi_check import relative_error, valid_states
+from ukgen.runtime import CController, load_numpy_module
+
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+
+
+def _states(d, regular: int, singularish: int, seed: int = 7):
+    """Regular random valid states plus the worst-conditioned (A A^T) ones out of a larger draw."""
+    base = valid_states(d, regular, seed)
+    pool = valid_states(d, 20 * singularish, seed + 1)
+    A_of = ukgen_constraints(d)
+    conds = [np.linalg.cond(A_of(t, q, qd) @ A_of(t, q, qd).T) for t, q, qd in pool]
+    order = np.argsort(conds)[::-1][:singularish]
+    return base, [pool[i] for i in order], [conds[i] for i in order]
+
+
+def ukgen_constraints(d):
+    import sympy as sp
+
+    pv = [d.model.parameters[k] for k in d.model.parameters]
+    f = sp.lambdify([d.t, d.q, d.qd, [d.params[k] for k in d.model.parameters]], d.A, "numpy")
+    return lambda t, q, qd: np.array(f(t, list(q), list(qd), pv), dtype=float)
+
+
+def _alpha(d, rng):
+    return np.array(d.model.spec.controller.alpha0) * rng.uniform(0.2, 3.0, len(d.model.spec.controller.alpha0))
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_c_compiles_without_warnings(spec, cc, precision, generated, tmp_path):
+    if not have(cc):
+        pytest.skip(f"{cc} not installed (Debian package {cc})")
+    folder = generated(spec, precision)
+    flags = WARN + (["-Wdouble-promotion", "-Wfloat-conversion"] if precision == "float" else [])
+    c_file = folder / f"{folder.name}.c"
+    res = subprocess.run([cc, *flags, "-O2", "-c", str(c_file), "-o", str(tmp_path / "x.o")],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr == ""
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_c_numpy_sympy_agree(spec, generated):
+    """>= 1000 states, near-singular ones included: C == NumPy to 1e-12, both == SymPy/pinv reference."""
+    d = ukgen.derive_file(spec)
+    folder = generated(spec)
+    npm = load_numpy_module(folder / f"{folder.name}_numpy.py")
+    cc = CController(folder / f"{folder.name}.c")
+    ref = ReferenceController(d)
+    regular, hard, conds = _states(d, 1000, 100)
+    rng = np.random.default_rng(0)
+    worst_c_np = worst_ref = worst_hard_ref = 0.0
+    for group, states in (("regular", regular), ("hard", hard)):
+        for t, q, qd in states:
+            a = _alpha(d, rng)
+            tn, bn, an, sn = npm.control(t, q, qd, a)
+            tc, bc, ac, sc = cc.control(t, q, qd, a)
+            assert sn == sc
+            e = max(relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
+            worst_c_np = max(worst_c_np, e)
+            if sn & 3:  # a rank-loss fallback changes the solution by design; checked separately
+                continue
+            tr, br, ar = ref.control(t, q, qd, a)
+            er = max(relative_error(tr, tn), relative_error(br, bn), relative_error(ar, an))
+            if group == "regular":
+                worst_ref = max(worst_ref, er)
+            else:
+                worst_hard_ref = max(worst_hard_ref, er)
+    assert len(regular) >= 1000 and len(hard) >= 100
+    assert worst_c_np <= 1e-12, worst_c_np
+    assert worst_ref <= 1e-12, worst_ref
+    # Ill-conditioned states lose digits in any implementation: bound by cond * eps.
+    assert worst_hard_ref <= max(1e-12, 1e-15 * max(conds)), (worst_hard_ref, max(conds))
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_float_c_matches_double(spec, generated):
+    d = ukgen.derive_file(spec)
+    npm = load_numpy_module(generated(spec) / f"{generated(spec).name}_numpy.py")
+    folder = generated(spec, "float")
+    cf = CController(folder / f"{folder.name}.c")
+    assert cf.precision == "float"
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    A_of = ukgen_constraints(d)
+    n = 0
+    for t, q, qd in valid_states(d, 1000, 11):
+        if np.linalg.cond(A_of(t, q, qd)) > 1e2:  # float loses cond^2 * 6e-8 in the k x k solves
+            continue
+        a = _alpha(d, rng)
+        t32, q32, qd32, a32 = (np.asarray(x, np.float32).astype(float) for x in (t, q, qd, a))
+        tn, bn, an, sn = npm.control(t32, q32, qd32, a32)
+        tf, bf, af, sf = cf.control(t32, q32, qd32, a32)
+        if sn != 0 or sf != 0:
+            continue
+        worst = max(worst, relative_error(tn, tf), relative_error(bn, bf))
+        n += 1
+    assert n >= 300
+    assert worst <= 1e-4, worst
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_numpy_batch_equals_loop(spec, generated):
+    d = ukgen.derive_file(spec)
+    folder = generated(spec)
+    npm = load_numpy_module(folder / f"{folder.name}_numpy.py")
+    states = valid_states(d, 64, 3)
+    T = np.array([s[0] for s in states])
+    Q = np.array([s[1] for s in states]).T
+    QD = np.array([s[2] for s in states]).T
+    rng = np.random.default_rng(2)
+    AL = np.array([_alpha(d, rng) for _ in states]).T
+    tau, beta, ahd, st = npm.control(T, Q, QD, AL)
+    A, b, c = npm.constraints(T, Q, QD)
+    assert tau.shape == (npm.NQ, len(states)) and st.shape == (len(states),)
+    for i, (t, q, qd) in enumerate(states):
+        t1, b1, a1, s1 = npm.control(t, q, qd, AL[:, i])
+        assert s1 == st[i]
+        np.testing.assert_allclose(tau[:, i], t1, rtol=1e-13, atol=1e-13 * np.abs(t1).max())
+        np.testing.assert_allclose(beta[:, i], b1, rtol=1e-13, atol=1e-14)
+        A1, bb1, c1 = npm.constraints(t, q, qd)
+        np.testing.assert_allclose(A[:, :, i], A1, rtol=1e-13, atol=1e-14)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_constraints_function_matches_sympy(spec, generated):
+    from ukgen.casadi_check import sympy_abc_function
+
+    d = ukgen.derive_file(spec)
+    folder = generated(spec)
+    npm = load_numpy_module(folder / f"{folder.name}_numpy.py")
+    cc = CController(folder / f"{folder.name}.c")
+    sy = sympy_abc_function(d)
+    p = np.array(list(d.model.parameters.values()))
+    for t, q, qd in valid_states(d, 200, 5):
+        A0, b0, c0 = sy(t, q, qd, p)
+        for A, b, c in (npm.constraints(t, q, qd), cc.constraints(t, q, qd)):
+            assert relative_error(A, A0) <= 1e-12
+            assert relative_error(b, b0) <= 1e-12
+            assert relative_error(c, c0) <= 1e-12
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_casadi_backend_agrees(spec, generated):
+    d = ukgen.derive_file(spec)
+    ours = generated(spec)
+    npm = load_numpy_module(ours / f"{ours.name}_numpy.py")
+    folder = generated(spec, "double", "casadi")
+    ca_c = CController(folder / f"{d.model.name}_casadi.c", defaults=npm.default_params())
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for t, q, qd in valid_states(d, 300, 9):
+        a = _alpha(d, rng)
+        tn, bn, an, sn = npm.control(t, q, qd, a)
+        if sn:
+            continue
+        tc, bc, ac, _ = ca_c.control(t, q, qd, a)
+        worst = max(worst, relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
+    assert worst <= 1e-10, worst

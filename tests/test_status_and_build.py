@@ -1,0 +1,147 @@
+"""Status flags, rank-loss fallback, reproducible output, stale generated/ and packaging."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ukgen
+from conftest import ROOT, SPECS, spec_ids
+from reference_controller import ReferenceController
+from ukgen.build import generate_files
+from ukgen.casadi_check import relative_error
+from ukgen.runtime import CController, load_numpy_module
+
+PAPER = ROOT / "specs" / "zhu_yang_2022.yaml"
+
+
+@pytest.fixture(scope="module")
+def paper(generated):
+    folder = generated(PAPER)
+    return (load_numpy_module(folder / "zhu_yang_2022_numpy.py"), CController(folder / "zhu_yang_2022.c"),
+            ReferenceController(ukgen.derive_file(PAPER)))
+
+
+def _both(paper, *args):
+    npm, cc, _ = paper
+    a = npm.control(*args)
+    b = cc.control(*args)
+    assert a[3] == b[3]
+    return a, b
+
+
+def test_rank_loss_at_arrival_centre(paper):
+    """Robot 1 exactly at its arrival centre: that row of A vanishes; flagged, finite, equal to pinv."""
+    npm, _, ref = paper
+    p = npm.default_params()
+    q = [p["xb1"], p["yb1"], 2.0, 2.5]
+    qd = [0.3, -0.2, 0.1, 0.4]
+    (tn, bn, an, sn), (tc, *_rest) = _both(paper, 0.3, q, qd, [5.0])
+    assert sn == npm.STATUS_RANK_LOSS_AMA | npm.STATUS_RANK_LOSS_AAT
+    assert np.all(np.isfinite(tn))
+    tr, br, ar = ref.control(0.3, q, qd, [5.0])
+    assert relative_error(tr, tn) < 1e-6  # damping 1e-8 relative: pinv solution to ~1e-7
+    assert relative_error(tn, tc) < 1e-12
+
+
+def test_near_singular_is_bounded(paper):
+    """1e-7 from the centre the exact pinv force explodes; the damped solve stays bounded and says so."""
+    npm, _, ref = paper
+    p = npm.default_params()
+    q = [p["xb1"] + 1e-7, p["yb1"], 2.0, 2.5]
+    (tn, _, _, sn), _ = _both(paper, 0.3, q, [0.3, -0.2, 0.1, 0.4], [5.0])
+    tr, _, _ = ref.control(0.3, q, [0.3, -0.2, 0.1, 0.4], [5.0])
+    assert sn & npm.STATUS_RANK_LOSS_AAT
+    assert np.linalg.norm(tn) < 1e-3 * np.linalg.norm(tr)
+
+
+def test_outside_band_and_nonfinite(paper):
+    npm, _, _ = paper
+    (t1, b1, a1, s1), _ = _both(paper, 0.0, [1.0, 1.0, 1.0, 1.0], [0, 0, 0, 0], [5.0])  # robots coincide: d = 0
+    assert s1 == npm.STATUS_OUTSIDE_DOMAIN and not t1.any() and not b1.any()
+    (t2, _, _, s2), _ = _both(paper, 0.0, [1.0, 5.0, 2.0, float("nan")], [0, 0, 0, 0], [5.0])
+    assert s2 == npm.STATUS_NONFINITE_INPUT and not t2.any()
+    (t3, _, _, s3), _ = _both(paper, float("inf"), [1.0, 5.0, 2.0, 2.0], [0, 0, 0, 0], [5.0])
+    assert s3 == npm.STATUS_NONFINITE_INPUT
+    (t4, _, _, s4), _ = _both(paper, 0.0, [1.0, 5.0, 2.0, 2.0], [0, 0, 0, 0], [float("nan")])
+    assert s4 == npm.STATUS_NONFINITE_INPUT
+    bad_mass = {"m1": -1.0}
+    a = npm.control(0.0, [1.0, 5.0, 2.0, 2.0], [0, 0, 0, 0], [5.0], bad_mass)
+    b = paper[1].control(0.0, [1.0, 5.0, 2.0, 2.0], [0, 0, 0, 0], [5.0], bad_mass)
+    assert a[3] == b[3] == npm.STATUS_MASS_NOT_PD
+
+
+def test_step_advances_alpha(paper):
+    npm, cc, _ = paper
+    q, qd = [1.0, 5.0, 2.0, 2.0], [1.0, 1.0, 0.5, 1.0]
+    tau, beta, ahd, st = npm.control(0.0, q, qd, [5.0])
+    tau2, beta2, alpha2, st2 = cc.step(0.0, 1e-3, q, qd, [5.0])
+    assert st == st2 == 0
+    np.testing.assert_allclose(alpha2, 5.0 + 1e-3 * ahd, rtol=1e-14)
+    np.testing.assert_allclose(tau2, tau, rtol=1e-12)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_output_is_deterministic(spec):
+    a = generate_files(spec, precision="double")
+    b = generate_files(spec, precision="double")
+    assert a == b
+    for name, text in a.items():
+        assert "ukgen " + ukgen.__version__ in text
+        assert ukgen.load_spec(spec).sha256 in text
+
+
+def test_generated_folder_is_up_to_date():
+    """generated/ is committed; this fails when a spec or the generator changed without `ukgen build`."""
+    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "--check", *map(str, SPECS)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for spec in SPECS:
+        assert (ROOT / "generated" / ukgen.load_spec(spec).name).is_dir()
+
+
+def test_check_detects_stale(tmp_path):
+    from ukgen.build import build
+
+    folder, _ = build(PAPER, tmp_path)
+    c_file = folder / "zhu_yang_2022.c"
+    c_file.write_text(c_file.read_text() + "/* edited */\n")
+    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "--check", "-o", str(tmp_path), str(PAPER)],
+                         capture_output=True, text=True)
+    assert res.returncode == 1
+    assert "stale" in res.stderr and "edited" in res.stderr
+
+
+def test_wheel_ships_templates(tmp_path):
+    """A non-editable install has the templates: build the wheel, install it elsewhere, generate code."""
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path / "w"), str(ROOT)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    wheel = next((tmp_path / "w").glob("ukgen-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    for t in ("c/NAME.c.jinja", "c/NAME.h.jinja", "numpy/NAME_numpy.py.jinja", "casadi/NAME_casadi.c.jinja"):
+        assert f"ukgen/templates/{t}" in names
+    target = tmp_path / "site"
+    res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    code = ("import ukgen, ukgen.build; assert ukgen.__file__.startswith(%r); "
+            "print(sorted(ukgen.build.generate_files(%r)))") % (str(target), str(PAPER))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                         env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
+    assert res.returncode == 0, res.stderr
+    assert "zhu_yang_2022.c" in res.stdout
+
+
+def test_cli_bad_spec_exits_cleanly(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(PAPER.read_text().replace("upper: R_max", "upper: Rr"))
+    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "-o", str(tmp_path), str(bad)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    assert "Traceback" not in res.stderr
+    assert f"{bad}:" in res.stderr and "constraints[0].band.upper: unknown symbol 'Rr'" in res.stderr

@@ -1,0 +1,6 @@
+"""``python -m ukgen``."""
+import sys
+
+from .cli import main
+
+sys.exit(main())
