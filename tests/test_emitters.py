@@ -59,36 +59,41 @@ def test_c_compiles_without_warnings(spec, cc, precision, generated, tmp_path):
 
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
 def test_c_numpy_sympy_agree(spec, generated):
-    """>= 1000 states, near-singular ones included: C == NumPy to 1e-12, both == SymPy/pinv reference."""
+    """>= 1000 states plus the 100 worst-conditioned of a larger draw.
+
+    C == NumPy to 1e-12 everywhere (same algorithm, different compilers). Against the SymPy/pinv
+    reference the bound is 1e-12 where cond(A A^T) <= 1e3, and cond * 1e-15 beyond: an
+    ill-conditioned solve loses digits in any implementation, the reference's included.
+    """
     d = ukgen.derive_file(spec)
     folder = generated(spec)
     npm = load_numpy_module(folder / f"{folder.name}_numpy.py")
     cc = CController(folder / f"{folder.name}.c")
     ref = ReferenceController(d)
-    regular, hard, conds = _states(d, 1000, 100)
+    A_of = ukgen_constraints(d)
+    regular, hard, _ = _states(d, 1000, 100)
     rng = np.random.default_rng(0)
-    worst_c_np = worst_ref = worst_hard_ref = 0.0
-    for group, states in (("regular", regular), ("hard", hard)):
-        for t, q, qd in states:
-            a = _alpha(d, rng)
-            tn, bn, an, sn = npm.control(t, q, qd, a)
-            tc, bc, ac, sc = cc.control(t, q, qd, a)
-            assert sn == sc
-            e = max(relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
-            worst_c_np = max(worst_c_np, e)
-            if sn & 3:  # a rank-loss fallback changes the solution by design; checked separately
-                continue
-            tr, br, ar = ref.control(t, q, qd, a)
-            er = max(relative_error(tr, tn), relative_error(br, bn), relative_error(ar, an))
-            if group == "regular":
-                worst_ref = max(worst_ref, er)
-            else:
-                worst_hard_ref = max(worst_hard_ref, er)
+    worst_c_np = 0.0
+    worst_ratio = 0.0  # error / allowed error against the reference
+    well = 0
+    for t, q, qd in regular + hard:
+        a = _alpha(d, rng)
+        tn, bn, an, sn = npm.control(t, q, qd, a)
+        tc, bc, ac, sc = cc.control(t, q, qd, a)
+        assert sn == sc
+        worst_c_np = max(worst_c_np, relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
+        if sn & 3:  # a rank-loss fallback changes the solution by design; checked separately
+            continue
+        A = A_of(t, q, qd)
+        cond = float(np.linalg.cond(A @ A.T))
+        well += cond <= 1e3
+        tr, br, ar = ref.control(t, q, qd, a)
+        err = max(relative_error(tr, tn), relative_error(br, bn), relative_error(ar, an))
+        worst_ratio = max(worst_ratio, err / max(1e-12, 1e-15 * cond))
     assert len(regular) >= 1000 and len(hard) >= 100
+    assert well >= 500
     assert worst_c_np <= 1e-12, worst_c_np
-    assert worst_ref <= 1e-12, worst_ref
-    # Ill-conditioned states lose digits in any implementation: bound by cond * eps.
-    assert worst_hard_ref <= max(1e-12, 1e-15 * max(conds)), (worst_hard_ref, max(conds))
+    assert worst_ratio <= 1.0, worst_ratio
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())

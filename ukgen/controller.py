@@ -32,8 +32,10 @@ import sympy as sp
 from . import __version__
 from .derivation import Derivation
 
-#: Relative pivot threshold below which a k x k factorisation counts as rank deficient,
-#: and the relative damping used then, per precision.
+#: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
+#: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
+#: zero row), a pivot <= RANK_TOL * S_jj (nearly dependent rows) switches to S + DAMPING * diag(S).
+ZERO_TOL = {"double": "1e-14", "float": "1e-8"}
 RANK_TOL = {"double": "1e-10", "float": "1e-5"}
 DAMPING = {"double": "1e-8", "float": "1e-4"}
 

@@ -39,11 +39,13 @@ void zhu_yang_2022_default_alpha(zhu_yang_2022_real alpha_hat[ZHU_YANG_2022_NALP
     alpha_hat[0] = 5.0;
 }
 
-/* Cholesky factor L (lower, row-major n x n) of the symmetric matrix whose lower triangle is in S.
- * A pivot at or below RANK_TOL * max(diag S) counts as rank loss: with allow_damping the factor of
- * S + DAMPING * max(diag S) * I is taken instead (pivots clamped to the damping) and 1 is returned;
- * without, -1 is returned. 0 means a plain factorisation. */
-static int zhu_yang_2022_factor(int n, const zhu_yang_2022_real S[], zhu_yang_2022_real L[], int allow_damping)
+/* Cholesky factor L (lower, row-major n x n) of the symmetric matrix S (lower triangle read), with
+ * scale-invariant rank tests. Row j is dropped (its unknown forced to 0, as a pseudo-inverse does
+ * for a zero row) when S_jj <= ZERO_TOL * max(diag S); a pivot <= RANK_TOL * S_jj means row j is
+ * (nearly) a combination of earlier rows, and then S + DAMPING * diag(S) is factored instead
+ * (pivots clamped to DAMPING * S_jj). Returns 0 for a plain factorisation, 1 if a row was dropped or
+ * damping was used (only with allow_damping), -1 otherwise. */
+static int zhu_yang_2022_factor(int n, const zhu_yang_2022_real S[], zhu_yang_2022_real L[], unsigned char drop[], int allow_damping)
 {
     zhu_yang_2022_real scale = 0;
     zhu_yang_2022_real mu = 0;
@@ -56,24 +58,34 @@ static int zhu_yang_2022_factor(int n, const zhu_yang_2022_real S[], zhu_yang_20
     if (!(scale > 0)) {
         scale = 1;
     }
+    for (i = 0; i < n; ++i) {
+        drop[i] = (unsigned char)!(S[i * n + i] > ZHU_YANG_2022_ZERO_TOL * scale);
+        if (drop[i]) {
+            flag = 1;
+        }
+    }
+    if (flag && !allow_damping) {
+        return -1;
+    }
     for (attempt = 0; attempt < 2; ++attempt) {
         int ok = 1;
         for (j = 0; j < n && ok; ++j) {
-            zhu_yang_2022_real d = S[j * n + j] + mu;
+            zhu_yang_2022_real sjj = drop[j] ? 1 : S[j * n + j];
+            zhu_yang_2022_real d = sjj + mu * sjj;
             for (l = 0; l < j; ++l) {
                 d -= L[j * n + l] * L[j * n + l];
             }
-            if (!(d > ZHU_YANG_2022_RANK_TOL * scale)) {
+            if (!(d > ZHU_YANG_2022_RANK_TOL * sjj)) {
                 if (attempt == 0) {
                     ok = 0;
                     break;
                 }
-                d = mu;
+                d = mu * sjj;
             }
             d = sqrt(d);
             L[j * n + j] = d;
             for (i = j + 1; i < n; ++i) {
-                zhu_yang_2022_real s = S[i * n + j];
+                zhu_yang_2022_real s = (drop[i] || drop[j]) ? 0 : S[i * n + j];
                 for (l = 0; l < j; ++l) {
                     s -= L[i * n + l] * L[j * n + l];
                 }
@@ -87,17 +99,17 @@ static int zhu_yang_2022_factor(int n, const zhu_yang_2022_real S[], zhu_yang_20
             return -1;
         }
         flag = 1;
-        mu = ZHU_YANG_2022_DAMPING * scale;
+        mu = ZHU_YANG_2022_DAMPING;
     }
     return flag;
 }
 
-/* Solve (L L^T) x = rhs in place. */
-static void zhu_yang_2022_solve(int n, const zhu_yang_2022_real L[], zhu_yang_2022_real x[])
+/* Solve (L L^T) x = rhs in place; unknowns of dropped rows are 0. */
+static void zhu_yang_2022_solve(int n, const zhu_yang_2022_real L[], const unsigned char drop[], zhu_yang_2022_real x[])
 {
     int i, l;
     for (i = 0; i < n; ++i) {
-        zhu_yang_2022_real s = x[i];
+        zhu_yang_2022_real s = drop[i] ? 0 : x[i];
         for (l = 0; l < i; ++l) {
             s -= L[i * n + l] * x[l];
         }
@@ -254,6 +266,8 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     zhu_yang_2022_real S2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
     zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
     zhu_yang_2022_real L2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
+    unsigned char drop1[ZHU_YANG_2022_NC];
+    unsigned char drop2[ZHU_YANG_2022_NC];
     zhu_yang_2022_real x[ZHU_YANG_2022_NC];
     zhu_yang_2022_real y[ZHU_YANG_2022_NC];
     zhu_yang_2022_real p1[ZHU_YANG_2022_NQ];
@@ -369,14 +383,14 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     y[0] = beta[0];
     y[1] = beta[1];
     y[2] = beta[2];
-    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S1, L1, 1) != 0) {
+    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S1, L1, drop1, 1) != 0) {
         status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
     }
-    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, x);
-    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S2, L2, 1) != 0) {
+    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, x);
+    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S2, L2, drop2, 1) != 0) {
         status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AAT;
     }
-    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, y);
+    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, drop2, y);
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
     p1[0] = A[0]*x[0] + A[4]*x[1];
     u[0] = A[0]*y[0] + A[4]*y[1];
@@ -416,13 +430,14 @@ int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_ya
     zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[])
 {
     zhu_yang_2022_real alpha_hat_dot[ZHU_YANG_2022_NALPHA];
-    int i, status;
+    int status;
     if (!isfinite(dt)) {
         zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
         return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     }
     status = zhu_yang_2022_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
     if (!(status & ZHU_YANG_2022_ERRORS)) {
+        int i;
         for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
             alpha_hat[i] += dt * alpha_hat_dot[i];
         }

@@ -30,7 +30,9 @@ typedef double zhu_yang_2022_real;
 #define ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN 16  /* the state is outside a band (a barrier is undefined there): outputs are zero */
 #define ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT 32  /* a computed value was not finite: outputs are zero */
 
-/* Relative pivot threshold for rank loss and relative damping of the fallback solve. */
+/* Rank tests of the k x k solves: a row whose diagonal is <= ZERO_TOL * the largest is dropped;
+ * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S). */
+#define ZHU_YANG_2022_ZERO_TOL 1e-14
 #define ZHU_YANG_2022_RANK_TOL 1e-10
 #define ZHU_YANG_2022_DAMPING 1e-8
 

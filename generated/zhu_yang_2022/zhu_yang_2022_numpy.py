@@ -22,6 +22,7 @@ STATUS_NONFINITE_INPUT = 8  # an input (t, q, qd, alpha_hat or a parameter) was 
 STATUS_OUTSIDE_DOMAIN = 16  # the state is outside a band (a barrier is undefined there): outputs are zero
 STATUS_NONFINITE_OUTPUT = 32  # a computed value was not finite: outputs are zero
 _ERRORS = STATUS_MASS_NOT_PD | STATUS_NONFINITE_INPUT | STATUS_OUTSIDE_DOMAIN | STATUS_NONFINITE_OUTPUT
+ZERO_TOL = 1e-14
 RANK_TOL = 1e-10
 DAMPING = 1e-8
 
@@ -85,39 +86,48 @@ def _prepare(t, q, qd, alpha_hat=None):
 
 
 def _factor(S, allow_damping):
-    """Batched Cholesky of the lower triangle of S (n, n, B), as in the C: (L, rank_loss_or_failure)."""
+    """Batched Cholesky of the lower triangle of S (n, n, B) with the C's rank tests.
+
+    Returns (L, drop, flag): drop (n, B) marks rows whose unknown is forced to 0, flag (B,) is
+    True where a row was dropped or damping was used (or, without damping, where it failed).
+    """
     n, _, B = S.shape
-    scale = numpy.max(numpy.array([S[i, i] for i in range(n)]), axis=0)
+    diag = numpy.array([S[i, i] for i in range(n)])
+    scale = numpy.max(diag, axis=0)
     scale = numpy.where(scale > 0, scale, 1.0)
-    L, ok = _cholesky(S, 0.0, RANK_TOL * scale, None)
-    bad = ~ok
-    if allow_damping and bad.any():
-        mu = DAMPING * scale
-        L2, _ = _cholesky(S, mu, RANK_TOL * scale, mu)
-        L = numpy.where(bad, L2, L)
-    return L, bad
+    drop = ~(diag > ZERO_TOL * scale)
+    keep = ~drop
+    Sx = numpy.where(keep[:, None, :] & keep[None, :, :], S, 0.0)
+    for i in range(n):
+        Sx[i, i] = numpy.where(drop[i], 1.0, S[i, i])
+    L, ok = _cholesky(Sx, 0.0)
+    flag = drop.any(axis=0) | ~ok
+    if allow_damping and (~ok).any():
+        L2, _ = _cholesky(Sx, DAMPING)
+        L = numpy.where(ok, L, L2)
+    return L, drop, flag
 
 
-def _cholesky(S, mu, tol, clamp):
+def _cholesky(S, mu):
     n, _, B = S.shape
     L = numpy.zeros_like(S)
     ok = numpy.ones(B, dtype=bool)
     for j in range(n):
-        d = S[j, j] + mu - numpy.sum(L[j, :j] * L[j, :j], axis=0)
-        good = d > tol
+        sjj = S[j, j]
+        d = sjj + mu * sjj - numpy.sum(L[j, :j] * L[j, :j], axis=0)
+        good = d > RANK_TOL * sjj
         ok &= good
-        d = numpy.where(good, d, 1.0 if clamp is None else clamp)
-        d = numpy.sqrt(d)
+        d = numpy.sqrt(numpy.where(good, d, mu * sjj if mu else 1.0))
         L[j, j] = d
         if j + 1 < n:
             L[j + 1:, j] = (S[j + 1:, j] - numpy.einsum("ilb,lb->ib", L[j + 1:, :j], L[j, :j])) / d
     return L, ok
 
 
-def _solve(L, x):
-    """Solve (L L^T) y = x for x of shape (n, B)."""
+def _solve(L, drop, x):
+    """Solve (L L^T) y = x for x of shape (n, B); unknowns of dropped rows are 0."""
     n = L.shape[0]
-    y = numpy.array(x, dtype=float)
+    y = numpy.where(drop, 0.0, x)
     for i in range(n):
         y[i] = (y[i] - numpy.sum(L[i, :i] * y[:i], axis=0)) / L[i, i]
     for i in range(n - 1, -1, -1):
@@ -322,10 +332,10 @@ def control(t, q, qd, alpha_hat, params=None):
         y[0] = beta[0]
         y[1] = beta[1]
         y[2] = beta[2]
-        L1, bad1 = _factor(S1, True)
-        x = _solve(L1, x)
-        L2, bad2 = _factor(S2, True)
-        y = _solve(L2, y)
+        L1, drop1, bad1 = _factor(S1, True)
+        x = _solve(L1, drop1, x)
+        L2, drop2, bad2 = _factor(S2, True)
+        y = _solve(L2, drop2, y)
         p1[0] = A[0, 0]*x[0] + A[1, 0]*x[1]
         u[0] = A[0, 0]*y[0] + A[1, 0]*y[1]
         p1[1] = A[0, 1]*x[0] + A[1, 1]*x[1]

@@ -1,7 +1,7 @@
 """C99 emitter: ``NAME.h`` and ``NAME.c`` from a controller plan."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, Plan
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan
 from .common import environment, header_comment, name_table, print_statements
 from .printers import make_printer
 
@@ -37,6 +37,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
         rank_tol=RANK_TOL[precision] + ("F" if precision == "float" else ""),
         damping=DAMPING[precision] + ("F" if precision == "float" else ""),
+        zero_tol=ZERO_TOL[precision] + ("F" if precision == "float" else ""),
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision) for kname, v in plan.defaults.items()},

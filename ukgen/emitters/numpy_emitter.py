@@ -1,7 +1,7 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, Plan
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan
 from .common import environment, header_comment, name_table, print_statements
 from .printers import make_printer
 
@@ -25,7 +25,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
-        rank_tol=RANK_TOL["double"], damping=DAMPING["double"],
+        rank_tol=RANK_TOL["double"], damping=DAMPING["double"], zero_tol=ZERO_TOL["double"],
         params=plan.param_names, gains=plan.gains,
         defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
         alpha0=[repr(float(v)) for v in plan.alpha0],
