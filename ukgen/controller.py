@@ -88,7 +88,7 @@ class Plan:
     n: int
     k: int
     nalpha: int
-    diag_mass: bool
+    mass_mode: str  # 'diag' | 'constant' (symbolic block inverse) | 'runtime' (Cholesky per call)
     t: sp.Symbol
     q: list[sp.Symbol]
     qd: list[sp.Symbol]
@@ -149,7 +149,7 @@ def synthesize(d: Derivation) -> Plan:
     n, k = m.n, m.k
     alpha = [sp.Symbol(f"alpha__{a}") for a in range(len(d.phi_hat))]
     A_nz = [(i, j) for i in range(k) for j in range(n) if d.A[i, j] != 0]
-    diag_mass = all(d.M[i, j] == 0 for i in range(n) for j in range(n) if i != j)
+    mass_mode, Minv = _mass_mode(d)
     guards = [g for _, g in d.domains]
 
     abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), d.A[i, j]) for i, j in A_nz]
@@ -157,11 +157,13 @@ def synthesize(d: Derivation) -> Plan:
     guard_out = [(ref("guard", g), e) for g, e in enumerate(guards)]
     w = d.C * sp.Matrix(d.qd) + d.G + d.f
     dyn: list[tuple[sp.Symbol, sp.Expr]] = [(ref("w", j), w[j]) for j in range(n)]
-    if diag_mass:
+    if mass_mode == "diag":
         dyn += [(ref("mass", j, j), d.M[j, j]) for j in range(n)]
         dyn += [(ref("minv", j), 1 / d.M[j, j]) for j in range(n)]
     else:
         dyn += [(ref("mass", i, j), d.M[i, j]) for i in range(n) for j in range(i + 1) if d.M[i, j] != 0]
+    if mass_mode == "constant":
+        dyn += [(ref("minv", i, j), Minv[i, j]) for i in range(n) for j in range(i + 1) if Minv[i, j] != 0]
     dyn += [(ref("ph", a), d.phi_hat[a]) for a in range(len(alpha))]
 
     plan = Plan(
@@ -170,17 +172,48 @@ def synthesize(d: Derivation) -> Plan:
         param_names=list(m.parameters), defaults={**m.parameters, "kappa": spec.controller.kappa,
                                                   "lambda": spec.controller.lam, "k1": spec.controller.k1,
                                                   "k2": spec.controller.k2},
-        alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), diag_mass=diag_mass,
+        alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
         control_kernel=_cse(abc + guard_out + dyn), constraints_kernel=_cse(abc + guard_out),
         nguard=len(guards), A_nz=A_nz,
     )
-    _sparse_products(plan, d)
+    _sparse_products(plan, d, Minv)
     return plan
 
 
-def _sparse_products(plan: Plan, d: Derivation) -> None:
+MAX_SYMBOLIC_BLOCK = 4
+
+
+def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None]:
+    """Diagonal Mb: symbolic 1/m. Constant Mb with diagonal blocks of size <= 4: symbolic block
+    inverse. Anything else: a Cholesky factorisation per call."""
+    n = d.model.n
+    M = d.M
+    if all(M[i, j] == 0 for i in range(n) for j in range(n) if i != j):
+        return "diag", None
+    moving = set(d.q) | {d.t}
+    if any(e.free_symbols & moving for e in M):
+        return "runtime", None
+    blocks = M.get_diag_blocks()
+    if max(b.shape[0] for b in blocks) > MAX_SYMBOLIC_BLOCK:
+        return "runtime", None
+    inv = sp.diag(*[b.inv(method="LU") if b.shape[0] > 1 else sp.Matrix([[1 / b[0, 0]]]) for b in blocks])
+    return "constant", inv
+
+
+def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     n, k = plan.n, plan.k
+    mode = plan.mass_mode
+
+    def minv(j: int, m: int) -> sp.Expr:
+        if mode == "diag":
+            return ref("minv", j) if j == m else sp.S.Zero
+        assert Minv is not None
+        return ref("minv", max(j, m), min(j, m)) if Minv[j, m] != 0 else sp.S.Zero
+
+    def minv_row(j: int) -> list[int]:
+        return [j] if mode == "diag" else [m for m in range(n) if Minv[j, m] != 0]  # type: ignore[index]
+
     rows: list[dict[int, sp.Symbol]] = [{} for _ in range(k)]
     for i, j in plan.A_nz:
         rows[i][j] = ref("A", i, j)
@@ -189,18 +222,18 @@ def _sparse_products(plan: Plan, d: Derivation) -> None:
         pre.append((ref("beta", i), sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()]) - ref("c", i)))
     for i in range(k):
         for l in range(i + 1):
-            common = rows[i].keys() & rows[l].keys()
-            if plan.diag_mass:
-                s1 = sp.Add(*[rows[i][j] * rows[l][j] * ref("minv", j) for j in sorted(common)])
-            else:
+            if mode == "runtime":
                 s1 = sp.Add(*[rows[i][j] * ref("Z", j, l) for j in sorted(rows[i])])
+            else:
+                s1 = sp.Add(*[rows[i][j] * minv(j, m) * rows[l][m]
+                              for j in sorted(rows[i]) for m in minv_row(j) if m in rows[l]])
             if s1 != 0:
                 pre.append((ref("S1", i, l), s1))
     for i in range(k):
-        if plan.diag_mass:
-            r = ref("b", i) + sp.Add(*[a * ref("minv", j) * ref("w", j) for j, a in rows[i].items()])
-        else:
+        if mode == "runtime":
             r = ref("b", i) + sp.Add(*[a * ref("Z", j, k) for j, a in rows[i].items()])
+        else:
+            r = ref("b", i) + sp.Add(*[a * minv(j, m) * ref("w", m) for j, a in rows[i].items() for m in minv_row(j)])
         pre.append((ref("x", i), r))
     for i in range(k):
         for l in range(i + 1):
@@ -218,7 +251,7 @@ def _sparse_products(plan: Plan, d: Derivation) -> None:
         post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
         post.append((ref("u", j), sp.Add(*[a * ref("y", i) for i, a in cols[j]])))
     for j in range(n):
-        if plan.diag_mass:
+        if mode == "diag":
             post.append((ref("v", j), ref("mass", j, j) * ref("u", j)))
         else:
             terms = []

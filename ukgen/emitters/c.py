@@ -16,9 +16,9 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p->{x}", "alpha": f"alpha_hat[{x}]"}[kind]
 
     def array(kind: str, idx: tuple[int, ...]) -> str:
-        rowlen = {"A": n, "S1": k, "S2": k, "Z": k + 1, "mass": n}
-        if kind == "mass" and plan.diag_mass:
-            return f"mass[{idx[0]}]"
+        rowlen = {"A": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n}
+        if kind in ("mass", "minv") and plan.mass_mode == "diag":
+            return f"{kind}[{idx[0]}]"
         if len(idx) == 2:
             return f"{kind}[{idx[0] * rowlen[kind] + idx[1]}]"
         return f"{kind}[{idx[0]}]"
@@ -34,7 +34,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
         real_type="float" if precision == "float" else "double", precision=precision,
-        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
+        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
         rank_tol=RANK_TOL[precision] + ("F" if precision == "float" else ""),
         damping=DAMPING[precision] + ("F" if precision == "float" else ""),
         zero_tol=ZERO_TOL[precision] + ("F" if precision == "float" else ""),

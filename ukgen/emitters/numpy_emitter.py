@@ -13,8 +13,8 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p_{x}", "alpha": f"alpha_hat[{x}]"}[kind]
 
     def array(kind: str, idx: tuple[int, ...]) -> str:
-        if kind == "mass" and plan.diag_mass:
-            return f"mass[{idx[0]}]"
+        if kind in ("mass", "minv") and plan.mass_mode == "diag":
+            return f"{kind}[{idx[0]}]"
         return f"{kind}[{', '.join(map(str, idx))}]"
 
     ck, kk = plan.control_kernel, plan.constraints_kernel
@@ -24,7 +24,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     fmt = "{lhs} = {rhs}"
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
-        flags=STATUS_FLAGS, nguard=plan.nguard, diag_mass=plan.diag_mass,
+        flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
         rank_tol=RANK_TOL["double"], damping=DAMPING["double"], zero_tol=ZERO_TOL["double"],
         params=plan.param_names, gains=plan.gains,
         defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
