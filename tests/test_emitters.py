@@ -108,7 +108,9 @@ def test_float_c_matches_double(spec, generated):
     A_of = ukgen_constraints(d)
     n = 0
     for t, q, qd in valid_states(d, 1000, 11):
-        if np.linalg.cond(A_of(t, q, qd)) > 1e2:  # float loses cond^2 * 6e-8 in the k x k solves
+        A = A_of(t, q, qd)
+        A = A / np.linalg.norm(A, axis=1, keepdims=True)  # the rank tests and LDL are row-scale invariant
+        if np.linalg.cond(A) > 10:  # float loses ~cond^2 * 6e-8 in the k x k solves
             continue
         a = _alpha(d, rng)
         t32, q32, qd32, a32 = (np.asarray(x, np.float32).astype(float) for x in (t, q, qd, a))

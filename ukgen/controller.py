@@ -31,6 +31,7 @@ import sympy as sp
 
 from . import __version__
 from .derivation import Derivation
+from .linalg import LDLProgram, ldl_program
 
 #: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
 #: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
@@ -100,18 +101,25 @@ class Plan:
     A_nz: list[tuple[int, int]]
     pre: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
+    #: straight-line LDL^T fast paths for S1 (into x) and S2 (into y), None where too large
+    fast: dict[str, LDLProgram | None] = field(default_factory=dict)
 
     @property
     def gains(self) -> list[str]:
         return ["kappa", "lambda", "k1", "k2"]
 
     def op_count(self) -> int:
-        """Operations in the straight-line parts (kernel and sparse products), after CSE."""
-        return self.control_kernel.op_count() + int(sum(sp.count_ops(e) for _, e in self.pre + self.post))
+        """Operations in the straight-line parts (kernel, sparse products, LDL fast paths), after CSE."""
+        stmts = self.pre + self.post
+        for prog in self.fast.values():
+            if prog is not None:
+                stmts = stmts + prog.factor + prog.solve
+        return self.control_kernel.op_count() + int(sum(sp.count_ops(e) for _, e in stmts))
 
 
 def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
-    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none")
+    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none",
+                            optimizations="basic")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
     names = sp.numbered_symbols("h")
 
@@ -220,20 +228,28 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     pre: list[tuple[sp.Symbol, sp.Expr]] = []
     for i in range(k):
         pre.append((ref("beta", i), sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()]) - ref("c", i)))
+    # W = A Mb^-1 (sparse), shared by S1 and the right-hand side x
+    W: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
+    if mode != "runtime":
+        for i in range(k):
+            for m in sorted({m for j in rows[i] for m in minv_row(j)}):
+                e = sp.Add(*[a * minv(j, m) for j, a in rows[i].items() if minv(j, m) != 0])
+                if e != 0:
+                    W[i][m] = ref("W", i, m)
+                    pre.append((W[i][m], e))
     for i in range(k):
         for l in range(i + 1):
             if mode == "runtime":
                 s1 = sp.Add(*[rows[i][j] * ref("Z", j, l) for j in sorted(rows[i])])
             else:
-                s1 = sp.Add(*[rows[i][j] * minv(j, m) * rows[l][m]
-                              for j in sorted(rows[i]) for m in minv_row(j) if m in rows[l]])
+                s1 = sp.Add(*[W[i][m] * rows[l][m] for m in sorted(W[i]) if m in rows[l]])
             if s1 != 0:
                 pre.append((ref("S1", i, l), s1))
     for i in range(k):
         if mode == "runtime":
             r = ref("b", i) + sp.Add(*[a * ref("Z", j, k) for j, a in rows[i].items()])
         else:
-            r = ref("b", i) + sp.Add(*[a * minv(j, m) * ref("w", m) for j, a in rows[i].items() for m in minv_row(j)])
+            r = ref("b", i) + sp.Add(*[W[i][m] * ref("w", m) for m in sorted(W[i])])
         pre.append((ref("x", i), r))
     for i in range(k):
         for l in range(i + 1):
@@ -262,3 +278,12 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
             post.append((ref("v", j), sp.Add(*terms)))
     plan.pre = pre
     plan.post = post
+    for name, rhs in (("S1", "x"), ("S2", "y")):
+        entries = {}
+        for lhs, _ in pre:
+            r = parse_ref(lhs)
+            if r is not None and r[0] == name:
+                entries[r[1]] = lhs
+        tag = name[1]
+        plan.fast[name] = ldl_program(f"f{tag}_", entries, [ref(rhs, i) for i in range(k)],
+                                      [ref(f"d{tag}", j) for j in range(k)])

@@ -3,7 +3,7 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 74 operations
+ * Straight-line expressions after common-subexpression elimination: 86 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
@@ -131,23 +131,16 @@ static int coupled_carts_finite(const coupled_carts_real v[], int n)
     return 1;
 }
 
+int coupled_carts_check_params(const coupled_carts_params *p)
+{
+    const coupled_carts_real check = 0 + (p->m1 - p->m1) + (p->m2 - p->m2) + (p->c1 - p->c1) + (p->c2 - p->c2) + (p->ks - p->ks) + (p->a - p->a) + (p->w - p->w) + (p->l - p->l) + (p->g - p->g) + (p->kappa - p->kappa) + (p->lambda - p->lambda) + (p->k1 - p->k1) + (p->k2 - p->k2);
+    return (check == 0) ? 0 : COUPLED_CARTS_STATUS_NONFINITE_INPUT;
+}
+
 static int coupled_carts_inputs_finite(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_params *p)
 {
     return isfinite(t) && coupled_carts_finite(q, COUPLED_CARTS_NQ) && coupled_carts_finite(qd, COUPLED_CARTS_NQ)
-        && isfinite(p->m1)
-        && isfinite(p->m2)
-        && isfinite(p->c1)
-        && isfinite(p->c2)
-        && isfinite(p->ks)
-        && isfinite(p->a)
-        && isfinite(p->w)
-        && isfinite(p->l)
-        && isfinite(p->g)
-        && isfinite(p->kappa)
-        && isfinite(p->lambda)
-        && isfinite(p->k1)
-        && isfinite(p->k2)
-        ;
+        && coupled_carts_check_params(p) == 0;
 }
 
 int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_params *p,
@@ -173,9 +166,9 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
         const coupled_carts_real w2 = p->a*sin(w0);
         A[0] = 1;
         A[3] = 1;
-        b[0] = -p->l*(-w1 + qd[0]) - (p->w*p->w)*w2;
+        b[0] = p->l*(w1 - qd[0]) - (p->w*p->w)*w2;
         b[1] = -p->g*qd[1];
-        c[0] = -p->l*(-w2 + q[0]) + w1;
+        c[0] = p->l*(w2 - q[0]) + w1;
         c[1] = -p->g*q[1];
     }
     if (!coupled_carts_finite(A, COUPLED_CARTS_NC * COUPLED_CARTS_NQ) || !coupled_carts_finite(b, COUPLED_CARTS_NC) || !coupled_carts_finite(c, COUPLED_CARTS_NC)) {
@@ -201,109 +194,143 @@ static void coupled_carts_zero(coupled_carts_real tau[], coupled_carts_real beta
 int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
     const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[])
 {
-    coupled_carts_real A[COUPLED_CARTS_NC * COUPLED_CARTS_NQ] = {0};
-    coupled_carts_real b[COUPLED_CARTS_NC];
-    coupled_carts_real c[COUPLED_CARTS_NC];
-    coupled_carts_real w[COUPLED_CARTS_NQ];
-    coupled_carts_real ph[COUPLED_CARTS_NALPHA];
-    coupled_carts_real mass[COUPLED_CARTS_NQ * COUPLED_CARTS_NQ] = {0};
-    coupled_carts_real minv[COUPLED_CARTS_NQ * COUPLED_CARTS_NQ] = {0};
-    coupled_carts_real S1[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
-    coupled_carts_real S2[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
-    coupled_carts_real L1[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-    coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-    unsigned char drop1[COUPLED_CARTS_NC];
-    unsigned char drop2[COUPLED_CARTS_NC];
     coupled_carts_real x[COUPLED_CARTS_NC];
     coupled_carts_real y[COUPLED_CARTS_NC];
-    coupled_carts_real p1[COUPLED_CARTS_NQ];
-    coupled_carts_real u[COUPLED_CARTS_NQ];
-    coupled_carts_real v[COUPLED_CARTS_NQ];
-    coupled_carts_real nb = 0;
-    coupled_carts_real phi = 0;
-    coupled_carts_real robust;
-    int i, status = 0;
+    int status = 0;
     (void)t;
     (void)p;
 
-    if (!coupled_carts_inputs_finite(t, q, qd, p) || !coupled_carts_finite(alpha_hat, COUPLED_CARTS_NALPHA)) {
-        coupled_carts_zero(tau, beta, alpha_hat_dot);
-        return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
-    }
     {
-        const coupled_carts_real w0 = t*p->w;
-        const coupled_carts_real w1 = p->a*p->w*cos(w0);
-        const coupled_carts_real w2 = p->a*sin(w0);
-        const coupled_carts_real w3 = p->m1 + p->m2;
-        const coupled_carts_real w4 = (1.0/w3);
-        const coupled_carts_real w5 = (p->m2*p->m2)*w4;
-        const coupled_carts_real w6 = (1.0/(p->m2 - w5));
-        A[0] = 1;
-        A[3] = 1;
-        b[0] = -p->l*(-w1 + qd[0]) - (p->w*p->w)*w2;
-        b[1] = -p->g*qd[1];
-        c[0] = -p->l*(-w2 + q[0]) + w1;
-        c[1] = -p->g*q[1];
-        w[0] = p->c1*qd[0];
-        w[1] = p->c2*qd[1] + p->ks*q[1];
-        mass[0] = w3;
-        mass[2] = p->m2;
-        mass[3] = p->m2;
-        minv[0] = w4*(w5*w6 + 1);
-        minv[2] = -p->m2*w4*w6;
-        minv[3] = w6;
-        ph[0] = 1;
-        ph[1] = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
+        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: coupled_carts_check_params) */
+        const coupled_carts_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1])            + (alpha_hat[0] - alpha_hat[0])            + (alpha_hat[1] - alpha_hat[1]);
+        if (!(check == 0)) {
+            coupled_carts_zero(tau, beta, alpha_hat_dot);
+            return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
+        }
     }
+    const coupled_carts_real w0 = t*p->w;
+    const coupled_carts_real w1 = p->a*p->w*cos(w0);
+    const coupled_carts_real w2 = p->a*sin(w0);
+    const coupled_carts_real w3 = p->m1 + p->m2;
+    const coupled_carts_real w4 = (1.0/w3);
+    const coupled_carts_real w5 = p->m2*w4;
+    const coupled_carts_real w6 = (1.0/(w5 - 1));
+    const coupled_carts_real A_0_0 = 1;
+    const coupled_carts_real A_1_1 = 1;
+    const coupled_carts_real b_0 = p->l*(w1 - qd[0]) - (p->w*p->w)*w2;
+    const coupled_carts_real b_1 = -p->g*qd[1];
+    const coupled_carts_real c_0 = p->l*(w2 - q[0]) + w1;
+    const coupled_carts_real c_1 = -p->g*q[1];
+    const coupled_carts_real w_0 = p->c1*qd[0];
+    const coupled_carts_real w_1 = p->c2*qd[1] + p->ks*q[1];
+    const coupled_carts_real mass_0_0 = w3;
+    const coupled_carts_real mass_1_0 = p->m2;
+    const coupled_carts_real mass_1_1 = p->m2;
+    const coupled_carts_real minv_0_0 = -w4*(w5*w6 - 1);
+    const coupled_carts_real minv_1_0 = w4*w6;
+    const coupled_carts_real minv_1_1 = -w6/p->m2;
+    const coupled_carts_real ph_0 = 1;
+    const coupled_carts_real ph_1 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
     if (status) {
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = A[0]*qd[0] - c[0];
-    beta[1] = A[3]*qd[1] - c[1];
-    S1[0] = (A[0]*A[0])*minv[0];
-    S1[2] = A[0]*A[3]*minv[2];
-    S1[3] = (A[3]*A[3])*minv[3];
-    x[0] = A[0]*minv[0]*w[0] + A[0]*minv[2]*w[1] + b[0];
-    x[1] = A[3]*minv[2]*w[0] + A[3]*minv[3]*w[1] + b[1];
-    S2[0] = (A[0]*A[0]);
-    S2[3] = (A[3]*A[3]);
+    beta[0] = A_0_0*qd[0] - c_0;
+    beta[1] = A_1_1*qd[1] - c_1;
+    const coupled_carts_real W_0_0 = A_0_0*minv_0_0;
+    const coupled_carts_real W_0_1 = A_0_0*minv_1_0;
+    const coupled_carts_real W_1_0 = A_1_1*minv_1_0;
+    const coupled_carts_real W_1_1 = A_1_1*minv_1_1;
+    const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
+    const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
+    const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
+    x[0] = W_0_0*w_0 + W_0_1*w_1 + b_0;
+    x[1] = W_1_0*w_0 + W_1_1*w_1 + b_1;
+    const coupled_carts_real S2_0_0 = (A_0_0*A_0_0);
+    const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
     y[0] = beta[0];
     y[1] = beta[1];
-    if (coupled_carts_factor(COUPLED_CARTS_NC, S1, L1, drop1, 1) != 0) {
-        status |= COUPLED_CARTS_STATUS_RANK_LOSS_AMA;
+    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    {
+        const coupled_carts_real d1_0 = S1_0_0;
+        const coupled_carts_real f1_r0 = (1.0/d1_0);
+        const coupled_carts_real f1_L1_0 = S1_1_0*f1_r0;
+        const coupled_carts_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
+        const coupled_carts_real f1_r1 = (1.0/d1_1);
+        coupled_carts_real scale = S1_0_0;
+        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
+        if (S1_0_0 > COUPLED_CARTS_ZERO_TOL * scale && d1_0 > COUPLED_CARTS_RANK_TOL * S1_0_0            && S1_1_1 > COUPLED_CARTS_ZERO_TOL * scale && d1_1 > COUPLED_CARTS_RANK_TOL * S1_1_1) {
+            const coupled_carts_real f1_z0 = x[0];
+            const coupled_carts_real f1_z1 = -f1_L1_0*f1_z0 + x[1];
+            const coupled_carts_real f1_y1 = f1_r1*f1_z1;
+            const coupled_carts_real f1_y0 = -f1_L1_0*f1_y1 + f1_r0*f1_z0;
+            x[0] = f1_y0;
+            x[1] = f1_y1;
+        } else {
+            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
+            coupled_carts_real L1[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
+            unsigned char drop1[COUPLED_CARTS_NC];
+            Sb[0] = S1_0_0;
+            Sb[2] = S1_1_0;
+            Sb[3] = S1_1_1;
+            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L1, drop1, 1) != 0) {
+                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AMA;
+            }
+            coupled_carts_solve(COUPLED_CARTS_NC, L1, drop1, x);
+        }
     }
-    coupled_carts_solve(COUPLED_CARTS_NC, L1, drop1, x);
-    if (coupled_carts_factor(COUPLED_CARTS_NC, S2, L2, drop2, 1) != 0) {
-        status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
+    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    {
+        const coupled_carts_real d2_0 = S2_0_0;
+        const coupled_carts_real f2_r0 = (1.0/d2_0);
+        const coupled_carts_real d2_1 = S2_1_1;
+        const coupled_carts_real f2_r1 = (1.0/d2_1);
+        coupled_carts_real scale = S2_0_0;
+        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
+        if (S2_0_0 > COUPLED_CARTS_ZERO_TOL * scale && d2_0 > COUPLED_CARTS_RANK_TOL * S2_0_0            && S2_1_1 > COUPLED_CARTS_ZERO_TOL * scale && d2_1 > COUPLED_CARTS_RANK_TOL * S2_1_1) {
+            const coupled_carts_real f2_z0 = y[0];
+            const coupled_carts_real f2_z1 = y[1];
+            const coupled_carts_real f2_y1 = f2_r1*f2_z1;
+            const coupled_carts_real f2_y0 = f2_r0*f2_z0;
+            y[0] = f2_y0;
+            y[1] = f2_y1;
+        } else {
+            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
+            coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
+            unsigned char drop2[COUPLED_CARTS_NC];
+            Sb[0] = S2_0_0;
+            Sb[3] = S2_1_1;
+            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L2, drop2, 1) != 0) {
+                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
+            }
+            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, y);
+        }
     }
-    coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, y);
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    p1[0] = A[0]*x[0];
-    u[0] = A[0]*y[0];
-    p1[1] = A[3]*x[1];
-    u[1] = A[3]*y[1];
-    v[0] = mass[0]*u[0] + mass[2]*u[1];
-    v[1] = mass[2]*u[0] + mass[3]*u[1];
-    for (i = 0; i < COUPLED_CARTS_NC; ++i) {
-        nb += beta[i] * beta[i];
+    const coupled_carts_real p1_0 = A_0_0*x[0];
+    const coupled_carts_real u_0 = A_0_0*y[0];
+    const coupled_carts_real p1_1 = A_1_1*x[1];
+    const coupled_carts_real u_1 = A_1_1*y[1];
+    const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
+    const coupled_carts_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
+    {
+        const coupled_carts_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1]);
+        const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
+        const coupled_carts_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        const coupled_carts_real gain = p->kappa + robust;
+        tau[0] = p1_0 - gain * v_0;
+        tau[1] = p1_1 - gain * v_1;
+        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        alpha_hat_dot[1] = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
     }
-    nb = sqrt(nb);
-    for (i = 0; i < COUPLED_CARTS_NALPHA; ++i) {
-        phi += alpha_hat[i] * ph[i];
-    }
-    /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-    robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
-    for (i = 0; i < COUPLED_CARTS_NQ; ++i) {
-        tau[i] = p1[i] - (p->kappa + robust) * v[i];
-    }
-    for (i = 0; i < COUPLED_CARTS_NALPHA; ++i) {
-        alpha_hat_dot[i] = p->k1 * ph[i] * nb - p->k2 * alpha_hat[i];
-    }
-    if (!coupled_carts_finite(tau, COUPLED_CARTS_NQ) || !coupled_carts_finite(beta, COUPLED_CARTS_NC) || !coupled_carts_finite(alpha_hat_dot, COUPLED_CARTS_NALPHA)) {
-        coupled_carts_zero(tau, beta, alpha_hat_dot);
-        return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+    {
+        const coupled_carts_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (beta[0] - beta[0]) + (beta[1] - beta[1])            + (alpha_hat_dot[0] - alpha_hat_dot[0])            + (alpha_hat_dot[1] - alpha_hat_dot[1]);
+        if (!(check == 0)) {
+            coupled_carts_zero(tau, beta, alpha_hat_dot);
+            return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

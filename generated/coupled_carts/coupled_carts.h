@@ -55,6 +55,11 @@ typedef struct {
 /* Fill *p with the spec's nominal values. */
 void coupled_carts_default_params(coupled_carts_params *p);
 
+/* NAME_STATUS_NONFINITE_INPUT if a parameter is NaN or infinite, else 0. Call it whenever the
+ * parameters change: coupled_carts_control checks the state on every call but not the parameters
+ * (a non-finite parameter then shows up as NONFINITE_OUTPUT or OUTSIDE_DOMAIN). */
+int coupled_carts_check_params(const coupled_carts_params *p);
+
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void coupled_carts_default_alpha(coupled_carts_real alpha_hat[COUPLED_CARTS_NALPHA]);
 

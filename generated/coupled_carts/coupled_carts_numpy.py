@@ -61,6 +61,12 @@ def _params(params):
     return p
 
 
+def check_params(params=None):
+    """STATUS_NONFINITE_INPUT if a parameter is NaN or infinite, else 0 (control() does not check them)."""
+    p = _params(params)
+    return 0 if all(numpy.all(numpy.isfinite(v)) for v in p.values()) else STATUS_NONFINITE_INPUT
+
+
 def _prepare(t, q, qd, alpha_hat=None):
     q = numpy.asarray(q, dtype=float)
     qd = numpy.asarray(qd, dtype=float)
@@ -102,6 +108,14 @@ def _factor(S, allow_damping):
         L2, _ = _cholesky(Sx, DAMPING)
         L = numpy.where(ok, L, L2)
     return L, drop, flag
+
+
+def _pivots_ok(S, d):
+    """The rank tests of _factor applied to LDL^T pivots d (d_j is the squared Cholesky pivot)."""
+    n = S.shape[0]
+    diag = numpy.array([S[i, i] for i in range(n)])
+    scale = numpy.max(diag, axis=0)
+    return ((diag > ZERO_TOL * scale) & (d > RANK_TOL * diag)).all(axis=0)
 
 
 def _cholesky(S, mu):
@@ -154,9 +168,9 @@ def constraints(t, q, qd, params=None):
         w2 = p_a*numpy.sin(w0)
         A[0, 0] = 1
         A[1, 1] = 1
-        b[0] = -p_l*(-w1 + qd[0]) - p_w**2*w2
+        b[0] = p_l*(w1 - qd[0]) - p_w**2*w2
         b[1] = -p_g*qd[1]
-        c[0] = -p_l*(-w2 + q[0]) + w1
+        c[0] = p_l*(w2 - q[0]) + w1
         c[1] = -p_g*q[1]
     if single:
         return A[:, :, 0], b[:, 0], c[:, 0]
@@ -178,8 +192,6 @@ def control(t, q, qd, alpha_hat, params=None):
     p_g = p["g"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
-    for value in p.values():
-        finite_in &= numpy.broadcast_to(numpy.isfinite(value), (B,))
     A = numpy.zeros((NC, NQ, B))
     b = numpy.zeros((NC, B))
     c = numpy.zeros((NC, B))
@@ -189,6 +201,7 @@ def control(t, q, qd, alpha_hat, params=None):
     mass = numpy.zeros((NQ, NQ, B))
     minv = numpy.zeros((NQ, NQ, B))
     beta = numpy.zeros((NC, B))
+    W = numpy.zeros((NC, NQ, B))
     S1 = numpy.zeros((NC, NC, B))
     S2 = numpy.zeros((NC, NC, B))
     x = numpy.zeros((NC, B))
@@ -202,40 +215,77 @@ def control(t, q, qd, alpha_hat, params=None):
         w2 = p_a*numpy.sin(w0)
         w3 = p_m1 + p_m2
         w4 = w3**(-1.0)
-        w5 = p_m2**2*w4
-        w6 = (p_m2 - w5)**(-1.0)
+        w5 = p_m2*w4
+        w6 = (w5 - 1)**(-1.0)
         A[0, 0] = 1
         A[1, 1] = 1
-        b[0] = -p_l*(-w1 + qd[0]) - p_w**2*w2
+        b[0] = p_l*(w1 - qd[0]) - p_w**2*w2
         b[1] = -p_g*qd[1]
-        c[0] = -p_l*(-w2 + q[0]) + w1
+        c[0] = p_l*(w2 - q[0]) + w1
         c[1] = -p_g*q[1]
         w[0] = p_c1*qd[0]
         w[1] = p_c2*qd[1] + p_ks*q[1]
         mass[0, 0] = w3
         mass[1, 0] = p_m2
         mass[1, 1] = p_m2
-        minv[0, 0] = w4*(w5*w6 + 1)
-        minv[1, 0] = -p_m2*w4*w6
-        minv[1, 1] = w6
+        minv[0, 0] = -w4*(w5*w6 - 1)
+        minv[1, 0] = w4*w6
+        minv[1, 1] = -w6/p_m2
         ph[0] = 1
         ph[1] = numpy.sqrt(qd[1]**2 + qd[0]**2)
         pre = numpy.where((guard > 0).all(axis=0), 0, STATUS_OUTSIDE_DOMAIN)
         beta[0] = A[0, 0]*qd[0] - c[0]
         beta[1] = A[1, 1]*qd[1] - c[1]
-        S1[0, 0] = A[0, 0]**2*minv[0, 0]
-        S1[1, 0] = A[0, 0]*A[1, 1]*minv[1, 0]
-        S1[1, 1] = A[1, 1]**2*minv[1, 1]
-        x[0] = A[0, 0]*minv[0, 0]*w[0] + A[0, 0]*minv[1, 0]*w[1] + b[0]
-        x[1] = A[1, 1]*minv[1, 0]*w[0] + A[1, 1]*minv[1, 1]*w[1] + b[1]
+        W[0, 0] = A[0, 0]*minv[0, 0]
+        W[0, 1] = A[0, 0]*minv[1, 0]
+        W[1, 0] = A[1, 1]*minv[1, 0]
+        W[1, 1] = A[1, 1]*minv[1, 1]
+        S1[0, 0] = A[0, 0]*W[0, 0]
+        S1[1, 0] = A[0, 0]*W[1, 0]
+        S1[1, 1] = A[1, 1]*W[1, 1]
+        x[0] = W[0, 0]*w[0] + W[0, 1]*w[1] + b[0]
+        x[1] = W[1, 0]*w[0] + W[1, 1]*w[1] + b[1]
         S2[0, 0] = A[0, 0]**2
         S2[1, 1] = A[1, 1]**2
         y[0] = beta[0]
         y[1] = beta[1]
-        L1, drop1, bad1 = _factor(S1, True)
-        x = _solve(L1, drop1, x)
-        L2, drop2, bad2 = _factor(S2, True)
-        y = _solve(L2, drop2, y)
+        rhs = x.copy()
+        d1 = numpy.zeros((NC, B))
+        d1[0] = S1[0, 0]
+        f1_r0 = d1[0]**(-1.0)
+        f1_L1_0 = S1[1, 0]*f1_r0
+        d1[1] = S1[1, 1] - d1[0]*f1_L1_0**2
+        f1_r1 = d1[1]**(-1.0)
+        f1_z0 = x[0]
+        f1_z1 = -f1_L1_0*f1_z0 + x[1]
+        f1_y1 = f1_r1*f1_z1
+        f1_y0 = -f1_L1_0*f1_y1 + f1_r0*f1_z0
+        x[0] = f1_y0
+        x[1] = f1_y1
+        ok = _pivots_ok(S1, d1)
+        bad1 = numpy.zeros(B, dtype=bool)
+        if not ok.all():
+            Lf, dropf, badf = _factor(S1, True)
+            x = numpy.where(ok, x, _solve(Lf, dropf, rhs))
+            bad1 = ~ok & badf
+        rhs = y.copy()
+        d2 = numpy.zeros((NC, B))
+        d2[0] = S2[0, 0]
+        f2_r0 = d2[0]**(-1.0)
+        d2[1] = S2[1, 1]
+        f2_r1 = d2[1]**(-1.0)
+        f2_z0 = y[0]
+        f2_z1 = y[1]
+        f2_y1 = f2_r1*f2_z1
+        f2_y0 = f2_r0*f2_z0
+        y[0] = f2_y0
+        y[1] = f2_y1
+        ok = _pivots_ok(S2, d2)
+        bad2 = numpy.zeros(B, dtype=bool)
+        if not ok.all():
+            Lf, dropf, badf = _factor(S2, True)
+            y = numpy.where(ok, y, _solve(Lf, dropf, rhs))
+            bad2 = ~ok & badf
         p1[0] = A[0, 0]*x[0]
         u[0] = A[0, 0]*y[0]
         p1[1] = A[1, 1]*x[1]

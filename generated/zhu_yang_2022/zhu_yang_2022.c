@@ -3,7 +3,7 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 236 operations
+ * Straight-line expressions after common-subexpression elimination: 275 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
@@ -135,27 +135,16 @@ static int zhu_yang_2022_finite(const zhu_yang_2022_real v[], int n)
     return 1;
 }
 
+int zhu_yang_2022_check_params(const zhu_yang_2022_params *p)
+{
+    const zhu_yang_2022_real check = 0 + (p->m1 - p->m1) + (p->m2 - p->m2) + (p->c_d - p->c_d) + (p->r_min - p->r_min) + (p->R_max - p->R_max) + (p->xb1 - p->xb1) + (p->yb1 - p->yb1) + (p->xb2 - p->xb2) + (p->yb2 - p->yb2) + (p->s1 - p->s1) + (p->s2 - p->s2) + (p->l1 - p->l1) + (p->l2 - p->l2) + (p->kappa - p->kappa) + (p->lambda - p->lambda) + (p->k1 - p->k1) + (p->k2 - p->k2);
+    return (check == 0) ? 0 : ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
+}
+
 static int zhu_yang_2022_inputs_finite(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_params *p)
 {
     return isfinite(t) && zhu_yang_2022_finite(q, ZHU_YANG_2022_NQ) && zhu_yang_2022_finite(qd, ZHU_YANG_2022_NQ)
-        && isfinite(p->m1)
-        && isfinite(p->m2)
-        && isfinite(p->c_d)
-        && isfinite(p->r_min)
-        && isfinite(p->R_max)
-        && isfinite(p->xb1)
-        && isfinite(p->yb1)
-        && isfinite(p->xb2)
-        && isfinite(p->yb2)
-        && isfinite(p->s1)
-        && isfinite(p->s2)
-        && isfinite(p->l1)
-        && isfinite(p->l2)
-        && isfinite(p->kappa)
-        && isfinite(p->lambda)
-        && isfinite(p->k1)
-        && isfinite(p->k2)
-        ;
+        && zhu_yang_2022_check_params(p) == 0;
 }
 
 int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_params *p,
@@ -177,54 +166,45 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     }
     {
-        const zhu_yang_2022_real w0 = 2*q[2];
-        const zhu_yang_2022_real w1 = 2*q[0];
-        const zhu_yang_2022_real w2 = -w0 + w1;
-        const zhu_yang_2022_real w3 = (p->R_max*p->R_max);
-        const zhu_yang_2022_real w4 = (p->r_min*p->r_min);
-        const zhu_yang_2022_real h0 = q[0] - q[2];
-        const zhu_yang_2022_real w5 = (h0*h0);
-        const zhu_yang_2022_real h1 = q[1] - q[3];
-        const zhu_yang_2022_real w6 = (h1*h1);
-        const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
-        const zhu_yang_2022_real w8 = w5 + w6;
-        const zhu_yang_2022_real w9 = w3 - w8;
-        const zhu_yang_2022_real w10 = (1.0/w9);
-        const zhu_yang_2022_real w11 = -w4 + w8;
+        const zhu_yang_2022_real w0 = q[0] - q[2];
+        const zhu_yang_2022_real w1 = (p->R_max*p->R_max);
+        const zhu_yang_2022_real w2 = (w0*w0);
+        const zhu_yang_2022_real w3 = q[1] - q[3];
+        const zhu_yang_2022_real w4 = (w3*w3);
+        const zhu_yang_2022_real w5 = w2 + w4;
+        const zhu_yang_2022_real w6 = -w1 + w5;
+        const zhu_yang_2022_real w7 = (1.0/w6);
+        const zhu_yang_2022_real w8 = (p->r_min*p->r_min);
+        const zhu_yang_2022_real w9 = w1 - 2*w2 - 2*w4 + w8;
+        const zhu_yang_2022_real w10 = w7*w9;
+        const zhu_yang_2022_real w11 = w5 - w8;
         const zhu_yang_2022_real w12 = (1.0/w11);
-        const zhu_yang_2022_real w13 = w10*w12;
-        const zhu_yang_2022_real w14 = w13*w7;
-        const zhu_yang_2022_real w15 = 2*q[3];
-        const zhu_yang_2022_real w16 = 2*q[1];
-        const zhu_yang_2022_real w17 = -w15 + w16;
-        const zhu_yang_2022_real w18 = -w2;
-        const zhu_yang_2022_real w19 = -w17;
-        const zhu_yang_2022_real w20 = w1 - 2*p->xb1;
-        const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
-        const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
-        const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
-        const zhu_yang_2022_real w24 = 2*qd[0] - 2*qd[2];
-        const zhu_yang_2022_real w25 = 2*qd[1] - 2*qd[3];
-        const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
-        const zhu_yang_2022_real h3 = q[0] - p->xb1;
-        const zhu_yang_2022_real h4 = q[1] - p->yb1;
-        const zhu_yang_2022_real h5 = q[2] - p->xb2;
-        const zhu_yang_2022_real h6 = q[3] - p->yb2;
-        A[0] = w14*w2;
-        A[1] = w14*w17;
-        A[2] = w14*w18;
-        A[3] = w14*w19;
-        A[4] = w20;
-        A[5] = w21;
-        A[10] = w22;
-        A[11] = w23;
-        b[0] = (h2*h2)*(w10*w7/(w11*w11) - w12*w7/(w9*w9) + 2*w13) - w14*(w24*qd[0] - w24*qd[2] + w25*qd[1] - w25*qd[3]);
-        b[1] = -p->l1*(w20*qd[0] + w21*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
-        b[2] = -p->l2*(w22*qd[2] + w23*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
+        const zhu_yang_2022_real w13 = 2*w12;
+        const zhu_yang_2022_real w14 = w10*w13;
+        const zhu_yang_2022_real w15 = w0*w14;
+        const zhu_yang_2022_real w16 = w14*w3;
+        const zhu_yang_2022_real w17 = q[0] - p->xb1;
+        const zhu_yang_2022_real w18 = q[1] - p->yb1;
+        const zhu_yang_2022_real w19 = q[2] - p->xb2;
+        const zhu_yang_2022_real w20 = q[3] - p->yb2;
+        const zhu_yang_2022_real w21 = qd[0] - qd[2];
+        const zhu_yang_2022_real w22 = qd[1] - qd[3];
+        const zhu_yang_2022_real h0 = w0*qd[0] - w0*qd[2] + w3*qd[1] - w3*qd[3];
+        A[0] = -w15;
+        A[1] = -w16;
+        A[2] = w15;
+        A[3] = w16;
+        A[4] = 2*w17;
+        A[5] = 2*w18;
+        A[10] = 2*w19;
+        A[11] = 2*w20;
+        b[0] = w13*w7*(-2*(h0*h0)*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]));
+        b[1] = -2*p->l1*(w17*qd[0] + w18*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
+        b[2] = -2*p->l2*(w19*qd[2] + w20*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
         c[0] = 0;
-        c[1] = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
-        c[2] = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
-        guard[0] = w11*w9;
+        c[1] = -p->l1*(-(p->s1*p->s1) + (w17*w17) + (w18*w18));
+        c[2] = -p->l2*(-(p->s2*p->s2) + (w19*w19) + (w20*w20));
+        guard[0] = -w11*w6;
     }
     for (i = 0; i < ZHU_YANG_2022_NGUARD; ++i) {
         if (!(guard[i] > 0)) {
@@ -254,174 +234,221 @@ static void zhu_yang_2022_zero(zhu_yang_2022_real tau[], zhu_yang_2022_real beta
 int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
     const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[])
 {
-    zhu_yang_2022_real A[ZHU_YANG_2022_NC * ZHU_YANG_2022_NQ] = {0};
-    zhu_yang_2022_real b[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real c[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real w[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real ph[ZHU_YANG_2022_NALPHA];
-    zhu_yang_2022_real guard[ZHU_YANG_2022_NGUARD];
-    zhu_yang_2022_real mass[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real minv[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real S1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
-    zhu_yang_2022_real S2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
-    zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
-    zhu_yang_2022_real L2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
-    unsigned char drop1[ZHU_YANG_2022_NC];
-    unsigned char drop2[ZHU_YANG_2022_NC];
     zhu_yang_2022_real x[ZHU_YANG_2022_NC];
     zhu_yang_2022_real y[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real p1[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real u[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real v[ZHU_YANG_2022_NQ];
-    zhu_yang_2022_real nb = 0;
-    zhu_yang_2022_real phi = 0;
-    zhu_yang_2022_real robust;
-    int i, status = 0;
+    int status = 0;
     (void)t;
     (void)p;
 
-    if (!zhu_yang_2022_inputs_finite(t, q, qd, p) || !zhu_yang_2022_finite(alpha_hat, ZHU_YANG_2022_NALPHA)) {
-        zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
-        return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
-    }
     {
-        const zhu_yang_2022_real w0 = 2*q[2];
-        const zhu_yang_2022_real w1 = 2*q[0];
-        const zhu_yang_2022_real w2 = -w0 + w1;
-        const zhu_yang_2022_real w3 = (p->R_max*p->R_max);
-        const zhu_yang_2022_real w4 = (p->r_min*p->r_min);
-        const zhu_yang_2022_real h0 = q[0] - q[2];
-        const zhu_yang_2022_real w5 = (h0*h0);
-        const zhu_yang_2022_real h1 = q[1] - q[3];
-        const zhu_yang_2022_real w6 = (h1*h1);
-        const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
-        const zhu_yang_2022_real w8 = w5 + w6;
-        const zhu_yang_2022_real w9 = w3 - w8;
-        const zhu_yang_2022_real w10 = (1.0/w9);
-        const zhu_yang_2022_real w11 = -w4 + w8;
-        const zhu_yang_2022_real w12 = (1.0/w11);
-        const zhu_yang_2022_real w13 = w10*w12;
-        const zhu_yang_2022_real w14 = w13*w7;
-        const zhu_yang_2022_real w15 = 2*q[3];
-        const zhu_yang_2022_real w16 = 2*q[1];
-        const zhu_yang_2022_real w17 = -w15 + w16;
-        const zhu_yang_2022_real w18 = -w2;
-        const zhu_yang_2022_real w19 = -w17;
-        const zhu_yang_2022_real w20 = w1 - 2*p->xb1;
-        const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
-        const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
-        const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
-        const zhu_yang_2022_real w24 = 2*qd[0] - 2*qd[2];
-        const zhu_yang_2022_real w25 = 2*qd[1] - 2*qd[3];
-        const zhu_yang_2022_real w26 = (1.0/p->m1);
-        const zhu_yang_2022_real w27 = (1.0/p->m2);
-        const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
-        const zhu_yang_2022_real h3 = q[0] - p->xb1;
-        const zhu_yang_2022_real h4 = q[1] - p->yb1;
-        const zhu_yang_2022_real h5 = q[2] - p->xb2;
-        const zhu_yang_2022_real h6 = q[3] - p->yb2;
-        A[0] = w14*w2;
-        A[1] = w14*w17;
-        A[2] = w14*w18;
-        A[3] = w14*w19;
-        A[4] = w20;
-        A[5] = w21;
-        A[10] = w22;
-        A[11] = w23;
-        b[0] = (h2*h2)*(w10*w7/(w11*w11) - w12*w7/(w9*w9) + 2*w13) - w14*(w24*qd[0] - w24*qd[2] + w25*qd[1] - w25*qd[3]);
-        b[1] = -p->l1*(w20*qd[0] + w21*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
-        b[2] = -p->l2*(w22*qd[2] + w23*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
-        c[0] = 0;
-        c[1] = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
-        c[2] = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
-        guard[0] = w11*w9;
-        w[0] = p->c_d*qd[0];
-        w[1] = p->c_d*qd[1];
-        w[2] = p->c_d*qd[2];
-        w[3] = p->c_d*qd[3];
-        mass[0] = p->m1;
-        mass[1] = p->m1;
-        mass[2] = p->m2;
-        mass[3] = p->m2;
-        minv[0] = w26;
-        minv[1] = w26;
-        minv[2] = w27;
-        minv[3] = w27;
-        ph[0] = 1;
-    }
-    for (i = 0; i < ZHU_YANG_2022_NGUARD; ++i) {
-        if (!(guard[i] > 0)) {
-            status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
+        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: zhu_yang_2022_check_params) */
+        const zhu_yang_2022_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1]) + (q[2] - q[2]) + (qd[2] - qd[2]) + (q[3] - q[3]) + (qd[3] - qd[3])            + (alpha_hat[0] - alpha_hat[0]);
+        if (!(check == 0)) {
+            zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
+            return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
         }
     }
-    for (i = 0; i < ZHU_YANG_2022_NQ; ++i) {
-        if (!(mass[i] > 0)) {
-            status |= ZHU_YANG_2022_STATUS_MASS_NOT_PD;
-        }
+    const zhu_yang_2022_real w0 = q[0] - q[2];
+    const zhu_yang_2022_real w1 = (p->R_max*p->R_max);
+    const zhu_yang_2022_real w2 = (w0*w0);
+    const zhu_yang_2022_real w3 = q[1] - q[3];
+    const zhu_yang_2022_real w4 = (w3*w3);
+    const zhu_yang_2022_real w5 = w2 + w4;
+    const zhu_yang_2022_real w6 = -w1 + w5;
+    const zhu_yang_2022_real w7 = (1.0/w6);
+    const zhu_yang_2022_real w8 = (p->r_min*p->r_min);
+    const zhu_yang_2022_real w9 = w1 - 2*w2 - 2*w4 + w8;
+    const zhu_yang_2022_real w10 = w7*w9;
+    const zhu_yang_2022_real w11 = w5 - w8;
+    const zhu_yang_2022_real w12 = (1.0/w11);
+    const zhu_yang_2022_real w13 = 2*w12;
+    const zhu_yang_2022_real w14 = w10*w13;
+    const zhu_yang_2022_real w15 = w0*w14;
+    const zhu_yang_2022_real w16 = w14*w3;
+    const zhu_yang_2022_real w17 = q[0] - p->xb1;
+    const zhu_yang_2022_real w18 = q[1] - p->yb1;
+    const zhu_yang_2022_real w19 = q[2] - p->xb2;
+    const zhu_yang_2022_real w20 = q[3] - p->yb2;
+    const zhu_yang_2022_real w21 = qd[0] - qd[2];
+    const zhu_yang_2022_real w22 = qd[1] - qd[3];
+    const zhu_yang_2022_real w23 = (1.0/p->m1);
+    const zhu_yang_2022_real w24 = (1.0/p->m2);
+    const zhu_yang_2022_real h0 = w0*qd[0] - w0*qd[2] + w3*qd[1] - w3*qd[3];
+    const zhu_yang_2022_real A_0_0 = -w15;
+    const zhu_yang_2022_real A_0_1 = -w16;
+    const zhu_yang_2022_real A_0_2 = w15;
+    const zhu_yang_2022_real A_0_3 = w16;
+    const zhu_yang_2022_real A_1_0 = 2*w17;
+    const zhu_yang_2022_real A_1_1 = 2*w18;
+    const zhu_yang_2022_real A_2_2 = 2*w19;
+    const zhu_yang_2022_real A_2_3 = 2*w20;
+    const zhu_yang_2022_real b_0 = w13*w7*(-2*(h0*h0)*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]));
+    const zhu_yang_2022_real b_1 = -2*p->l1*(w17*qd[0] + w18*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
+    const zhu_yang_2022_real b_2 = -2*p->l2*(w19*qd[2] + w20*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
+    const zhu_yang_2022_real c_0 = 0;
+    const zhu_yang_2022_real c_1 = -p->l1*(-(p->s1*p->s1) + (w17*w17) + (w18*w18));
+    const zhu_yang_2022_real c_2 = -p->l2*(-(p->s2*p->s2) + (w19*w19) + (w20*w20));
+    const zhu_yang_2022_real guard_0 = -w11*w6;
+    const zhu_yang_2022_real w_0 = p->c_d*qd[0];
+    const zhu_yang_2022_real w_1 = p->c_d*qd[1];
+    const zhu_yang_2022_real w_2 = p->c_d*qd[2];
+    const zhu_yang_2022_real w_3 = p->c_d*qd[3];
+    const zhu_yang_2022_real mass_0_0 = p->m1;
+    const zhu_yang_2022_real mass_1_1 = p->m1;
+    const zhu_yang_2022_real mass_2_2 = p->m2;
+    const zhu_yang_2022_real mass_3_3 = p->m2;
+    const zhu_yang_2022_real minv_0 = w23;
+    const zhu_yang_2022_real minv_1 = w23;
+    const zhu_yang_2022_real minv_2 = w24;
+    const zhu_yang_2022_real minv_3 = w24;
+    const zhu_yang_2022_real ph_0 = 1;
+    if (!(guard_0 > 0)) {
+        status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
+    }
+    if (!(mass_0_0 > 0) || !(mass_1_1 > 0) || !(mass_2_2 > 0) || !(mass_3_3 > 0)) {
+        status |= ZHU_YANG_2022_STATUS_MASS_NOT_PD;
     }
     if (status) {
         zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = A[0]*qd[0] + A[1]*qd[1] + A[2]*qd[2] + A[3]*qd[3] - c[0];
-    beta[1] = A[4]*qd[0] + A[5]*qd[1] - c[1];
-    beta[2] = A[10]*qd[2] + A[11]*qd[3] - c[2];
-    S1[0] = (A[0]*A[0])*minv[0] + (A[1]*A[1])*minv[1] + (A[2]*A[2])*minv[2] + (A[3]*A[3])*minv[3];
-    S1[3] = A[0]*A[4]*minv[0] + A[1]*A[5]*minv[1];
-    S1[4] = (A[4]*A[4])*minv[0] + (A[5]*A[5])*minv[1];
-    S1[6] = A[2]*A[10]*minv[2] + A[3]*A[11]*minv[3];
-    S1[8] = (A[10]*A[10])*minv[2] + (A[11]*A[11])*minv[3];
-    x[0] = A[0]*minv[0]*w[0] + A[1]*minv[1]*w[1] + A[2]*minv[2]*w[2] + A[3]*minv[3]*w[3] + b[0];
-    x[1] = A[4]*minv[0]*w[0] + A[5]*minv[1]*w[1] + b[1];
-    x[2] = A[10]*minv[2]*w[2] + A[11]*minv[3]*w[3] + b[2];
-    S2[0] = (A[0]*A[0]) + (A[1]*A[1]) + (A[2]*A[2]) + (A[3]*A[3]);
-    S2[3] = A[0]*A[4] + A[1]*A[5];
-    S2[4] = (A[4]*A[4]) + (A[5]*A[5]);
-    S2[6] = A[2]*A[10] + A[3]*A[11];
-    S2[8] = (A[10]*A[10]) + (A[11]*A[11]);
+    beta[0] = A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3] - c_0;
+    beta[1] = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
+    beta[2] = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
+    const zhu_yang_2022_real W_0_0 = A_0_0*minv_0;
+    const zhu_yang_2022_real W_0_1 = A_0_1*minv_1;
+    const zhu_yang_2022_real W_0_2 = A_0_2*minv_2;
+    const zhu_yang_2022_real W_0_3 = A_0_3*minv_3;
+    const zhu_yang_2022_real W_1_0 = A_1_0*minv_0;
+    const zhu_yang_2022_real W_1_1 = A_1_1*minv_1;
+    const zhu_yang_2022_real W_2_2 = A_2_2*minv_2;
+    const zhu_yang_2022_real W_2_3 = A_2_3*minv_3;
+    const zhu_yang_2022_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1 + A_0_2*W_0_2 + A_0_3*W_0_3;
+    const zhu_yang_2022_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
+    const zhu_yang_2022_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
+    const zhu_yang_2022_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
+    const zhu_yang_2022_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
+    x[0] = W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3 + b_0;
+    x[1] = W_1_0*w_0 + W_1_1*w_1 + b_1;
+    x[2] = W_2_2*w_2 + W_2_3*w_3 + b_2;
+    const zhu_yang_2022_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
+    const zhu_yang_2022_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
+    const zhu_yang_2022_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
+    const zhu_yang_2022_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
+    const zhu_yang_2022_real S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3);
     y[0] = beta[0];
     y[1] = beta[1];
     y[2] = beta[2];
-    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S1, L1, drop1, 1) != 0) {
-        status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
+    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    {
+        const zhu_yang_2022_real d1_0 = S1_0_0;
+        const zhu_yang_2022_real f1_r0 = (1.0/d1_0);
+        const zhu_yang_2022_real f1_L1_0 = S1_1_0*f1_r0;
+        const zhu_yang_2022_real f1_L2_0 = S1_2_0*f1_r0;
+        const zhu_yang_2022_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
+        const zhu_yang_2022_real f1_r1 = (1.0/d1_1);
+        const zhu_yang_2022_real f1_L2_1 = -d1_0*f1_L1_0*f1_L2_0*f1_r1;
+        const zhu_yang_2022_real d1_2 = S1_2_2 - d1_0*(f1_L2_0*f1_L2_0) - d1_1*(f1_L2_1*f1_L2_1);
+        const zhu_yang_2022_real f1_r2 = (1.0/d1_2);
+        zhu_yang_2022_real scale = S1_0_0;
+        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
+        scale = (S1_2_2 > scale) ? S1_2_2 : scale;
+        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d1_0 > ZHU_YANG_2022_RANK_TOL * S1_0_0            && S1_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d1_1 > ZHU_YANG_2022_RANK_TOL * S1_1_1            && S1_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d1_2 > ZHU_YANG_2022_RANK_TOL * S1_2_2) {
+            const zhu_yang_2022_real f1_z0 = x[0];
+            const zhu_yang_2022_real f1_z1 = -f1_L1_0*f1_z0 + x[1];
+            const zhu_yang_2022_real f1_z2 = -f1_L2_0*f1_z0 - f1_L2_1*f1_z1 + x[2];
+            const zhu_yang_2022_real f1_y2 = f1_r2*f1_z2;
+            const zhu_yang_2022_real f1_y1 = -f1_L2_1*f1_y2 + f1_r1*f1_z1;
+            const zhu_yang_2022_real f1_y0 = -f1_L1_0*f1_y1 - f1_L2_0*f1_y2 + f1_r0*f1_z0;
+            x[0] = f1_y0;
+            x[1] = f1_y1;
+            x[2] = f1_y2;
+        } else {
+            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
+            zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
+            unsigned char drop1[ZHU_YANG_2022_NC];
+            Sb[0] = S1_0_0;
+            Sb[3] = S1_1_0;
+            Sb[4] = S1_1_1;
+            Sb[6] = S1_2_0;
+            Sb[8] = S1_2_2;
+            if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L1, drop1, 1) != 0) {
+                status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
+            }
+            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, x);
+        }
     }
-    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, x);
-    if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, S2, L2, drop2, 1) != 0) {
-        status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AAT;
+    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    {
+        const zhu_yang_2022_real d2_0 = S2_0_0;
+        const zhu_yang_2022_real f2_r0 = (1.0/d2_0);
+        const zhu_yang_2022_real f2_L1_0 = S2_1_0*f2_r0;
+        const zhu_yang_2022_real f2_L2_0 = S2_2_0*f2_r0;
+        const zhu_yang_2022_real d2_1 = S2_1_1 - d2_0*(f2_L1_0*f2_L1_0);
+        const zhu_yang_2022_real f2_r1 = (1.0/d2_1);
+        const zhu_yang_2022_real f2_L2_1 = -d2_0*f2_L1_0*f2_L2_0*f2_r1;
+        const zhu_yang_2022_real d2_2 = S2_2_2 - d2_0*(f2_L2_0*f2_L2_0) - d2_1*(f2_L2_1*f2_L2_1);
+        const zhu_yang_2022_real f2_r2 = (1.0/d2_2);
+        zhu_yang_2022_real scale = S2_0_0;
+        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
+        scale = (S2_2_2 > scale) ? S2_2_2 : scale;
+        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d2_0 > ZHU_YANG_2022_RANK_TOL * S2_0_0            && S2_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d2_1 > ZHU_YANG_2022_RANK_TOL * S2_1_1            && S2_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d2_2 > ZHU_YANG_2022_RANK_TOL * S2_2_2) {
+            const zhu_yang_2022_real f2_z0 = y[0];
+            const zhu_yang_2022_real f2_z1 = -f2_L1_0*f2_z0 + y[1];
+            const zhu_yang_2022_real f2_z2 = -f2_L2_0*f2_z0 - f2_L2_1*f2_z1 + y[2];
+            const zhu_yang_2022_real f2_y2 = f2_r2*f2_z2;
+            const zhu_yang_2022_real f2_y1 = -f2_L2_1*f2_y2 + f2_r1*f2_z1;
+            const zhu_yang_2022_real f2_y0 = -f2_L1_0*f2_y1 - f2_L2_0*f2_y2 + f2_r0*f2_z0;
+            y[0] = f2_y0;
+            y[1] = f2_y1;
+            y[2] = f2_y2;
+        } else {
+            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
+            zhu_yang_2022_real L2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
+            unsigned char drop2[ZHU_YANG_2022_NC];
+            Sb[0] = S2_0_0;
+            Sb[3] = S2_1_0;
+            Sb[4] = S2_1_1;
+            Sb[6] = S2_2_0;
+            Sb[8] = S2_2_2;
+            if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L2, drop2, 1) != 0) {
+                status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AAT;
+            }
+            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, drop2, y);
+        }
     }
-    zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, drop2, y);
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    p1[0] = A[0]*x[0] + A[4]*x[1];
-    u[0] = A[0]*y[0] + A[4]*y[1];
-    p1[1] = A[1]*x[0] + A[5]*x[1];
-    u[1] = A[1]*y[0] + A[5]*y[1];
-    p1[2] = A[2]*x[0] + A[10]*x[2];
-    u[2] = A[2]*y[0] + A[10]*y[2];
-    p1[3] = A[3]*x[0] + A[11]*x[2];
-    u[3] = A[3]*y[0] + A[11]*y[2];
-    v[0] = mass[0]*u[0];
-    v[1] = mass[1]*u[1];
-    v[2] = mass[2]*u[2];
-    v[3] = mass[3]*u[3];
-    for (i = 0; i < ZHU_YANG_2022_NC; ++i) {
-        nb += beta[i] * beta[i];
+    const zhu_yang_2022_real p1_0 = A_0_0*x[0] + A_1_0*x[1];
+    const zhu_yang_2022_real u_0 = A_0_0*y[0] + A_1_0*y[1];
+    const zhu_yang_2022_real p1_1 = A_0_1*x[0] + A_1_1*x[1];
+    const zhu_yang_2022_real u_1 = A_0_1*y[0] + A_1_1*y[1];
+    const zhu_yang_2022_real p1_2 = A_0_2*x[0] + A_2_2*x[2];
+    const zhu_yang_2022_real u_2 = A_0_2*y[0] + A_2_2*y[2];
+    const zhu_yang_2022_real p1_3 = A_0_3*x[0] + A_2_3*x[2];
+    const zhu_yang_2022_real u_3 = A_0_3*y[0] + A_2_3*y[2];
+    const zhu_yang_2022_real v_0 = mass_0_0*u_0;
+    const zhu_yang_2022_real v_1 = mass_1_1*u_1;
+    const zhu_yang_2022_real v_2 = mass_2_2*u_2;
+    const zhu_yang_2022_real v_3 = mass_3_3*u_3;
+    {
+        const zhu_yang_2022_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1] + beta[2] * beta[2]);
+        const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
+        const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        const zhu_yang_2022_real gain = p->kappa + robust;
+        tau[0] = p1_0 - gain * v_0;
+        tau[1] = p1_1 - gain * v_1;
+        tau[2] = p1_2 - gain * v_2;
+        tau[3] = p1_3 - gain * v_3;
+        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
     }
-    nb = sqrt(nb);
-    for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
-        phi += alpha_hat[i] * ph[i];
-    }
-    /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-    robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
-    for (i = 0; i < ZHU_YANG_2022_NQ; ++i) {
-        tau[i] = p1[i] - (p->kappa + robust) * v[i];
-    }
-    for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
-        alpha_hat_dot[i] = p->k1 * ph[i] * nb - p->k2 * alpha_hat[i];
-    }
-    if (!zhu_yang_2022_finite(tau, ZHU_YANG_2022_NQ) || !zhu_yang_2022_finite(beta, ZHU_YANG_2022_NC) || !zhu_yang_2022_finite(alpha_hat_dot, ZHU_YANG_2022_NALPHA)) {
-        zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
-        return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
+    {
+        const zhu_yang_2022_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (tau[2] - tau[2]) + (tau[3] - tau[3]) + (beta[0] - beta[0]) + (beta[1] - beta[1]) + (beta[2] - beta[2])            + (alpha_hat_dot[0] - alpha_hat_dot[0]);
+        if (!(check == 0)) {
+            zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
+            return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

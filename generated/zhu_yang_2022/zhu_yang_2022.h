@@ -59,6 +59,11 @@ typedef struct {
 /* Fill *p with the spec's nominal values. */
 void zhu_yang_2022_default_params(zhu_yang_2022_params *p);
 
+/* NAME_STATUS_NONFINITE_INPUT if a parameter is NaN or infinite, else 0. Call it whenever the
+ * parameters change: zhu_yang_2022_control checks the state on every call but not the parameters
+ * (a non-finite parameter then shows up as NONFINITE_OUTPUT or OUTSIDE_DOMAIN). */
+int zhu_yang_2022_check_params(const zhu_yang_2022_params *p);
+
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void zhu_yang_2022_default_alpha(zhu_yang_2022_real alpha_hat[ZHU_YANG_2022_NALPHA]);
 

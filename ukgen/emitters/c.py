@@ -1,54 +1,92 @@
-"""C99 emitter: ``NAME.h`` and ``NAME.c`` from a controller plan."""
+"""C99 emitter: ``NAME.h`` and ``NAME.c`` from a controller plan.
+
+In ``NAME_control`` every intermediate (entries of A, b, c, Mb^-1, the k x k
+products, LDL^T factors) is a ``const`` local, so the compiler keeps them in
+registers; arrays exist only for the outputs, the right-hand sides the looped
+fallback overwrites, and (for a configuration-dependent ``Mb``) the run-time
+factorisation.
+"""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan
-from .common import environment, header_comment, name_table, print_statements
+import sympy as sp
+
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
+from .common import environment, fast_paths, header_comment, name_table, print_statements
 from .printers import make_printer
 
 _MATH = ["sqrt", "fabs"]
+#: arrays kept as arrays inside NAME_control (all other placeholders become locals)
+_CONTROL_ARRAYS = {"beta", "x", "y", "Z"}
 
 
 def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     """Return ``{'NAME.h': text, 'NAME.c': text}``."""
     n, k = plan.n, plan.k
+    runtime_mass = plan.mass_mode == "runtime"
 
     def scalar(kind: str, x: object) -> str:
         return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p->{x}", "alpha": f"alpha_hat[{x}]"}[kind]
 
-    def array(kind: str, idx: tuple[int, ...]) -> str:
-        rowlen = {"A": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n}
+    def flat(kind: str, idx: tuple[int, ...]) -> str:
+        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n}
         if kind in ("mass", "minv") and plan.mass_mode == "diag":
             return f"{kind}[{idx[0]}]"
         if len(idx) == 2:
             return f"{kind}[{idx[0] * rowlen[kind] + idx[1]}]"
         return f"{kind}[{idx[0]}]"
 
+    def local(kind: str, idx: tuple[int, ...]) -> str:
+        if kind in _CONTROL_ARRAYS or (runtime_mass and kind == "mass"):
+            return flat(kind, idx)
+        return "_".join([kind, *map(str, idx)])
+
     ck, kk = plan.control_kernel, plan.constraints_kernel
     temps = [s for s, _ in ck.temps] + [s for s, _ in kk.temps]
-    names = name_table(plan, scalar, array, temps)
+    abc_names = name_table(plan, scalar, flat, temps)
+    names = name_table(plan, scalar, local, temps)
     doprint = make_printer("c", names, precision)
+    abc_print = make_printer("c", abc_names, precision)
     real = f"{plan.name}_real"
     decl = "const " + real + " {lhs} = {rhs};"
     assign = "{lhs} = {rhs};"
+
+    def mixed(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
+        """Declare locals, assign array elements."""
+        out = []
+        for lhs, rhs in stmts:
+            r = parse_ref(lhs)
+            is_array = r is not None and (r[0] in _CONTROL_ARRAYS or (runtime_mass and r[0] == "mass"))
+            out.append((assign if is_array else decl).format(lhs=names[lhs], rhs=doprint(rhs)))
+        return out
+
+    lit = "F" if precision == "float" else ""
     suffix = "f" if precision == "float" else ""
     ctx = dict(
         plan=plan, name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
         real_type="float" if precision == "float" else "double", precision=precision,
-        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL[precision] + ("F" if precision == "float" else ""),
-        damping=DAMPING[precision] + ("F" if precision == "float" else ""),
-        zero_tol=ZERO_TOL[precision] + ("F" if precision == "float" else ""),
+        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS,
+        nguard=plan.nguard, mass_mode=plan.mass_mode,
+        rank_tol=RANK_TOL[precision] + lit, damping=DAMPING[precision] + lit, zero_tol=ZERO_TOL[precision] + lit,
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision) for kname, v in plan.defaults.items()},
         alpha0=[_literal(v, precision) for v in plan.alpha0],
         ctrl_temps=print_statements(ck.temps, names, doprint, decl),
-        ctrl_out=print_statements(ck.outputs, names, doprint, assign),
-        abc_temps=print_statements(kk.temps, names, doprint, decl),
-        abc_out=print_statements(kk.outputs, names, doprint, assign),
-        pre=print_statements(plan.pre, names, doprint, assign),
-        post=print_statements(plan.post, names, doprint, assign),
-        mass_nnz=[(i, j) for i in range(n) for j in range(n)],
+        ctrl_out=mixed(ck.outputs),
+        abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
+        abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
+        pre=mixed(plan.pre),
+        post=mixed(plan.post),
+        fast=fast_paths(plan, mixed),
+        guards=[names[ref("guard", g)] for g in range(plan.nguard)],
+        masses=[names[ref("mass", j, j)] for j in range(n)] if plan.mass_mode == "diag" else [],
+        ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
+        p1=[names[ref("p1", j)] for j in range(n)],
+        v=[names[ref("v", j)] for j in range(n)],
+        pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
+        pivots={S: _pivots(plan, S, names) for S in ("S1", "S2")},
+        zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
+        + [[(j, names[ref("w", j)]) for j in range(n)]],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
         op_count=plan.op_count(),
     )
@@ -57,6 +95,29 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
         f"{plan.name}.c": env.get_template("c/NAME.c.jinja").render(**ctx),
     }
+
+
+def _entries(plan: Plan, S: str) -> list[tuple[int, int, sp.Symbol]]:
+    out = []
+    for lhs, _ in plan.pre:
+        r = parse_ref(lhs)
+        if r is not None and r[0] == S:
+            out.append((r[1][0], r[1][1], lhs))
+    return out
+
+
+def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
+    """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback."""
+    return [(i * plan.k + l, names[s]) for i, l, s in _entries(plan, S)]
+
+
+def _pivots(plan: Plan, S: str, names: dict) -> dict[str, object] | None:
+    """Diagonal locals and pivot names for the straight-line rank tests."""
+    prog = plan.fast.get(S)
+    if prog is None:
+        return None
+    diag = {i: names[s] for i, l, s in _entries(plan, S) if i == l}
+    return {"diag": [diag.get(j, "0") for j in range(plan.k)], "d": [names[s] for s in prog.pivots]}
 
 
 def _literal(v: float, precision: str) -> str:

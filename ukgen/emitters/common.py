@@ -35,8 +35,10 @@ def name_table(plan: Plan, scalar: Callable[[str, object], str], array: ArrayInd
     names.update({s: scalar("qd", j) for j, s in enumerate(plan.qd)})
     names.update({s: scalar("param", nm) for nm, s in plan.params.items()})
     names.update({s: scalar("alpha", a) for a, s in enumerate(plan.alpha)})
+    temps = list(temps) + [s for prog in plan.fast.values() if prog is not None for s in prog.temps]
     names.update({s: s.name for s in temps})
-    for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post):
+    fast = [st for prog in plan.fast.values() if prog is not None for st in prog.factor + prog.solve]
+    for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post, fast):
         for lhs, rhs in stmts:
             for s in {lhs} | rhs.free_symbols:
                 r = parse_ref(s)  # type: ignore[arg-type]
@@ -49,6 +51,15 @@ def print_statements(stmts: list[tuple[sp.Symbol, sp.Expr]], names: dict[sp.Symb
                      doprint: Callable[[sp.Expr], str], fmt: str) -> list[str]:
     """Print ``lhs = rhs`` lines with a format such as ``'{lhs} = {rhs};'``."""
     return [fmt.format(lhs=names[lhs], rhs=doprint(rhs)) for lhs, rhs in stmts]
+
+
+def fast_paths(plan: Plan, printer: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]
+               ) -> dict[str, dict[str, list[str]] | None]:
+    """Printed LDL fast paths: ``{'S1': {'factor': [...], 'solve': [...]}, 'S2': ...}``."""
+    out: dict[str, dict[str, list[str]] | None] = {}
+    for name, prog in plan.fast.items():
+        out[name] = None if prog is None else {"factor": printer(prog.factor), "solve": printer(prog.solve)}
+    return out
 
 
 def header_comment(version: str, spec_file: str, spec_sha256: str) -> list[str]:

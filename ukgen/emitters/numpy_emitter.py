@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan
-from .common import environment, header_comment, name_table, print_statements
+from .common import environment, fast_paths, header_comment, name_table, print_statements
 from .printers import make_printer
 
 
@@ -36,5 +36,6 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         abc_out=print_statements(kk.outputs, names, doprint, fmt),
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
+        fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt)),
     )
     return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
