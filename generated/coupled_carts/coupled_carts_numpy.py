@@ -110,10 +110,8 @@ def _factor(S, allow_damping):
     return L, drop, flag
 
 
-def _pivots_ok(S, d):
+def _pivots_ok(diag, d):
     """The rank tests of _factor applied to LDL^T pivots d (d_j is the squared Cholesky pivot)."""
-    n = S.shape[0]
-    diag = numpy.array([S[i, i] for i in range(n)])
     scale = numpy.max(diag, axis=0)
     return ((diag > ZERO_TOL * scale) & (d > RANK_TOL * diag)).all(axis=0)
 
@@ -177,6 +175,22 @@ def constraints(t, q, qd, params=None):
     return A, b, c
 
 
+def _stack(values, B):
+    """(len(values), B) array from scalars and (B,) arrays."""
+    out = numpy.empty((len(values), B))
+    for i, value in enumerate(values):
+        out[i] = value
+    return out
+
+
+def _lower(n, entries, B):
+    """(n, n, B) array whose lower triangle holds entries [(i, j, value)]."""
+    S = numpy.zeros((n, n, B))
+    for i, j, value in entries:
+        S[i, j] = value
+    return S
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function coupled_carts_control."""
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
@@ -192,23 +206,6 @@ def control(t, q, qd, alpha_hat, params=None):
     p_g = p["g"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
-    A = numpy.zeros((NC, NQ, B))
-    b = numpy.zeros((NC, B))
-    c = numpy.zeros((NC, B))
-    w = numpy.zeros((NQ, B))
-    ph = numpy.zeros((NALPHA, B))
-    guard = numpy.zeros((0, B))
-    mass = numpy.zeros((NQ, NQ, B))
-    minv = numpy.zeros((NQ, NQ, B))
-    beta = numpy.zeros((NC, B))
-    W = numpy.zeros((NC, NQ, B))
-    S1 = numpy.zeros((NC, NC, B))
-    S2 = numpy.zeros((NC, NC, B))
-    x = numpy.zeros((NC, B))
-    y = numpy.zeros((NC, B))
-    p1 = numpy.zeros((NQ, B))
-    u = numpy.zeros((NQ, B))
-    v = numpy.zeros((NQ, B))
     with numpy.errstate(all="ignore"):
         w0 = t*p_w
         w1 = p_a*p_w*numpy.cos(w0)
@@ -217,86 +214,92 @@ def control(t, q, qd, alpha_hat, params=None):
         w4 = w3**(-1.0)
         w5 = p_m2*w4
         w6 = (w5 - 1)**(-1.0)
-        A[0, 0] = 1
-        A[1, 1] = 1
-        b[0] = p_l*(w1 - qd[0]) - p_w**2*w2
-        b[1] = -p_g*qd[1]
-        c[0] = p_l*(w2 - q[0]) + w1
-        c[1] = -p_g*q[1]
-        w[0] = p_c1*qd[0]
-        w[1] = p_c2*qd[1] + p_ks*q[1]
-        mass[0, 0] = w3
-        mass[1, 0] = p_m2
-        mass[1, 1] = p_m2
-        minv[0, 0] = -w4*(w5*w6 - 1)
-        minv[1, 0] = w4*w6
-        minv[1, 1] = -w6/p_m2
-        ph[0] = 1
-        ph[1] = numpy.sqrt(qd[1]**2 + qd[0]**2)
-        pre = numpy.where((guard > 0).all(axis=0), 0, STATUS_OUTSIDE_DOMAIN)
-        beta[0] = A[0, 0]*qd[0] - c[0]
-        beta[1] = A[1, 1]*qd[1] - c[1]
-        W[0, 0] = A[0, 0]*minv[0, 0]
-        W[0, 1] = A[0, 0]*minv[1, 0]
-        W[1, 0] = A[1, 1]*minv[1, 0]
-        W[1, 1] = A[1, 1]*minv[1, 1]
-        S1[0, 0] = A[0, 0]*W[0, 0]
-        S1[1, 0] = A[0, 0]*W[1, 0]
-        S1[1, 1] = A[1, 1]*W[1, 1]
-        x[0] = W[0, 0]*w[0] + W[0, 1]*w[1] + b[0]
-        x[1] = W[1, 0]*w[0] + W[1, 1]*w[1] + b[1]
-        S2[0, 0] = A[0, 0]**2
-        S2[1, 1] = A[1, 1]**2
-        y[0] = beta[0]
-        y[1] = beta[1]
-        rhs = x.copy()
-        d1 = numpy.zeros((NC, B))
-        d1[0] = S1[0, 0]
-        f1_r0 = d1[0]**(-1.0)
-        f1_L1_0 = S1[1, 0]*f1_r0
-        d1[1] = S1[1, 1] - d1[0]*f1_L1_0**2
-        f1_r1 = d1[1]**(-1.0)
-        f1_z0 = x[0]
-        f1_z1 = -f1_L1_0*f1_z0 + x[1]
+        A_0_0 = 1
+        A_1_1 = 1
+        b_0 = p_l*(w1 - qd[0]) - p_w**2*w2
+        b_1 = -p_g*qd[1]
+        c_0 = p_l*(w2 - q[0]) + w1
+        c_1 = -p_g*q[1]
+        w_0 = p_c1*qd[0]
+        w_1 = p_c2*qd[1] + p_ks*q[1]
+        mass_0_0 = w3
+        mass_1_0 = p_m2
+        mass_1_1 = p_m2
+        minv_0_0 = -w4*(w5*w6 - 1)
+        minv_1_0 = w4*w6
+        minv_1_1 = -w6/p_m2
+        ph_0 = 1
+        ph_1 = numpy.sqrt(qd[1]**2 + qd[0]**2)
+        pre = numpy.zeros(B, dtype=numpy.int64)
+        beta_0 = A_0_0*qd[0] - c_0
+        beta_1 = A_1_1*qd[1] - c_1
+        W_0_0 = A_0_0*minv_0_0
+        W_0_1 = A_0_0*minv_1_0
+        W_1_0 = A_1_1*minv_1_0
+        W_1_1 = A_1_1*minv_1_1
+        S1_0_0 = A_0_0*W_0_0
+        S1_1_0 = A_0_0*W_1_0
+        S1_1_1 = A_1_1*W_1_1
+        x_0 = W_0_0*w_0 + W_0_1*w_1 + b_0
+        x_1 = W_1_0*w_0 + W_1_1*w_1 + b_1
+        S2_0_0 = A_0_0**2
+        S2_1_1 = A_1_1**2
+        y_0 = beta_0
+        y_1 = beta_1
+        rhs = _stack([x_0, x_1], B)
+        d1_0 = S1_0_0
+        f1_r0 = d1_0**(-1.0)
+        f1_L1_0 = S1_1_0*f1_r0
+        d1_1 = S1_1_1 - d1_0*f1_L1_0**2
+        f1_r1 = d1_1**(-1.0)
+        f1_z0 = x_0
+        f1_z1 = -f1_L1_0*f1_z0 + x_1
         f1_y1 = f1_r1*f1_z1
         f1_y0 = -f1_L1_0*f1_y1 + f1_r0*f1_z0
-        x[0] = f1_y0
-        x[1] = f1_y1
-        ok = _pivots_ok(S1, d1)
+        x_0 = f1_y0
+        x_1 = f1_y1
+        diag = _stack([S1_0_0, S1_1_1], B)
+        ok = _pivots_ok(diag, _stack([d1_0, d1_1], B))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            Lf, dropf, badf = _factor(S1, True)
-            x = numpy.where(ok, x, _solve(Lf, dropf, rhs))
+            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), True)
+            fallback = _solve(Lf, dropf, rhs)
+            x_0 = numpy.where(ok, x_0, fallback[0])
+            x_1 = numpy.where(ok, x_1, fallback[1])
             bad1 = ~ok & badf
-        rhs = y.copy()
-        d2 = numpy.zeros((NC, B))
-        d2[0] = S2[0, 0]
-        f2_r0 = d2[0]**(-1.0)
-        d2[1] = S2[1, 1]
-        f2_r1 = d2[1]**(-1.0)
-        f2_z0 = y[0]
-        f2_z1 = y[1]
+        rhs = _stack([y_0, y_1], B)
+        d2_0 = S2_0_0
+        f2_r0 = d2_0**(-1.0)
+        d2_1 = S2_1_1
+        f2_r1 = d2_1**(-1.0)
+        f2_z0 = y_0
+        f2_z1 = y_1
         f2_y1 = f2_r1*f2_z1
         f2_y0 = f2_r0*f2_z0
-        y[0] = f2_y0
-        y[1] = f2_y1
-        ok = _pivots_ok(S2, d2)
+        y_0 = f2_y0
+        y_1 = f2_y1
+        diag = _stack([S2_0_0, S2_1_1], B)
+        ok = _pivots_ok(diag, _stack([d2_0, d2_1], B))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            Lf, dropf, badf = _factor(S2, True)
-            y = numpy.where(ok, y, _solve(Lf, dropf, rhs))
+            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), True)
+            fallback = _solve(Lf, dropf, rhs)
+            y_0 = numpy.where(ok, y_0, fallback[0])
+            y_1 = numpy.where(ok, y_1, fallback[1])
             bad2 = ~ok & badf
-        p1[0] = A[0, 0]*x[0]
-        u[0] = A[0, 0]*y[0]
-        p1[1] = A[1, 1]*x[1]
-        u[1] = A[1, 1]*y[1]
-        v[0] = mass[0, 0]*u[0] + mass[1, 0]*u[1]
-        v[1] = mass[1, 0]*u[0] + mass[1, 1]*u[1]
-        nb = numpy.sqrt(numpy.sum(beta * beta, axis=0))
-        phi = numpy.sum(alpha_hat * ph, axis=0)
+        p1_0 = A_0_0*x_0
+        u_0 = A_0_0*y_0
+        p1_1 = A_1_1*x_1
+        u_1 = A_1_1*y_1
+        v_0 = mass_0_0*u_0 + mass_1_0*u_1
+        v_1 = mass_1_0*u_0 + mass_1_1*u_1
+        nb = numpy.sqrt(beta_0 * beta_0 + beta_1 * beta_1)
+        phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1
         robust = numpy.where(nb * phi > p["lambda"], phi / nb, phi * phi / p["lambda"])
-        tau = p1 - (p["kappa"] + robust) * v
-        alpha_hat_dot = p["k1"] * ph * nb - p["k2"] * alpha_hat
+        gain = p["kappa"] + robust
+        tau = _stack([p1_0 - gain * v_0, p1_1 - gain * v_1, ], B)
+        beta = _stack([beta_0, beta_1], B)
+        alpha_hat_dot = _stack([p["k1"] * ph_0 * nb - p["k2"] * alpha_hat[0], p["k1"] * ph_1 * nb - p["k2"] * alpha_hat[1], ], B)
         post = numpy.where(bad1, STATUS_RANK_LOSS_AMA, 0) | numpy.where(bad2, STATUS_RANK_LOSS_AAT, 0)
         finite_out = numpy.isfinite(tau).all(axis=0) & numpy.isfinite(beta).all(axis=0)
         finite_out &= numpy.isfinite(alpha_hat_dot).all(axis=0)

@@ -114,10 +114,8 @@ def _factor(S, allow_damping):
     return L, drop, flag
 
 
-def _pivots_ok(S, d):
+def _pivots_ok(diag, d):
     """The rank tests of _factor applied to LDL^T pivots d (d_j is the squared Cholesky pivot)."""
-    n = S.shape[0]
-    diag = numpy.array([S[i, i] for i in range(n)])
     scale = numpy.max(diag, axis=0)
     return ((diag > ZERO_TOL * scale) & (d > RANK_TOL * diag)).all(axis=0)
 
@@ -215,6 +213,22 @@ def constraints(t, q, qd, params=None):
     return A, b, c
 
 
+def _stack(values, B):
+    """(len(values), B) array from scalars and (B,) arrays."""
+    out = numpy.empty((len(values), B))
+    for i, value in enumerate(values):
+        out[i] = value
+    return out
+
+
+def _lower(n, entries, B):
+    """(n, n, B) array whose lower triangle holds entries [(i, j, value)]."""
+    S = numpy.zeros((n, n, B))
+    for i, j, value in entries:
+        S[i, j] = value
+    return S
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function zhu_yang_2022_control."""
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
@@ -234,23 +248,6 @@ def control(t, q, qd, alpha_hat, params=None):
     p_l2 = p["l2"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
-    A = numpy.zeros((NC, NQ, B))
-    b = numpy.zeros((NC, B))
-    c = numpy.zeros((NC, B))
-    w = numpy.zeros((NQ, B))
-    ph = numpy.zeros((NALPHA, B))
-    guard = numpy.zeros((1, B))
-    mass = numpy.zeros((NQ, B))
-    minv = numpy.zeros((NQ, B))
-    beta = numpy.zeros((NC, B))
-    W = numpy.zeros((NC, NQ, B))
-    S1 = numpy.zeros((NC, NC, B))
-    S2 = numpy.zeros((NC, NC, B))
-    x = numpy.zeros((NC, B))
-    y = numpy.zeros((NC, B))
-    p1 = numpy.zeros((NQ, B))
-    u = numpy.zeros((NQ, B))
-    v = numpy.zeros((NQ, B))
     with numpy.errstate(all="ignore"):
         w0 = q[0] - q[2]
         w1 = p_R_max**2
@@ -278,132 +275,141 @@ def control(t, q, qd, alpha_hat, params=None):
         w23 = p_m1**(-1.0)
         w24 = p_m2**(-1.0)
         h0 = w0*qd[0] - w0*qd[2] + w3*qd[1] - w3*qd[3]
-        A[0, 0] = -w15
-        A[0, 1] = -w16
-        A[0, 2] = w15
-        A[0, 3] = w16
-        A[1, 0] = 2*w17
-        A[1, 1] = 2*w18
-        A[2, 2] = 2*w19
-        A[2, 3] = 2*w20
-        b[0] = w13*w7*(-2*h0**2*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]))
-        b[1] = -2*p_l1*(w17*qd[0] + w18*qd[1]) - 2*qd[0]**2 - 2*qd[1]**2
-        b[2] = -2*p_l2*(w19*qd[2] + w20*qd[3]) - 2*qd[2]**2 - 2*qd[3]**2
-        c[0] = 0
-        c[1] = -p_l1*(-p_s1**2 + w17**2 + w18**2)
-        c[2] = -p_l2*(-p_s2**2 + w19**2 + w20**2)
-        guard[0] = -w11*w6
-        w[0] = p_c_d*qd[0]
-        w[1] = p_c_d*qd[1]
-        w[2] = p_c_d*qd[2]
-        w[3] = p_c_d*qd[3]
-        mass[0] = p_m1
-        mass[1] = p_m1
-        mass[2] = p_m2
-        mass[3] = p_m2
-        minv[0] = w23
-        minv[1] = w23
-        minv[2] = w24
-        minv[3] = w24
-        ph[0] = 1
-        pre = numpy.where((guard > 0).all(axis=0), 0, STATUS_OUTSIDE_DOMAIN)
-        pre |= numpy.where((mass > 0).all(axis=0), 0, STATUS_MASS_NOT_PD)
-        beta[0] = A[0, 0]*qd[0] + A[0, 1]*qd[1] + A[0, 2]*qd[2] + A[0, 3]*qd[3] - c[0]
-        beta[1] = A[1, 0]*qd[0] + A[1, 1]*qd[1] - c[1]
-        beta[2] = A[2, 2]*qd[2] + A[2, 3]*qd[3] - c[2]
-        W[0, 0] = A[0, 0]*minv[0]
-        W[0, 1] = A[0, 1]*minv[1]
-        W[0, 2] = A[0, 2]*minv[2]
-        W[0, 3] = A[0, 3]*minv[3]
-        W[1, 0] = A[1, 0]*minv[0]
-        W[1, 1] = A[1, 1]*minv[1]
-        W[2, 2] = A[2, 2]*minv[2]
-        W[2, 3] = A[2, 3]*minv[3]
-        S1[0, 0] = A[0, 0]*W[0, 0] + A[0, 1]*W[0, 1] + A[0, 2]*W[0, 2] + A[0, 3]*W[0, 3]
-        S1[1, 0] = A[0, 0]*W[1, 0] + A[0, 1]*W[1, 1]
-        S1[1, 1] = A[1, 0]*W[1, 0] + A[1, 1]*W[1, 1]
-        S1[2, 0] = A[0, 2]*W[2, 2] + A[0, 3]*W[2, 3]
-        S1[2, 2] = A[2, 2]*W[2, 2] + A[2, 3]*W[2, 3]
-        x[0] = W[0, 0]*w[0] + W[0, 1]*w[1] + W[0, 2]*w[2] + W[0, 3]*w[3] + b[0]
-        x[1] = W[1, 0]*w[0] + W[1, 1]*w[1] + b[1]
-        x[2] = W[2, 2]*w[2] + W[2, 3]*w[3] + b[2]
-        S2[0, 0] = A[0, 0]**2 + A[0, 1]**2 + A[0, 2]**2 + A[0, 3]**2
-        S2[1, 0] = A[0, 0]*A[1, 0] + A[0, 1]*A[1, 1]
-        S2[1, 1] = A[1, 0]**2 + A[1, 1]**2
-        S2[2, 0] = A[0, 2]*A[2, 2] + A[0, 3]*A[2, 3]
-        S2[2, 2] = A[2, 2]**2 + A[2, 3]**2
-        y[0] = beta[0]
-        y[1] = beta[1]
-        y[2] = beta[2]
-        rhs = x.copy()
-        d1 = numpy.zeros((NC, B))
-        d1[0] = S1[0, 0]
-        f1_r0 = d1[0]**(-1.0)
-        f1_L1_0 = S1[1, 0]*f1_r0
-        f1_L2_0 = S1[2, 0]*f1_r0
-        d1[1] = S1[1, 1] - d1[0]*f1_L1_0**2
-        f1_r1 = d1[1]**(-1.0)
-        f1_L2_1 = -d1[0]*f1_L1_0*f1_L2_0*f1_r1
-        d1[2] = S1[2, 2] - d1[0]*f1_L2_0**2 - d1[1]*f1_L2_1**2
-        f1_r2 = d1[2]**(-1.0)
-        f1_z0 = x[0]
-        f1_z1 = -f1_L1_0*f1_z0 + x[1]
-        f1_z2 = -f1_L2_0*f1_z0 - f1_L2_1*f1_z1 + x[2]
+        A_0_0 = -w15
+        A_0_1 = -w16
+        A_0_2 = w15
+        A_0_3 = w16
+        A_1_0 = 2*w17
+        A_1_1 = 2*w18
+        A_2_2 = 2*w19
+        A_2_3 = 2*w20
+        b_0 = w13*w7*(-2*h0**2*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]))
+        b_1 = -2*p_l1*(w17*qd[0] + w18*qd[1]) - 2*qd[0]**2 - 2*qd[1]**2
+        b_2 = -2*p_l2*(w19*qd[2] + w20*qd[3]) - 2*qd[2]**2 - 2*qd[3]**2
+        c_0 = 0
+        c_1 = -p_l1*(-p_s1**2 + w17**2 + w18**2)
+        c_2 = -p_l2*(-p_s2**2 + w19**2 + w20**2)
+        guard_0 = -w11*w6
+        w_0 = p_c_d*qd[0]
+        w_1 = p_c_d*qd[1]
+        w_2 = p_c_d*qd[2]
+        w_3 = p_c_d*qd[3]
+        mass_0_0 = p_m1
+        mass_1_1 = p_m1
+        mass_2_2 = p_m2
+        mass_3_3 = p_m2
+        minv_0 = w23
+        minv_1 = w23
+        minv_2 = w24
+        minv_3 = w24
+        ph_0 = 1
+        pre = numpy.zeros(B, dtype=numpy.int64)
+        pre |= numpy.where((numpy.asarray(guard_0) > 0), 0, STATUS_OUTSIDE_DOMAIN)
+        pre |= numpy.where((numpy.asarray(mass_0_0) > 0) & (numpy.asarray(mass_1_1) > 0) & (numpy.asarray(mass_2_2) > 0) & (numpy.asarray(mass_3_3) > 0), 0, STATUS_MASS_NOT_PD)
+        beta_0 = A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3] - c_0
+        beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1
+        beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2
+        W_0_0 = A_0_0*minv_0
+        W_0_1 = A_0_1*minv_1
+        W_0_2 = A_0_2*minv_2
+        W_0_3 = A_0_3*minv_3
+        W_1_0 = A_1_0*minv_0
+        W_1_1 = A_1_1*minv_1
+        W_2_2 = A_2_2*minv_2
+        W_2_3 = A_2_3*minv_3
+        S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1 + A_0_2*W_0_2 + A_0_3*W_0_3
+        S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1
+        S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1
+        S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3
+        S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3
+        x_0 = W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3 + b_0
+        x_1 = W_1_0*w_0 + W_1_1*w_1 + b_1
+        x_2 = W_2_2*w_2 + W_2_3*w_3 + b_2
+        S2_0_0 = A_0_0**2 + A_0_1**2 + A_0_2**2 + A_0_3**2
+        S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1
+        S2_1_1 = A_1_0**2 + A_1_1**2
+        S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3
+        S2_2_2 = A_2_2**2 + A_2_3**2
+        y_0 = beta_0
+        y_1 = beta_1
+        y_2 = beta_2
+        rhs = _stack([x_0, x_1, x_2], B)
+        d1_0 = S1_0_0
+        f1_r0 = d1_0**(-1.0)
+        f1_L1_0 = S1_1_0*f1_r0
+        f1_L2_0 = S1_2_0*f1_r0
+        d1_1 = S1_1_1 - d1_0*f1_L1_0**2
+        f1_r1 = d1_1**(-1.0)
+        f1_L2_1 = -d1_0*f1_L1_0*f1_L2_0*f1_r1
+        d1_2 = S1_2_2 - d1_0*f1_L2_0**2 - d1_1*f1_L2_1**2
+        f1_r2 = d1_2**(-1.0)
+        f1_z0 = x_0
+        f1_z1 = -f1_L1_0*f1_z0 + x_1
+        f1_z2 = -f1_L2_0*f1_z0 - f1_L2_1*f1_z1 + x_2
         f1_y2 = f1_r2*f1_z2
         f1_y1 = -f1_L2_1*f1_y2 + f1_r1*f1_z1
         f1_y0 = -f1_L1_0*f1_y1 - f1_L2_0*f1_y2 + f1_r0*f1_z0
-        x[0] = f1_y0
-        x[1] = f1_y1
-        x[2] = f1_y2
-        ok = _pivots_ok(S1, d1)
+        x_0 = f1_y0
+        x_1 = f1_y1
+        x_2 = f1_y2
+        diag = _stack([S1_0_0, S1_1_1, S1_2_2], B)
+        ok = _pivots_ok(diag, _stack([d1_0, d1_1, d1_2], B))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            Lf, dropf, badf = _factor(S1, True)
-            x = numpy.where(ok, x, _solve(Lf, dropf, rhs))
+            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), (2, 0, S1_2_0), (2, 2, S1_2_2), ], B), True)
+            fallback = _solve(Lf, dropf, rhs)
+            x_0 = numpy.where(ok, x_0, fallback[0])
+            x_1 = numpy.where(ok, x_1, fallback[1])
+            x_2 = numpy.where(ok, x_2, fallback[2])
             bad1 = ~ok & badf
-        rhs = y.copy()
-        d2 = numpy.zeros((NC, B))
-        d2[0] = S2[0, 0]
-        f2_r0 = d2[0]**(-1.0)
-        f2_L1_0 = S2[1, 0]*f2_r0
-        f2_L2_0 = S2[2, 0]*f2_r0
-        d2[1] = S2[1, 1] - d2[0]*f2_L1_0**2
-        f2_r1 = d2[1]**(-1.0)
-        f2_L2_1 = -d2[0]*f2_L1_0*f2_L2_0*f2_r1
-        d2[2] = S2[2, 2] - d2[0]*f2_L2_0**2 - d2[1]*f2_L2_1**2
-        f2_r2 = d2[2]**(-1.0)
-        f2_z0 = y[0]
-        f2_z1 = -f2_L1_0*f2_z0 + y[1]
-        f2_z2 = -f2_L2_0*f2_z0 - f2_L2_1*f2_z1 + y[2]
+        rhs = _stack([y_0, y_1, y_2], B)
+        d2_0 = S2_0_0
+        f2_r0 = d2_0**(-1.0)
+        f2_L1_0 = S2_1_0*f2_r0
+        f2_L2_0 = S2_2_0*f2_r0
+        d2_1 = S2_1_1 - d2_0*f2_L1_0**2
+        f2_r1 = d2_1**(-1.0)
+        f2_L2_1 = -d2_0*f2_L1_0*f2_L2_0*f2_r1
+        d2_2 = S2_2_2 - d2_0*f2_L2_0**2 - d2_1*f2_L2_1**2
+        f2_r2 = d2_2**(-1.0)
+        f2_z0 = y_0
+        f2_z1 = -f2_L1_0*f2_z0 + y_1
+        f2_z2 = -f2_L2_0*f2_z0 - f2_L2_1*f2_z1 + y_2
         f2_y2 = f2_r2*f2_z2
         f2_y1 = -f2_L2_1*f2_y2 + f2_r1*f2_z1
         f2_y0 = -f2_L1_0*f2_y1 - f2_L2_0*f2_y2 + f2_r0*f2_z0
-        y[0] = f2_y0
-        y[1] = f2_y1
-        y[2] = f2_y2
-        ok = _pivots_ok(S2, d2)
+        y_0 = f2_y0
+        y_1 = f2_y1
+        y_2 = f2_y2
+        diag = _stack([S2_0_0, S2_1_1, S2_2_2], B)
+        ok = _pivots_ok(diag, _stack([d2_0, d2_1, d2_2], B))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            Lf, dropf, badf = _factor(S2, True)
-            y = numpy.where(ok, y, _solve(Lf, dropf, rhs))
+            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 0, S2_1_0), (1, 1, S2_1_1), (2, 0, S2_2_0), (2, 2, S2_2_2), ], B), True)
+            fallback = _solve(Lf, dropf, rhs)
+            y_0 = numpy.where(ok, y_0, fallback[0])
+            y_1 = numpy.where(ok, y_1, fallback[1])
+            y_2 = numpy.where(ok, y_2, fallback[2])
             bad2 = ~ok & badf
-        p1[0] = A[0, 0]*x[0] + A[1, 0]*x[1]
-        u[0] = A[0, 0]*y[0] + A[1, 0]*y[1]
-        p1[1] = A[0, 1]*x[0] + A[1, 1]*x[1]
-        u[1] = A[0, 1]*y[0] + A[1, 1]*y[1]
-        p1[2] = A[0, 2]*x[0] + A[2, 2]*x[2]
-        u[2] = A[0, 2]*y[0] + A[2, 2]*y[2]
-        p1[3] = A[0, 3]*x[0] + A[2, 3]*x[2]
-        u[3] = A[0, 3]*y[0] + A[2, 3]*y[2]
-        v[0] = mass[0]*u[0]
-        v[1] = mass[1]*u[1]
-        v[2] = mass[2]*u[2]
-        v[3] = mass[3]*u[3]
-        nb = numpy.sqrt(numpy.sum(beta * beta, axis=0))
-        phi = numpy.sum(alpha_hat * ph, axis=0)
+        p1_0 = A_0_0*x_0 + A_1_0*x_1
+        u_0 = A_0_0*y_0 + A_1_0*y_1
+        p1_1 = A_0_1*x_0 + A_1_1*x_1
+        u_1 = A_0_1*y_0 + A_1_1*y_1
+        p1_2 = A_0_2*x_0 + A_2_2*x_2
+        u_2 = A_0_2*y_0 + A_2_2*y_2
+        p1_3 = A_0_3*x_0 + A_2_3*x_2
+        u_3 = A_0_3*y_0 + A_2_3*y_2
+        v_0 = mass_0_0*u_0
+        v_1 = mass_1_1*u_1
+        v_2 = mass_2_2*u_2
+        v_3 = mass_3_3*u_3
+        nb = numpy.sqrt(beta_0 * beta_0 + beta_1 * beta_1 + beta_2 * beta_2)
+        phi = alpha_hat[0] * ph_0
         robust = numpy.where(nb * phi > p["lambda"], phi / nb, phi * phi / p["lambda"])
-        tau = p1 - (p["kappa"] + robust) * v
-        alpha_hat_dot = p["k1"] * ph * nb - p["k2"] * alpha_hat
+        gain = p["kappa"] + robust
+        tau = _stack([p1_0 - gain * v_0, p1_1 - gain * v_1, p1_2 - gain * v_2, p1_3 - gain * v_3, ], B)
+        beta = _stack([beta_0, beta_1, beta_2], B)
+        alpha_hat_dot = _stack([p["k1"] * ph_0 * nb - p["k2"] * alpha_hat[0], ], B)
         post = numpy.where(bad1, STATUS_RANK_LOSS_AMA, 0) | numpy.where(bad2, STATUS_RANK_LOSS_AAT, 0)
         finite_out = numpy.isfinite(tau).all(axis=0) & numpy.isfinite(beta).all(axis=0)
         finite_out &= numpy.isfinite(alpha_hat_dot).all(axis=0)

@@ -1,7 +1,7 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
 from .common import environment, fast_paths, header_comment, name_table, print_statements
 from .printers import make_printer
 
@@ -17,11 +17,29 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
             return f"{kind}[{idx[0]}]"
         return f"{kind}[{', '.join(map(str, idx))}]"
 
+    def local(kind: str, idx: tuple[int, ...]) -> str:
+        """In control() every intermediate is a local (B,) array or scalar; only Z stays an array."""
+        return array(kind, idx) if kind == "Z" else "_".join([kind, *map(str, idx)])
+
     ck, kk = plan.control_kernel, plan.constraints_kernel
+    n, k = plan.n, plan.k
     temps = [s for s, _ in ck.temps] + [s for s, _ in kk.temps]
-    names = name_table(plan, scalar, array, temps)
+    abc_names = name_table(plan, scalar, array, temps)
+    abc_print = make_printer("numpy", abc_names)
+    names = name_table(plan, scalar, local, temps)
     doprint = make_printer("numpy", names)
     fmt = "{lhs} = {rhs}"
+
+    def entries(S: str) -> list[tuple[int, int, str]]:
+        out = []
+        for lhs, _ in plan.pre:
+            r = parse_ref(lhs)
+            if r is not None and r[0] == S:
+                out.append((r[1][0], r[1][1], names[lhs]))
+        return out
+
+    def nm(kind: str, *idx: int) -> str:
+        return names[ref(kind, *idx)]
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
@@ -32,8 +50,20 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         coordinates=plan.coordinates, constraint_names=plan.constraints,
         ctrl_temps=print_statements(ck.temps, names, doprint, fmt),
         ctrl_out=print_statements(ck.outputs, names, doprint, fmt),
-        abc_temps=print_statements(kk.temps, names, doprint, fmt),
-        abc_out=print_statements(kk.outputs, names, doprint, fmt),
+        abc_temps=print_statements(kk.temps, abc_names, abc_print, fmt),
+        abc_out=print_statements(kk.outputs, abc_names, abc_print, fmt),
+        guards=[nm("guard", g) for g in range(plan.nguard)],
+        masses=[nm("mass", j, j) for j in range(n)] if plan.mass_mode == "diag" else [],
+        mass_entries=[(i, j, nm("mass", i, j)) for i in range(n) for j in range(i + 1)
+                      if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
+        zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
+        + [[(j, nm("w", j)) for j in range(n)]],
+        entries={S: entries(S) for S in ("S1", "S2")},
+        diag={S: [nm(S, j, j) if ref(S, j, j) in names else "0.0" for j in range(k)] for S in ("S1", "S2")},
+        pivots={S: [names[s] for s in plan.fast[S].pivots] if plan.fast.get(S) else None for S in ("S1", "S2")},
+        xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
+        betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
+        p1=[nm("p1", j) for j in range(n)], v=[nm("v", j) for j in range(n)],
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt)),
