@@ -145,3 +145,19 @@ def test_cli_bad_spec_exits_cleanly(tmp_path):
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert f"{bad}:" in res.stderr and "constraints[0].band.upper: unknown symbol 'Rr'" in res.stderr
+
+
+def test_readme_quick_start_matches_ci():
+    """The README opens with two commands; CI runs the same pytest command."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r"## Quick start\s+```bash\n(.*?)```", text, re.S)
+    assert m, "README has no Quick start bash block"
+    commands = [line for line in m.group(1).splitlines() if line.strip()]
+    assert len(commands) == 2
+    assert "ukgen build specs/zhu_yang_2022.yaml" in commands[0]
+    test_cmd = commands[1].split("&&")[-1].strip()
+    assert "pytest" in test_cmd
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert test_cmd in ci
