@@ -50,6 +50,32 @@ STATUS_FLAGS = [
 ]
 
 
+def count_ops(e: sp.Basic) -> int:
+    """Arithmetic operations and function calls in an expression tree, as emitted: a sum or
+    product of m terms is m - 1 operations, a power x**k with 1 < |k| <= 4 is |k| - 1 products
+    (plus a division when k < 0), any other power or function call is one operation."""
+    total = 0
+    stack = [e]
+    while stack:
+        node = stack.pop()
+        if node.is_Atom:
+            continue
+        args = node.args
+        if node.is_Add or node.is_Mul:
+            total += len(args) - 1
+        elif node.is_Pow:
+            ex = node.exp
+            if ex.is_Integer and 1 < abs(int(ex)) <= 4:
+                total += abs(int(ex)) - 1 + (int(ex) < 0)
+            else:
+                total += 1
+            args = (node.base,)
+        else:
+            total += 1
+        stack.extend(args)
+    return total
+
+
 def ref(kind: str, *idx: int) -> sp.Symbol:
     """A placeholder symbol standing for element ``kind[idx]`` of an emitted array."""
     return sp.Symbol("__".join([kind, *map(str, idx)]))
@@ -70,7 +96,7 @@ class Kernel:
     outputs: list[tuple[sp.Symbol, sp.Expr]]
 
     def op_count(self) -> int:
-        return int(sum(sp.count_ops(e) for _, e in self.temps + self.outputs))
+        return sum(count_ops(e) for _, e in self.temps + self.outputs)
 
 
 @dataclass
@@ -114,12 +140,11 @@ class Plan:
         for prog in self.fast.values():
             if prog is not None:
                 stmts = stmts + prog.factor + prog.solve
-        return self.control_kernel.op_count() + int(sum(sp.count_ops(e) for _, e in stmts))
+        return self.control_kernel.op_count() + sum(count_ops(e) for _, e in stmts)
 
 
 def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
-    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none",
-                            optimizations="basic")
+    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
     names = sp.numbered_symbols("h")
 

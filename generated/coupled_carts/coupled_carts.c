@@ -3,7 +3,7 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 86 operations
+ * Straight-line expressions after common-subexpression elimination: 96 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
@@ -166,9 +166,9 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
         const coupled_carts_real w2 = p->a*sin(w0);
         A[0] = 1;
         A[3] = 1;
-        b[0] = p->l*(w1 - qd[0]) - (p->w*p->w)*w2;
+        b[0] = -p->l*(qd[0] - w1) - w2*(p->w*p->w);
         b[1] = -p->g*qd[1];
-        c[0] = p->l*(w2 - q[0]) + w1;
+        c[0] = w1 - p->l*(q[0] - w2);
         c[1] = -p->g*q[1];
     }
     if (!coupled_carts_finite(A, COUPLED_CARTS_NC * COUPLED_CARTS_NQ) || !coupled_carts_finite(b, COUPLED_CARTS_NC) || !coupled_carts_finite(c, COUPLED_CARTS_NC)) {
@@ -213,22 +213,22 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real w2 = p->a*sin(w0);
     const coupled_carts_real w3 = p->m1 + p->m2;
     const coupled_carts_real w4 = (1.0/w3);
-    const coupled_carts_real w5 = p->m2*w4;
-    const coupled_carts_real w6 = (1.0/(w5 - 1));
+    const coupled_carts_real w5 = w4*(p->m2*p->m2);
+    const coupled_carts_real w6 = (1.0/(p->m2 - w5));
     const coupled_carts_real A_0_0 = 1;
     const coupled_carts_real A_1_1 = 1;
-    const coupled_carts_real b_0 = p->l*(w1 - qd[0]) - (p->w*p->w)*w2;
+    const coupled_carts_real b_0 = -p->l*(qd[0] - w1) - w2*(p->w*p->w);
     const coupled_carts_real b_1 = -p->g*qd[1];
-    const coupled_carts_real c_0 = p->l*(w2 - q[0]) + w1;
+    const coupled_carts_real c_0 = w1 - p->l*(q[0] - w2);
     const coupled_carts_real c_1 = -p->g*q[1];
     const coupled_carts_real w_0 = p->c1*qd[0];
     const coupled_carts_real w_1 = p->c2*qd[1] + p->ks*q[1];
     const coupled_carts_real mass_0_0 = w3;
     const coupled_carts_real mass_1_0 = p->m2;
     const coupled_carts_real mass_1_1 = p->m2;
-    const coupled_carts_real minv_0_0 = -w4*(w5*w6 - 1);
-    const coupled_carts_real minv_1_0 = w4*w6;
-    const coupled_carts_real minv_1_1 = -w6/p->m2;
+    const coupled_carts_real minv_0_0 = w4*(1 + w5*w6);
+    const coupled_carts_real minv_1_0 = -p->m2*w4*w6;
+    const coupled_carts_real minv_1_1 = w6;
     const coupled_carts_real ph_0 = 1;
     const coupled_carts_real ph_1 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
     if (status) {
@@ -236,8 +236,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = A_0_0*qd[0] - c_0;
-    beta[1] = A_1_1*qd[1] - c_1;
+    beta[0] = -c_0 + A_0_0*qd[0];
+    beta[1] = -c_1 + A_1_1*qd[1];
     const coupled_carts_real W_0_0 = A_0_0*minv_0_0;
     const coupled_carts_real W_0_1 = A_0_0*minv_1_0;
     const coupled_carts_real W_1_0 = A_1_1*minv_1_0;
@@ -245,8 +245,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
     const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
     const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
-    x[0] = W_0_0*w_0 + W_0_1*w_1 + b_0;
-    x[1] = W_1_0*w_0 + W_1_1*w_1 + b_1;
+    x[0] = b_0 + W_0_0*w_0 + W_0_1*w_1;
+    x[1] = b_1 + W_1_0*w_0 + W_1_1*w_1;
     const coupled_carts_real S2_0_0 = (A_0_0*A_0_0);
     const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
     y[0] = beta[0];
@@ -262,9 +262,9 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         scale = (S1_1_1 > scale) ? S1_1_1 : scale;
         if (S1_0_0 > COUPLED_CARTS_ZERO_TOL * scale && d1_0 > COUPLED_CARTS_RANK_TOL * S1_0_0            && S1_1_1 > COUPLED_CARTS_ZERO_TOL * scale && d1_1 > COUPLED_CARTS_RANK_TOL * S1_1_1) {
             const coupled_carts_real f1_z0 = x[0];
-            const coupled_carts_real f1_z1 = -f1_L1_0*f1_z0 + x[1];
+            const coupled_carts_real f1_z1 = x[1] - f1_L1_0*f1_z0;
             const coupled_carts_real f1_y1 = f1_r1*f1_z1;
-            const coupled_carts_real f1_y0 = -f1_L1_0*f1_y1 + f1_r0*f1_z0;
+            const coupled_carts_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1;
             x[0] = f1_y0;
             x[1] = f1_y1;
         } else {

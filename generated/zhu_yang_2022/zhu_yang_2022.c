@@ -3,7 +3,7 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 275 operations
+ * Straight-line expressions after common-subexpression elimination: 329 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
@@ -166,45 +166,54 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     }
     {
-        const zhu_yang_2022_real w0 = q[0] - q[2];
-        const zhu_yang_2022_real w1 = (p->R_max*p->R_max);
-        const zhu_yang_2022_real w2 = (w0*w0);
-        const zhu_yang_2022_real w3 = q[1] - q[3];
-        const zhu_yang_2022_real w4 = (w3*w3);
-        const zhu_yang_2022_real w5 = w2 + w4;
-        const zhu_yang_2022_real w6 = -w1 + w5;
-        const zhu_yang_2022_real w7 = (1.0/w6);
-        const zhu_yang_2022_real w8 = (p->r_min*p->r_min);
-        const zhu_yang_2022_real w9 = w1 - 2*w2 - 2*w4 + w8;
-        const zhu_yang_2022_real w10 = w7*w9;
-        const zhu_yang_2022_real w11 = w5 - w8;
+        const zhu_yang_2022_real w0 = 2*q[2];
+        const zhu_yang_2022_real w1 = 2*q[0];
+        const zhu_yang_2022_real w2 = w1 - w0;
+        const zhu_yang_2022_real w3 = (p->R_max*p->R_max);
+        const zhu_yang_2022_real w4 = (p->r_min*p->r_min);
+        const zhu_yang_2022_real h0 = q[0] - q[2];
+        const zhu_yang_2022_real w5 = (h0*h0);
+        const zhu_yang_2022_real h1 = q[1] - q[3];
+        const zhu_yang_2022_real w6 = (h1*h1);
+        const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
+        const zhu_yang_2022_real w8 = w5 + w6;
+        const zhu_yang_2022_real w9 = w3 - w8;
+        const zhu_yang_2022_real w10 = (1.0/w9);
+        const zhu_yang_2022_real w11 = w8 - w4;
         const zhu_yang_2022_real w12 = (1.0/w11);
-        const zhu_yang_2022_real w13 = 2*w12;
-        const zhu_yang_2022_real w14 = w10*w13;
-        const zhu_yang_2022_real w15 = w0*w14;
-        const zhu_yang_2022_real w16 = w14*w3;
-        const zhu_yang_2022_real w17 = q[0] - p->xb1;
-        const zhu_yang_2022_real w18 = q[1] - p->yb1;
-        const zhu_yang_2022_real w19 = q[2] - p->xb2;
-        const zhu_yang_2022_real w20 = q[3] - p->yb2;
-        const zhu_yang_2022_real w21 = qd[0] - qd[2];
-        const zhu_yang_2022_real w22 = qd[1] - qd[3];
-        const zhu_yang_2022_real h0 = w0*qd[0] - w0*qd[2] + w3*qd[1] - w3*qd[3];
-        A[0] = -w15;
-        A[1] = -w16;
-        A[2] = w15;
-        A[3] = w16;
-        A[4] = 2*w17;
-        A[5] = 2*w18;
-        A[10] = 2*w19;
-        A[11] = 2*w20;
-        b[0] = w13*w7*(-2*(h0*h0)*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]));
-        b[1] = -2*p->l1*(w17*qd[0] + w18*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
-        b[2] = -2*p->l2*(w19*qd[2] + w20*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
+        const zhu_yang_2022_real w13 = w10*w12;
+        const zhu_yang_2022_real w14 = w13*w7;
+        const zhu_yang_2022_real w15 = 2*q[3];
+        const zhu_yang_2022_real w16 = 2*q[1];
+        const zhu_yang_2022_real w17 = w16 - w15;
+        const zhu_yang_2022_real w18 = -w2;
+        const zhu_yang_2022_real w19 = -w17;
+        const zhu_yang_2022_real w20 = w1 - 2*p->xb1;
+        const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
+        const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
+        const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
+        const zhu_yang_2022_real w24 = -2*qd[2] + 2*qd[0];
+        const zhu_yang_2022_real w25 = -2*qd[3] + 2*qd[1];
+        const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
+        const zhu_yang_2022_real h3 = q[0] - p->xb1;
+        const zhu_yang_2022_real h4 = q[1] - p->yb1;
+        const zhu_yang_2022_real h5 = q[2] - p->xb2;
+        const zhu_yang_2022_real h6 = q[3] - p->yb2;
+        A[0] = w14*w2;
+        A[1] = w14*w17;
+        A[2] = w14*w18;
+        A[3] = w14*w19;
+        A[4] = w20;
+        A[5] = w21;
+        A[10] = w22;
+        A[11] = w23;
+        b[0] = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - w24*qd[2] - w25*qd[3]);
+        b[1] = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w20*qd[0] + w21*qd[1]);
+        b[2] = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w22*qd[2] + w23*qd[3]);
         c[0] = 0;
-        c[1] = -p->l1*(-(p->s1*p->s1) + (w17*w17) + (w18*w18));
-        c[2] = -p->l2*(-(p->s2*p->s2) + (w19*w19) + (w20*w20));
-        guard[0] = -w11*w6;
+        c[1] = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
+        c[2] = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
+        guard[0] = w11*w9;
     }
     for (i = 0; i < ZHU_YANG_2022_NGUARD; ++i) {
         if (!(guard[i] > 0)) {
@@ -248,47 +257,56 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
         }
     }
-    const zhu_yang_2022_real w0 = q[0] - q[2];
-    const zhu_yang_2022_real w1 = (p->R_max*p->R_max);
-    const zhu_yang_2022_real w2 = (w0*w0);
-    const zhu_yang_2022_real w3 = q[1] - q[3];
-    const zhu_yang_2022_real w4 = (w3*w3);
-    const zhu_yang_2022_real w5 = w2 + w4;
-    const zhu_yang_2022_real w6 = -w1 + w5;
-    const zhu_yang_2022_real w7 = (1.0/w6);
-    const zhu_yang_2022_real w8 = (p->r_min*p->r_min);
-    const zhu_yang_2022_real w9 = w1 - 2*w2 - 2*w4 + w8;
-    const zhu_yang_2022_real w10 = w7*w9;
-    const zhu_yang_2022_real w11 = w5 - w8;
+    const zhu_yang_2022_real w0 = 2*q[2];
+    const zhu_yang_2022_real w1 = 2*q[0];
+    const zhu_yang_2022_real w2 = w1 - w0;
+    const zhu_yang_2022_real w3 = (p->R_max*p->R_max);
+    const zhu_yang_2022_real w4 = (p->r_min*p->r_min);
+    const zhu_yang_2022_real h0 = q[0] - q[2];
+    const zhu_yang_2022_real w5 = (h0*h0);
+    const zhu_yang_2022_real h1 = q[1] - q[3];
+    const zhu_yang_2022_real w6 = (h1*h1);
+    const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
+    const zhu_yang_2022_real w8 = w5 + w6;
+    const zhu_yang_2022_real w9 = w3 - w8;
+    const zhu_yang_2022_real w10 = (1.0/w9);
+    const zhu_yang_2022_real w11 = w8 - w4;
     const zhu_yang_2022_real w12 = (1.0/w11);
-    const zhu_yang_2022_real w13 = 2*w12;
-    const zhu_yang_2022_real w14 = w10*w13;
-    const zhu_yang_2022_real w15 = w0*w14;
-    const zhu_yang_2022_real w16 = w14*w3;
-    const zhu_yang_2022_real w17 = q[0] - p->xb1;
-    const zhu_yang_2022_real w18 = q[1] - p->yb1;
-    const zhu_yang_2022_real w19 = q[2] - p->xb2;
-    const zhu_yang_2022_real w20 = q[3] - p->yb2;
-    const zhu_yang_2022_real w21 = qd[0] - qd[2];
-    const zhu_yang_2022_real w22 = qd[1] - qd[3];
-    const zhu_yang_2022_real w23 = (1.0/p->m1);
-    const zhu_yang_2022_real w24 = (1.0/p->m2);
-    const zhu_yang_2022_real h0 = w0*qd[0] - w0*qd[2] + w3*qd[1] - w3*qd[3];
-    const zhu_yang_2022_real A_0_0 = -w15;
-    const zhu_yang_2022_real A_0_1 = -w16;
-    const zhu_yang_2022_real A_0_2 = w15;
-    const zhu_yang_2022_real A_0_3 = w16;
-    const zhu_yang_2022_real A_1_0 = 2*w17;
-    const zhu_yang_2022_real A_1_1 = 2*w18;
-    const zhu_yang_2022_real A_2_2 = 2*w19;
-    const zhu_yang_2022_real A_2_3 = 2*w20;
-    const zhu_yang_2022_real b_0 = w13*w7*(-2*(h0*h0)*(w10 + w12*w9 + 2) + w9*(w21*qd[0] - w21*qd[2] + w22*qd[1] - w22*qd[3]));
-    const zhu_yang_2022_real b_1 = -2*p->l1*(w17*qd[0] + w18*qd[1]) - 2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]);
-    const zhu_yang_2022_real b_2 = -2*p->l2*(w19*qd[2] + w20*qd[3]) - 2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]);
+    const zhu_yang_2022_real w13 = w10*w12;
+    const zhu_yang_2022_real w14 = w13*w7;
+    const zhu_yang_2022_real w15 = 2*q[3];
+    const zhu_yang_2022_real w16 = 2*q[1];
+    const zhu_yang_2022_real w17 = w16 - w15;
+    const zhu_yang_2022_real w18 = -w2;
+    const zhu_yang_2022_real w19 = -w17;
+    const zhu_yang_2022_real w20 = w1 - 2*p->xb1;
+    const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
+    const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
+    const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
+    const zhu_yang_2022_real w24 = -2*qd[2] + 2*qd[0];
+    const zhu_yang_2022_real w25 = -2*qd[3] + 2*qd[1];
+    const zhu_yang_2022_real w26 = (1.0/p->m1);
+    const zhu_yang_2022_real w27 = (1.0/p->m2);
+    const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
+    const zhu_yang_2022_real h3 = q[0] - p->xb1;
+    const zhu_yang_2022_real h4 = q[1] - p->yb1;
+    const zhu_yang_2022_real h5 = q[2] - p->xb2;
+    const zhu_yang_2022_real h6 = q[3] - p->yb2;
+    const zhu_yang_2022_real A_0_0 = w14*w2;
+    const zhu_yang_2022_real A_0_1 = w14*w17;
+    const zhu_yang_2022_real A_0_2 = w14*w18;
+    const zhu_yang_2022_real A_0_3 = w14*w19;
+    const zhu_yang_2022_real A_1_0 = w20;
+    const zhu_yang_2022_real A_1_1 = w21;
+    const zhu_yang_2022_real A_2_2 = w22;
+    const zhu_yang_2022_real A_2_3 = w23;
+    const zhu_yang_2022_real b_0 = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - w24*qd[2] - w25*qd[3]);
+    const zhu_yang_2022_real b_1 = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w20*qd[0] + w21*qd[1]);
+    const zhu_yang_2022_real b_2 = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w22*qd[2] + w23*qd[3]);
     const zhu_yang_2022_real c_0 = 0;
-    const zhu_yang_2022_real c_1 = -p->l1*(-(p->s1*p->s1) + (w17*w17) + (w18*w18));
-    const zhu_yang_2022_real c_2 = -p->l2*(-(p->s2*p->s2) + (w19*w19) + (w20*w20));
-    const zhu_yang_2022_real guard_0 = -w11*w6;
+    const zhu_yang_2022_real c_1 = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
+    const zhu_yang_2022_real c_2 = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
+    const zhu_yang_2022_real guard_0 = w11*w9;
     const zhu_yang_2022_real w_0 = p->c_d*qd[0];
     const zhu_yang_2022_real w_1 = p->c_d*qd[1];
     const zhu_yang_2022_real w_2 = p->c_d*qd[2];
@@ -297,10 +315,10 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real mass_1_1 = p->m1;
     const zhu_yang_2022_real mass_2_2 = p->m2;
     const zhu_yang_2022_real mass_3_3 = p->m2;
-    const zhu_yang_2022_real minv_0 = w23;
-    const zhu_yang_2022_real minv_1 = w23;
-    const zhu_yang_2022_real minv_2 = w24;
-    const zhu_yang_2022_real minv_3 = w24;
+    const zhu_yang_2022_real minv_0 = w26;
+    const zhu_yang_2022_real minv_1 = w26;
+    const zhu_yang_2022_real minv_2 = w27;
+    const zhu_yang_2022_real minv_3 = w27;
     const zhu_yang_2022_real ph_0 = 1;
     if (!(guard_0 > 0)) {
         status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
@@ -313,9 +331,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3] - c_0;
-    beta[1] = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
-    beta[2] = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
+    beta[0] = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
+    beta[1] = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
+    beta[2] = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
     const zhu_yang_2022_real W_0_0 = A_0_0*minv_0;
     const zhu_yang_2022_real W_0_1 = A_0_1*minv_1;
     const zhu_yang_2022_real W_0_2 = A_0_2*minv_2;
@@ -329,9 +347,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     const zhu_yang_2022_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
     const zhu_yang_2022_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
-    x[0] = W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3 + b_0;
-    x[1] = W_1_0*w_0 + W_1_1*w_1 + b_1;
-    x[2] = W_2_2*w_2 + W_2_3*w_3 + b_2;
+    x[0] = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
+    x[1] = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    x[2] = b_2 + W_2_2*w_2 + W_2_3*w_3;
     const zhu_yang_2022_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
     const zhu_yang_2022_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const zhu_yang_2022_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
@@ -356,11 +374,11 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         scale = (S1_2_2 > scale) ? S1_2_2 : scale;
         if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d1_0 > ZHU_YANG_2022_RANK_TOL * S1_0_0            && S1_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d1_1 > ZHU_YANG_2022_RANK_TOL * S1_1_1            && S1_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d1_2 > ZHU_YANG_2022_RANK_TOL * S1_2_2) {
             const zhu_yang_2022_real f1_z0 = x[0];
-            const zhu_yang_2022_real f1_z1 = -f1_L1_0*f1_z0 + x[1];
-            const zhu_yang_2022_real f1_z2 = -f1_L2_0*f1_z0 - f1_L2_1*f1_z1 + x[2];
+            const zhu_yang_2022_real f1_z1 = x[1] - f1_L1_0*f1_z0;
+            const zhu_yang_2022_real f1_z2 = x[2] - f1_L2_0*f1_z0 - f1_L2_1*f1_z1;
             const zhu_yang_2022_real f1_y2 = f1_r2*f1_z2;
-            const zhu_yang_2022_real f1_y1 = -f1_L2_1*f1_y2 + f1_r1*f1_z1;
-            const zhu_yang_2022_real f1_y0 = -f1_L1_0*f1_y1 - f1_L2_0*f1_y2 + f1_r0*f1_z0;
+            const zhu_yang_2022_real f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2;
+            const zhu_yang_2022_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1 - f1_L2_0*f1_y2;
             x[0] = f1_y0;
             x[1] = f1_y1;
             x[2] = f1_y2;
@@ -395,11 +413,11 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         scale = (S2_2_2 > scale) ? S2_2_2 : scale;
         if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d2_0 > ZHU_YANG_2022_RANK_TOL * S2_0_0            && S2_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d2_1 > ZHU_YANG_2022_RANK_TOL * S2_1_1            && S2_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d2_2 > ZHU_YANG_2022_RANK_TOL * S2_2_2) {
             const zhu_yang_2022_real f2_z0 = y[0];
-            const zhu_yang_2022_real f2_z1 = -f2_L1_0*f2_z0 + y[1];
-            const zhu_yang_2022_real f2_z2 = -f2_L2_0*f2_z0 - f2_L2_1*f2_z1 + y[2];
+            const zhu_yang_2022_real f2_z1 = y[1] - f2_L1_0*f2_z0;
+            const zhu_yang_2022_real f2_z2 = y[2] - f2_L2_0*f2_z0 - f2_L2_1*f2_z1;
             const zhu_yang_2022_real f2_y2 = f2_r2*f2_z2;
-            const zhu_yang_2022_real f2_y1 = -f2_L2_1*f2_y2 + f2_r1*f2_z1;
-            const zhu_yang_2022_real f2_y0 = -f2_L1_0*f2_y1 - f2_L2_0*f2_y2 + f2_r0*f2_z0;
+            const zhu_yang_2022_real f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2;
+            const zhu_yang_2022_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1 - f2_L2_0*f2_y2;
             y[0] = f2_y0;
             y[1] = f2_y1;
             y[2] = f2_y2;

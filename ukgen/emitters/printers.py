@@ -40,7 +40,7 @@ class CPrinter(_NameTable, C99CodePrinter):
 
     def __init__(self, names: Mapping[sp.Symbol, str], precision: str = "double") -> None:
         alias = float32 if precision == "float" else float64
-        super().__init__({"type_aliases": {real: alias}, "strict": True})
+        super().__init__({"type_aliases": {real: alias}, "strict": True, "order": "none"})
         self._names = names
         self.precision = precision
 
@@ -69,7 +69,7 @@ class NumpyPrinter(_NameTable, NumPyPrinter):
     """NumPy printer writing ``numpy.sin(...)``; works elementwise on batches."""
 
     def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
-        super().__init__({"fully_qualified_modules": True, "strict": True})
+        super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
         self._names = names
 
     def _print_Min(self, expr: sp.Min) -> str:  # noqa: N802
