@@ -1,0 +1,891 @@
+"""Closed-loop simulation: the TRUE plant driven by the GENERATED controller.
+
+The plant is ``(Mb + dM) q'' + (Cb + dC) q' + Gb + dG + fb + df = tau`` built from a
+:class:`ukgen.derivation.Derivation` (lambdified with NumPy at the nominal parameter
+values), integrated together with the adaptive parameter: the state is
+``y = [q, q', alpha_hat]``. The controller only sees nominal quantities: it is the
+code that ``ukgen build`` emits (the NumPy module, or the C compiled on the fly and
+loaded with ctypes), generated afresh from the spec for every run into a temporary
+folder (so it can never be stale with respect to the spec or the emitters; the
+compiled C is cached by content in the runtime's cache). The plant is always the
+original spec's, also when constraints are dropped with ``drop``.
+
+Sampling (documented behaviour):
+
+* ``rk4`` (default): a sampled-data loop. At the start of every step ``t_k`` the
+  controller is evaluated once, ``tau_k, beta_k, alpha_hat_dot_k = control(t_k, q_k,
+  q'_k, alpha_hat_k)``; ``tau_k`` is held constant over ``[t_k, t_k + dt)`` (zero-order
+  hold) while the plant is integrated with one classical RK4 step, and so is
+  ``alpha_hat_dot_k`` (which makes the ``alpha_hat`` update an explicit Euler step, the
+  same as the generated ``NAME_step``). The recorded ``tau``, ``beta``, ``status`` at
+  ``t_k`` are the ones computed there.
+* ``rk45``: scipy's adaptive Dormand-Prince (``scipy.integrate.RK45``) with the
+  controller evaluated inside the right-hand side (continuous-time control); samples
+  are taken from the dense output on the grid ``k dt`` and the controller outputs
+  recorded there are evaluated at the sampled states.
+
+The run never dies on a NaN: a non-finite state (or a singular true mass matrix)
+stops the integration at the last good sample with ``completed = False`` and an event
+telling when and why. Events are de-duplicated: one entry per (kind, detail) with the
+time of the first occurrence, the time of the last and a count of samples.
+
+Metrics (``summary.json``):
+
+* the *transient* is the first 25 % of the requested horizon
+  (``t_transient = 0.25 t_final``, 5 s for the paper's 20 s);
+  ``beta_norm_max_after_transient`` is ``max ||beta(t)||`` over ``t >= t_transient``;
+* ``arrival_error_final[name] = |p_robot(t_end) - target(t_end)| - radius`` (the
+  arrival constraint drives the squared distance to ``radius^2``, i.e. the robot onto
+  the circle, so the error tends to 0; negative means inside the disc). An arrival
+  counts as reached when the error is ``<= arrival_tol`` (default 1e-2);
+* events: controller status bits (rank loss of ``A Mb^-1 A^T`` / ``A A^T``, mass not
+  positive definite, non-finite input/output, state outside a band's domain),
+  ``cond(A A^T) > cond_limit`` (default 1e8; ``A`` from the generated ``constraints()``),
+  ``left_band`` when a band's ``d`` leaves ``(lower^2, upper^2)`` (checked for every band of
+  the original spec, also when it was dropped), and the stop events
+  ``nonfinite_state`` / ``plant_singular``.
+"""
+from __future__ import annotations
+
+import io
+import itertools
+import json
+import math
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from .controller import STATUS_FLAGS
+from .derivation import Derivation, derive
+from .errors import UkgenError
+from .model import build_model
+from .spec import Spec, parse_spec
+
+CONTROLLERS = ("numpy", "c")
+INTEGRATORS = ("rk4", "rk45")
+DEFAULT_COND_LIMIT = 1e8
+TRANSIENT_FRACTION = 0.25
+DEFAULT_ARRIVAL_TOL = 1e-2
+
+#: status bit -> (event kind, description)
+STATUS_EVENTS = {bit: (name.lower(), text) for name, bit, text in STATUS_FLAGS}
+#: status bits with which the generated controller sets its outputs to zero
+ERROR_BITS = 4 | 8 | 16 | 32
+
+
+# ---------------------------------------------------------------------------
+# Spec handling: loading, dropping constraints
+# ---------------------------------------------------------------------------
+def read_spec_text(spec_path: str | Path) -> str:
+    try:
+        return Path(spec_path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UkgenError(f"cannot read spec {spec_path}: {exc}") from None
+
+
+def constraint_names(text: str) -> list[str]:
+    from ruamel.yaml import YAML
+
+    data = YAML(typ="rt").load(text)
+    return [str(c.get("name")) for c in (data.get("constraints") or [])]
+
+
+def drop_constraints(text: str, names: Sequence[str], filename: str = "<spec>") -> str | None:
+    """The spec text without the named constraint entries (ruamel round trip, comments kept).
+
+    Returns ``None`` when no constraint is left (the controller is then ``tau = 0``).
+    Unknown names raise :class:`UkgenError` listing the valid ones.
+    """
+    from ruamel.yaml import YAML
+
+    yaml = YAML(typ="rt")
+    data = yaml.load(text)
+    cons = data.get("constraints") if hasattr(data, "get") else None
+    if not cons:
+        raise UkgenError(f"{filename}: the spec has no 'constraints' list")
+    valid = [str(c.get("name")) for c in cons]
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise UkgenError(f"{filename}: cannot drop unknown constraint(s) {', '.join(map(repr, unknown))}; "
+                         f"valid names: {', '.join(valid)}")
+    drop = set(names)
+    for i in reversed(range(len(cons))):
+        if str(cons[i].get("name")) in drop:
+            del cons[i]
+    if len(cons) == 0:
+        return None
+    buf = io.StringIO()
+    yaml.dump(data, buf)
+    out = buf.getvalue()
+    parse_spec(out, f"{filename} (without {', '.join(names)})")  # re-check the reduced spec
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Controllers
+# ---------------------------------------------------------------------------
+class ZeroController:
+    """tau = 0: the paper's "without constraints" case (every constraint dropped)."""
+
+    kind = "zero"
+
+    def __init__(self, nq: int, alpha0: Sequence[float]) -> None:
+        self.NQ, self.NC, self.NALPHA = nq, 0, len(alpha0)
+        self._alpha0 = np.array(alpha0, dtype=float)
+        self.CONSTRAINTS: tuple[str, ...] = ()
+
+    def default_alpha(self) -> np.ndarray:
+        return self._alpha0.copy()
+
+    def control(self, t, q, qd, alpha_hat, params=None):
+        return np.zeros(self.NQ), np.zeros(0), np.zeros(self.NALPHA), 0
+
+    def constraints(self, t, q, qd, params=None):
+        return np.zeros((0, self.NQ)), np.zeros(0), np.zeros(0)
+
+
+def generated_controller(spec_text: str, kind: str = "numpy", filename: str = "spec.yaml"):
+    """Generate the controller for a spec text in a temporary folder and load it.
+
+    ``kind`` is ``numpy`` (the generated module, imported) or ``c`` (the generated C,
+    compiled with the system compiler by :class:`ukgen.runtime.CController`).
+    """
+    from .build import generate_files
+    from .runtime import CController, load_numpy_module
+
+    if kind not in CONTROLLERS:
+        raise UkgenError(f"unknown controller {kind!r} ({', '.join(CONTROLLERS)})")
+    with tempfile.TemporaryDirectory(prefix="ukgen-sim-") as tmp:
+        spec_file = Path(tmp) / Path(filename).name
+        spec_file.write_text(spec_text, encoding="utf-8")
+        files = generate_files(spec_file, targets=("numpy",) if kind == "numpy" else ("c",))
+        for fname, text in files.items():
+            (Path(tmp) / fname).write_text(text, encoding="utf-8")
+        if kind == "numpy":
+            path = next(Path(tmp) / f for f in files if f.endswith("_numpy.py"))
+            mod = load_numpy_module(path)
+            mod.kind = "numpy"
+            return mod
+        path = next(Path(tmp) / f for f in files if f.endswith(".c"))
+        ctrl = CController(path)  # compiles into the runtime's cache; the folder may go
+        ctrl.kind = "c"
+        return ctrl
+
+
+# ---------------------------------------------------------------------------
+# The true plant and the spec-derived checks
+# ---------------------------------------------------------------------------
+class Plant:
+    """``q'' = (Mb + dM)^-1 (tau - (Cb + dC) q' - Gb - dG - fb - df)`` at nominal parameter values."""
+
+    def __init__(self, d: Derivation) -> None:
+        self.n = d.model.n
+        subs = {d.params[k]: v for k, v in d.model.parameters.items()}
+        Mt = (d.M + d.dM).subs(subs)
+        Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).subs(subs)
+        args = [d.t, *d.q, *d.qd]
+        self._M = sp.lambdify(args, Mt, "numpy", cse=True)
+        self._F = sp.lambdify(args, Ft, "numpy", cse=True)
+        self._Minv = None
+        if not Mt.free_symbols:  # constant true mass matrix: factor once
+            M0 = np.array(Mt.tolist(), dtype=float)
+            if np.all(np.isfinite(M0)) and np.linalg.matrix_rank(M0) == self.n:
+                self._Minv = np.linalg.inv(M0)
+
+    def mass(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return np.asarray(self._M(t, *q, *qd), dtype=float).reshape(self.n, self.n)
+
+    def accel(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The true acceleration; NaN when the true mass matrix is singular or a value is not finite."""
+        with np.errstate(all="ignore"):
+            F = np.asarray(self._F(t, *q, *qd), dtype=float).reshape(self.n)
+            if self._Minv is not None:
+                return self._Minv @ (tau - F)
+            M = self.mass(t, q, qd)
+            try:
+                return np.linalg.solve(M, tau - F)
+            except np.linalg.LinAlgError:
+                return np.full(self.n, np.nan)
+
+
+@dataclass
+class Band:
+    name: str
+    lower: float
+    upper: float
+    d: Callable[..., Any]
+    active: bool
+
+
+@dataclass
+class Arrival:
+    name: str
+    robot: int
+    radius: float
+    target: Callable[..., Any]
+    active: bool
+
+
+def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], list[Arrival]]:
+    spec = d.model.spec
+    subs = {d.params[k]: v for k, v in d.model.parameters.items()}
+    args = [d.t, *d.q]
+    bands: list[Band] = []
+    arrivals: list[Arrival] = []
+
+    def value(field_) -> float:
+        return float(d.lower(field_.expr).subs(subs))
+
+    for cs in spec.constraints:
+        if cs.kind == "band":
+            expr = d.lower(cs.fields["d"].expr).subs(subs)
+            bands.append(Band(cs.name, value(cs.fields["lower"]), value(cs.fields["upper"]),
+                              sp.lambdify(args, expr, "numpy"), cs.name in active))
+        elif cs.kind == "arrival":
+            target = sp.Matrix([d.lower(f.expr).subs(subs) for f in cs.fields["target"]])
+            arrivals.append(Arrival(cs.name, int(cs.fields["robot"]), value(cs.fields["radius"]),
+                                    sp.lambdify([d.t], target, "numpy"), cs.name in active))
+    return bands, arrivals
+
+
+def _error_functions(d: Derivation, t: np.ndarray, Q: np.ndarray) -> dict[str, np.ndarray]:
+    """e = F(u(q, t)) of every error-function constraint of the spec (velocity rows have none)."""
+    subs = {d.params[k]: v for k, v in d.model.parameters.items()}
+    out: dict[str, np.ndarray] = {}
+    for cm in d.model.constraints:
+        if cm.is_raw:
+            continue
+        e = d.lower(cm.error_function()).subs(subs)
+        fn = sp.lambdify([d.t, *d.q], e, "numpy")
+        with np.errstate(all="ignore"):
+            out[cm.name] = np.broadcast_to(np.asarray(fn(t, *Q.T), dtype=float), t.shape).copy()
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Events
+# ---------------------------------------------------------------------------
+class EventLog:
+    """De-duplicated events: one entry per (kind, detail) with first time, last time and count."""
+
+    def __init__(self) -> None:
+        self._events: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def add(self, t: float, kind: str, detail: str, count: int = 1, t_last: float | None = None) -> None:
+        key = (kind, detail)
+        ev = self._events.get(key)
+        if ev is None:
+            self._events[key] = {"t": float(t), "kind": kind, "detail": detail, "count": int(count),
+                                 "t_last": float(t if t_last is None else t_last)}
+        else:
+            ev["t"] = min(ev["t"], float(t))
+            ev["t_last"] = max(ev["t_last"], float(t if t_last is None else t_last))
+            ev["count"] += int(count)
+
+    def add_mask(self, t: np.ndarray, mask: np.ndarray, kind: str, detail: str) -> None:
+        idx = np.flatnonzero(mask)
+        if idx.size:
+            self.add(t[idx[0]], kind, detail, int(idx.size), t[idx[-1]])
+
+    def as_list(self) -> list[dict[str, Any]]:
+        return sorted(self._events.values(), key=lambda e: (e["t"], e["kind"]))
+
+    def __len__(self) -> int:
+        return len(self._events)
+
+
+# ---------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------
+@dataclass
+class SimulationResult:
+    name: str
+    spec_file: str
+    controller: str
+    integrator: str
+    dt: float
+    t_final: float
+    coordinates: list[str]
+    constraints: list[str]
+    dropped: list[str]
+    t: np.ndarray
+    q: np.ndarray  # (N, n)
+    qd: np.ndarray
+    tau: np.ndarray
+    beta: np.ndarray  # (N, k)
+    alpha_hat: np.ndarray  # (N, nalpha)
+    status: np.ndarray  # (N,)
+    cond_AAT: np.ndarray  # (N,)
+    completed: bool
+    stop_reason: str | None
+    events: list[dict[str, Any]]
+    runtime_s: float
+    robots: list[str] = field(default_factory=list)
+    dim: int | None = None
+    pair_names: list[str] = field(default_factory=list)
+    distances: np.ndarray | None = None  # (N, pairs)
+    bands: list[Band] = field(default_factory=list)
+    band_d: dict[str, np.ndarray] = field(default_factory=dict)
+    arrivals: list[Arrival] = field(default_factory=list)
+    targets_final: dict[str, list[float]] = field(default_factory=dict)
+    arrival_tol: float = DEFAULT_ARRIVAL_TOL
+    cond_limit: float = DEFAULT_COND_LIMIT
+    errors: dict[str, np.ndarray] = field(default_factory=dict)  # e(q, t) of every spec constraint
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def beta_norm(self) -> np.ndarray:
+        return np.sqrt(np.sum(self.beta ** 2, axis=1)) if self.beta.shape[1] else np.zeros(len(self.t))
+
+
+# ---------------------------------------------------------------------------
+# Integration
+# ---------------------------------------------------------------------------
+def _progress(total: int, enabled: bool | None, desc: str):
+    from tqdm import tqdm
+
+    if enabled is None:  # only on long runs, and only on a terminal
+        enabled = sys.stderr.isatty() and total >= 2000
+    return tqdm(total=total, disable=not enabled, desc=desc, unit="step", leave=False, file=sys.stderr,
+                mininterval=0.5)
+
+
+class _Stop(Exception):
+    def __init__(self, t: float, kind: str, detail: str) -> None:
+        super().__init__(detail)
+        self.t, self.kind, self.detail = t, kind, detail
+
+
+def _bad_state_detail(names: list[str], y: np.ndarray) -> str:
+    bad = [nm for nm, v in zip(names, y) if not math.isfinite(v)]
+    return "non-finite " + ", ".join(bad[:6]) + (" ..." if len(bad) > 6 else "")
+
+
+def _run_rk4(plant: Plant, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str],
+             bar) -> tuple[list, _Stop | None]:
+    rec = []
+    y = y0.copy()
+    t = 0.0
+    tick = max(1, steps // 200)
+
+    def f(tt: float, yy: np.ndarray, tau: np.ndarray, ahd: np.ndarray) -> np.ndarray:
+        out = np.empty_like(yy)
+        out[:n] = yy[n:2 * n]
+        out[n:2 * n] = plant.accel(tt, yy[:n], yy[n:2 * n], tau)
+        out[2 * n:] = ahd
+        return out
+
+    with np.errstate(all="ignore"):
+        for k in range(steps + 1):
+            t = k * dt
+            q, qd, al = y[:n], y[n:2 * n], y[2 * n:]
+            tau, beta, ahd, st = ctrl.control(t, q, qd, al)
+            tau = np.asarray(tau, dtype=float)
+            ahd = np.asarray(ahd, dtype=float)
+            rec.append((t, y.copy(), tau, np.asarray(beta, dtype=float), int(st)))
+            if k == steps:
+                break
+            if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(ahd))):
+                return rec, _Stop(t, "nonfinite_control", "the controller returned a non-finite tau or alpha_hat_dot")
+            k1 = f(t, y, tau, ahd)
+            k2 = f(t + dt / 2, y + dt / 2 * k1, tau, ahd)
+            k3 = f(t + dt / 2, y + dt / 2 * k2, tau, ahd)
+            k4 = f(t + dt, y + dt * k3, tau, ahd)
+            y_new = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if not np.all(np.isfinite(y_new)):
+                if not np.all(np.isfinite(k1)) and np.all(np.isfinite(y)):
+                    try:
+                        np.linalg.solve(plant.mass(t, q, qd), np.ones(n))
+                        reason = ("nonfinite_state", "non-finite true acceleration (plant forces overflowed)")
+                    except np.linalg.LinAlgError:
+                        reason = ("plant_singular", "the true mass matrix Mb + dM is singular")
+                else:
+                    reason = ("nonfinite_state", _bad_state_detail(names, y_new))
+                return rec, _Stop(t + dt, *reason)
+            y = y_new
+            if k % tick == 0:
+                bar.update(tick)
+    return rec, None
+
+
+def _run_rk45(plant: Plant, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str], bar,
+              rtol: float, atol: float) -> tuple[list, _Stop | None]:
+    from scipy.integrate import RK45
+
+    t_final = steps * dt
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        if not np.all(np.isfinite(y)):
+            raise _Stop(t, "nonfinite_state", _bad_state_detail(names, y))
+        tau, _beta, ahd, _st = ctrl.control(t, y[:n], y[n:2 * n], y[2 * n:])
+        out = np.empty_like(y)
+        out[:n] = y[n:2 * n]
+        out[n:2 * n] = plant.accel(t, y[:n], y[n:2 * n], np.asarray(tau, dtype=float))
+        out[2 * n:] = ahd
+        if not np.all(np.isfinite(out)):
+            raise _Stop(t, "nonfinite_state", "non-finite right-hand side (true plant or controller)")
+        return out
+
+    samples: list[tuple[float, np.ndarray]] = [(0.0, y0.copy())]
+    stop: _Stop | None = None
+    k_next = 1
+    with np.errstate(all="ignore"):
+        try:
+            solver = RK45(rhs, 0.0, y0.copy(), t_final, rtol=rtol, atol=atol, max_step=max(10 * dt, t_final / 100))
+            while solver.status == "running" and k_next <= steps:
+                msg = solver.step()
+                if solver.status == "failed":
+                    stop = _Stop(solver.t, "integrator_failed", f"RK45: {msg}")
+                    break
+                dense = solver.dense_output()
+                start = k_next
+                while k_next <= steps and k_next * dt <= solver.t + 1e-12 * max(1.0, t_final):
+                    samples.append((k_next * dt, dense(min(k_next * dt, solver.t))))
+                    k_next += 1
+                bar.update(k_next - start)
+        except _Stop as exc:
+            stop = exc
+    rec = []
+    for t, y in samples:
+        if not np.all(np.isfinite(y)):
+            stop = stop or _Stop(t, "nonfinite_state", _bad_state_detail(names, y))
+            break
+        tau, beta, _ahd, st = ctrl.control(t, y[:n], y[n:2 * n], y[2 * n:])
+        rec.append((t, y, np.asarray(tau, dtype=float), np.asarray(beta, dtype=float), int(st)))
+    return rec, stop
+
+
+def _cond_AAT(ctrl, t: np.ndarray, Q: np.ndarray, QD: np.ndarray) -> np.ndarray:
+    """cond(A A^T) = (s_max / s_min)^2 of the generated A along the trajectory."""
+    if ctrl.NC == 0 or len(t) == 0:
+        return np.zeros(len(t))
+    if getattr(ctrl, "kind", "") == "numpy":
+        A, _, _ = ctrl.constraints(t, Q.T, QD.T)
+        A = np.moveaxis(A, -1, 0)  # (N, k, n)
+    else:
+        A = np.array([ctrl.constraints(ti, qi, qdi)[0] for ti, qi, qdi in zip(t, Q, QD)])
+    with np.errstate(all="ignore"):
+        finite = np.all(np.isfinite(A), axis=(1, 2))
+        s = np.zeros((len(t), min(A.shape[1], A.shape[2])))
+        if finite.any():
+            s[finite] = np.linalg.svd(A[finite], compute_uv=False)
+        cond = np.where(s[:, -1] > 0, (s[:, 0] / np.where(s[:, -1] > 0, s[:, -1], 1.0)) ** 2, np.inf)
+        cond[~finite] = np.nan
+    return cond
+
+
+def simulate(spec_path: str | Path, controller: str = "numpy", t_final: float | None = None,
+             dt: float | None = None, integrator: str = "rk4", drop: Sequence[str] = (),
+             progress: bool | None = None, cond_limit: float = DEFAULT_COND_LIMIT,
+             arrival_tol: float = DEFAULT_ARRIVAL_TOL, rtol: float = 1e-8, atol: float = 1e-10,
+             derivation: Derivation | None = None, ctrl=None) -> SimulationResult:
+    """Simulate the true plant of a spec in closed loop with its generated controller.
+
+    ``drop`` names constraints to remove before generating the controller (all of them:
+    ``tau = 0``). ``derivation`` / ``ctrl`` may be passed to reuse work between runs.
+    """
+    if integrator not in INTEGRATORS:
+        raise UkgenError(f"unknown integrator {integrator!r} ({', '.join(INTEGRATORS)})")
+    if controller not in CONTROLLERS:
+        raise UkgenError(f"unknown controller {controller!r} ({', '.join(CONTROLLERS)})")
+    spec_path = Path(spec_path)
+    text = read_spec_text(spec_path)
+    spec: Spec = parse_spec(text, str(spec_path))
+    d = derivation or derive(build_model(spec))
+    sim = spec.simulation
+    T = float(t_final if t_final is not None else sim.t_final)
+    h = float(dt if dt is not None else sim.dt)
+    if not (T > 0 and h > 0 and math.isfinite(T) and math.isfinite(h)):
+        raise UkgenError("t_final and dt must be positive")
+    if h > T:
+        raise UkgenError(f"dt = {h:g} is larger than t_final = {T:g}")
+    steps = int(round(T / h))
+    if abs(steps * h - T) > 1e-9 * T:
+        steps = int(math.ceil(T / h))
+    drop = list(dict.fromkeys(drop))
+    all_names = [c.name for c in spec.constraints]
+    if ctrl is None:
+        if drop:
+            reduced = drop_constraints(text, drop, str(spec_path))
+            ctrl = (ZeroController(spec.n, spec.controller.alpha0) if reduced is None
+                    else generated_controller(reduced, controller, spec_path.name))
+        else:
+            ctrl = generated_controller(text, controller, spec_path.name)
+    active = [c for c in all_names if c not in drop]
+    if ctrl.NQ != spec.n or ctrl.NC != len(active):
+        raise UkgenError(f"controller sizes (NQ={ctrl.NQ}, NC={ctrl.NC}) do not match the spec "
+                         f"({spec.n} coordinates, {len(active)} active constraints)")
+    plant = Plant(d)
+    n = spec.n
+    q0 = np.array(sim.q0, dtype=float)
+    qd0 = np.array(sim.qd0 if sim.qd0 is not None else [0.0] * n, dtype=float)
+    y0 = np.concatenate([q0, qd0, np.asarray(ctrl.default_alpha(), dtype=float)])
+    nalpha = len(y0) - 2 * n
+    names = list(spec.coordinates) + list(spec.velocities) + [f"alpha_hat_{i}" for i in range(nalpha)]
+
+    t0 = time.perf_counter()
+    with _progress(steps, progress, f"simulate {spec.name}") as bar:
+        if integrator == "rk4":
+            rec, stop = _run_rk4(plant, ctrl, y0, n, h, steps, names, bar)
+        else:
+            rec, stop = _run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
+    runtime = time.perf_counter() - t0
+
+    t = np.array([r[0] for r in rec])
+    Y = np.array([r[1] for r in rec]).reshape(len(rec), 2 * n + nalpha)
+    tau = np.array([r[2] for r in rec]).reshape(len(rec), n)
+    beta = np.array([r[3] for r in rec]).reshape(len(rec), ctrl.NC)
+    status = np.array([r[4] for r in rec], dtype=np.int64)
+    Q, QD, AL = Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:]
+    invalid = (status & ERROR_BITS) != 0  # the controller zeroed its outputs: beta is undefined there
+    beta[invalid] = np.nan
+    cond = _cond_AAT(ctrl, t, Q, QD)
+    cond[invalid] = np.nan
+
+    events = EventLog()
+    for bit, (kind, text_) in STATUS_EVENTS.items():
+        events.add_mask(t, (status & bit) != 0, kind, f"controller status bit {bit}: {text_}")
+    if ctrl.NC:
+        events.add_mask(t, ~invalid & ~(cond <= cond_limit), "ill_conditioned", f"cond(A A^T) > {cond_limit:g}")
+    bands, arrivals = _bands_and_arrivals(d, set(active))
+    band_d: dict[str, np.ndarray] = {}
+    with np.errstate(all="ignore"):
+        for b in bands:
+            dv = np.broadcast_to(np.asarray(b.d(t, *Q.T), dtype=float), t.shape).copy()
+            band_d[b.name] = dv
+            lo2, hi2 = b.lower ** 2, b.upper ** 2
+            tag = "" if b.active else " (constraint dropped)"
+            events.add_mask(t, ~((dv > lo2) & (dv < hi2)), "left_band",
+                            f"{b.name}{tag}: d outside ({lo2:g}, {hi2:g})")
+    if stop is not None:
+        events.add(stop.t, stop.kind, stop.detail)
+
+    res = SimulationResult(
+        name=spec.name, spec_file=str(spec_path), controller=getattr(ctrl, "kind", controller),
+        integrator=integrator, dt=h, t_final=T, coordinates=list(spec.coordinates), constraints=active,
+        dropped=drop, t=t, q=Q, qd=QD, tau=tau, beta=beta, alpha_hat=AL, status=status, cond_AAT=cond,
+        completed=stop is None and len(t) == steps + 1, stop_reason=None if stop is None else f"{stop.kind}: {stop.detail}",
+        events=events.as_list(), runtime_s=runtime, bands=bands, band_d=band_d, arrivals=arrivals,
+        arrival_tol=arrival_tol, cond_limit=cond_limit,
+    )
+    res.errors = _error_functions(d, t, Q)
+    if spec.robots is not None:
+        dim = spec.dim or 2
+        res.robots = [r.name for r in spec.robots]
+        res.dim = dim
+        pairs = list(itertools.combinations(range(len(spec.robots)), 2))
+        res.pair_names = [f"{spec.robots[i].name}_{spec.robots[j].name}" for i, j in pairs]
+        res.distances = np.array([[np.linalg.norm(Q[s, i * dim:(i + 1) * dim] - Q[s, j * dim:(j + 1) * dim])
+                                   for i, j in pairs] for s in range(len(t))]).reshape(len(t), len(pairs))
+        for a in arrivals:
+            res.targets_final[a.name] = [float(x) for x in np.asarray(a.target(t[-1] if len(t) else 0.0),
+                                                                      dtype=float).ravel()]
+    res.summary = summarize(res)
+    return res
+
+
+# ---------------------------------------------------------------------------
+# Summary and output files
+# ---------------------------------------------------------------------------
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def summarize(res: SimulationResult) -> dict[str, Any]:
+    t = res.t
+    t_tr = TRANSIENT_FRACTION * res.t_final
+    bn = res.beta_norm
+    after = t >= t_tr - 1e-12
+    s: dict[str, Any] = {
+        "name": res.name, "spec": res.spec_file, "controller": res.controller, "integrator": res.integrator,
+        "sampling": ("zero-order hold: tau and alpha_hat_dot computed at the start of each step, held over one "
+                     "RK4 step" if res.integrator == "rk4" else "controller evaluated inside the RK45 right-hand side"),
+        "dt": res.dt, "t_final": res.t_final, "t_end": _f(t[-1]) if len(t) else 0.0, "steps": max(len(t) - 1, 0),
+        "completed": bool(res.completed), "stop_reason": res.stop_reason, "runtime_s": round(res.runtime_s, 3),
+        "constraints": res.constraints, "dropped": res.dropped,
+        "events": res.events,
+        "transient_end": t_tr,
+    }
+    if res.beta.shape[1] and len(t):
+        defined = np.isfinite(bn)
+        with np.errstate(all="ignore"):
+            s["beta_final"] = dict(zip(res.constraints, map(_f, res.beta[-1])))
+            s["beta_norm_initial"] = _f(bn[0])
+            s["beta_norm_final"] = _f(bn[-1])  # None: beta undefined at t_end (controller outside its domain)
+            # None when beta is undefined at some sample after the transient
+            s["beta_norm_max_after_transient"] = _f(bn[after].max()) if after.any() else None
+            s["beta_norm_max_defined_after_transient"] = (_f(np.nanmax(bn[after])) if (after & defined).any()
+                                                          else None)
+            s["beta_abs_max_after_transient"] = (
+                dict(zip(res.constraints, map(_f, np.nanmax(np.abs(res.beta[after & defined]), axis=0))))
+                if (after & defined).any() else None)
+            if defined.any():
+                imax = int(np.nanargmax(bn))
+                s["beta_norm_max"] = _f(bn[imax])
+                s["beta_norm_max_t"] = _f(t[imax])
+            s["beta_undefined_samples"] = int(np.count_nonzero(~defined))
+            s["beta_undefined_first_t"] = _f(t[np.flatnonzero(~defined)[0]]) if (~defined).any() else None
+            valid = np.isfinite(res.cond_AAT)
+            s["cond_AAT_max"] = _f(np.max(res.cond_AAT[valid])) if valid.any() else None
+            s["cond_AAT_max_t"] = _f(t[valid][np.argmax(res.cond_AAT[valid])]) if valid.any() else None
+            s["cond_AAT_final"] = _f(res.cond_AAT[-1])
+        s["status_nonzero_steps"] = int(np.count_nonzero(res.status))
+    else:
+        s.update(beta_final={}, beta_norm_initial=None, beta_norm_final=None, beta_norm_max_after_transient=None)
+    if len(t):
+        s["alpha_hat_initial"] = [_f(x) for x in res.alpha_hat[0]]
+        s["alpha_hat_final"] = [_f(x) for x in res.alpha_hat[-1]]
+        s["alpha_hat_max"] = [_f(x) for x in res.alpha_hat.max(axis=0)]
+        s["alpha_hat_min"] = [_f(x) for x in res.alpha_hat.min(axis=0)]
+        s["q_final"] = dict(zip(res.coordinates, map(_f, res.q[-1])))
+        s["qd_final"] = dict(zip(res.coordinates, map(_f, res.qd[-1])))
+        s["tau_abs_max"] = _f(np.abs(res.tau).max())
+    if res.distances is not None and res.distances.size:
+        s["distance_min"] = _f(res.distances.min())
+        s["distance_max"] = _f(res.distances.max())
+        s["distance_initial"] = dict(zip(res.pair_names, map(_f, res.distances[0])))
+        s["distance_final"] = dict(zip(res.pair_names, map(_f, res.distances[-1])))
+        s["distance_range"] = {p: [_f(res.distances[:, i].min()), _f(res.distances[:, i].max())]
+                               for i, p in enumerate(res.pair_names)}
+    s["bands"] = {}
+    for b in res.bands:
+        dv = res.band_d[b.name]
+        inside = (dv > b.lower ** 2) & (dv < b.upper ** 2)
+        s["bands"][b.name] = {
+            "active": b.active, "lower": b.lower, "upper": b.upper,
+            "sqrt_d_min": _f(np.sqrt(max(np.nanmin(dv), 0.0))) if len(dv) else None,
+            "sqrt_d_max": _f(np.sqrt(np.nanmax(dv))) if len(dv) else None,
+            "inside_all_the_time": bool(np.all(inside)),
+            "first_exit_t": _f(t[np.flatnonzero(~inside)[0]]) if (~inside).any() else None,
+        }
+    if res.errors and len(t):
+        s["constraint_error_initial"] = {k: _f(v[0]) for k, v in res.errors.items()}
+        s["constraint_error_final"] = {k: _f(v[-1]) for k, v in res.errors.items()}
+    s["arrival_error_final"] = {}
+    s["arrival_reached"] = {}
+    s["arrival_tol"] = res.arrival_tol
+    if res.dim and len(t):
+        for a in res.arrivals:
+            p = res.q[-1, a.robot * res.dim:(a.robot + 1) * res.dim]
+            err = float(np.linalg.norm(p - np.array(res.targets_final[a.name])) - a.radius)
+            s["arrival_error_final"][a.name] = _f(err)
+            s["arrival_reached"][a.name] = bool(err <= res.arrival_tol)
+    return s
+
+
+def write_csv(res: SimulationResult, path: str | Path) -> None:
+    cols = ["t"] + res.coordinates + [f"{c}_dot" for c in res.coordinates] + [f"tau_{c}" for c in res.coordinates]
+    cols += [f"beta_{c}" for c in res.constraints] + [f"alpha_hat_{i}" for i in range(res.alpha_hat.shape[1])]
+    cols += ["status", "cond_AAT"]
+    parts = [res.t[:, None], res.q, res.qd, res.tau, res.beta, res.alpha_hat, res.status[:, None].astype(float),
+             res.cond_AAT[:, None]]
+    if res.distances is not None:
+        cols += [f"dist_{p}" for p in res.pair_names]
+        parts.append(res.distances)
+    data = np.hstack([np.asarray(p, dtype=float).reshape(len(res.t), -1) for p in parts])
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(",".join(cols) + "\n")
+        st = len(cols) - (len(res.pair_names) if res.distances is not None else 0) - 2  # index of status
+        for row in data:
+            fh.write(",".join(str(int(v)) if j == st else f"{v:.12g}" for j, v in enumerate(row)) + "\n")
+
+
+def write_outputs(res: SimulationResult, out_dir: str | Path, compare: SimulationResult | None = None,
+                  plots: bool = True) -> dict[str, Path]:
+    """trajectory.csv, summary.json and PNG plots into ``out_dir``; ``compare`` is the run without constraints."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
+    write_csv(res, files["trajectory"])
+    summary = dict(res.summary)
+    if compare is not None:
+        cs = compare.summary
+        summary["without_constraints"] = {
+            k: cs.get(k) for k in ("t_end", "completed", "distance_min", "distance_max", "distance_final",
+                                   "bands", "events", "q_final")
+        }
+        write_csv(compare, out / "trajectory_without_constraints.csv")
+        files["trajectory_without_constraints"] = out / "trajectory_without_constraints.csv"
+    files["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    if plots:
+        files.update(plot_all(res, out, compare))
+    return files
+
+
+# ---------------------------------------------------------------------------
+# Plots (matplotlib's object API with the Agg canvas: no global pyplot state)
+# ---------------------------------------------------------------------------
+def _figure(rows: int = 1, cols: int = 1, size=(8.0, 4.5)):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    return fig, axes
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _decimate(res: SimulationResult, max_points: int = 4000) -> SimulationResult:
+    """A copy with at most about ``max_points`` samples (plots only), keeping the first sample outside
+    the domain, the largest ||beta|| and the last sample."""
+    import dataclasses
+
+    N = len(res.t)
+    if N <= max_points:
+        return res
+    keep = [np.arange(0, N, int(math.ceil(N / max_points))), [N - 1]]
+    bad = np.flatnonzero((res.status & ERROR_BITS) != 0)
+    if bad.size:
+        keep.append(bad[:1])
+        keep.append([max(int(bad[0]) - 1, 0)])
+    bn = res.beta_norm
+    if np.isfinite(bn).any():
+        keep.append([int(np.nanargmax(bn))])
+    idx = np.unique(np.concatenate([np.asarray(k, dtype=int) for k in keep]))
+    return dataclasses.replace(
+        res, t=res.t[idx], q=res.q[idx], qd=res.qd[idx], tau=res.tau[idx], beta=res.beta[idx],
+        alpha_hat=res.alpha_hat[idx], status=res.status[idx], cond_AAT=res.cond_AAT[idx],
+        distances=None if res.distances is None else res.distances[idx],
+        band_d={k: v[idx] for k, v in res.band_d.items()}, errors={k: v[idx] for k, v in res.errors.items()})
+
+
+def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None = None) -> dict[str, Path]:
+    """beta (Fig. 2), distances against the bands (Fig. 3), alpha_hat (Fig. 4), paths, errors, states."""
+    files: dict[str, Path] = {}
+    res = _decimate(res)
+    compare = _decimate(compare) if compare is not None else None
+    t = res.t
+    tag = f"{res.name} ({res.controller}, {res.integrator}, dt={res.dt:g})"
+    bad = np.flatnonzero((res.status & ERROR_BITS) != 0)
+    cut = int(bad[0]) + 1 if bad.size else len(t)  # plot states up to the first sample outside the domain
+    cut_note = (f" (shown until the controller left its domain at t = {t[cut - 1]:.4g} s)" if cut < len(t) else "")
+    if res.beta.shape[1]:
+        fig, ax = _figure(2, 1, (8, 6.5))
+        for i, c in enumerate(res.constraints):
+            ax[0, 0].plot(t, res.beta[:, i], label=f"beta[{i}] {c}")
+        ax[0, 0].set_ylabel("beta")
+        ax[0, 0].legend(fontsize=8)
+        ax[0, 0].set_title(f"constraint-following error beta: {tag}", fontsize=9)
+        with np.errstate(divide="ignore"):
+            ax[1, 0].semilogy(t, np.maximum(res.beta_norm, 1e-16), color="k", label="||beta||")
+            for i, c in enumerate(res.constraints):
+                ax[1, 0].semilogy(t, np.maximum(np.abs(res.beta[:, i]), 1e-16), lw=0.6, alpha=0.7, label=f"|beta[{i}]|")
+        ax[1, 0].axvline(res.summary.get("transient_end", 0), color="gray", ls=":", label="end of transient")
+        big = np.nanmax(np.abs(res.beta)) if np.isfinite(res.beta).any() else 0.0
+        if big > 100 * max(np.nanmax(np.abs(res.beta[0])), 1e-12):
+            ax[0, 0].set_yscale("symlog", linthresh=1e-2)
+        if cut < len(t):
+            for a in (ax[0, 0], ax[1, 0]):
+                a.axvspan(t[cut - 1], t[-1], color="0.85", zorder=0,
+                          label="beta undefined: controller outside its domain")
+            ax[0, 0].legend(fontsize=8)
+        for a in (ax[0, 0], ax[1, 0]):
+            a.set_xlim(0, max(t[-1], 1e-9))
+        ax[1, 0].set_xlabel("t [s]")
+        ax[1, 0].set_ylabel("|beta| (log)")
+        ax[1, 0].legend(fontsize=8, ncol=2)
+        files["plot_beta"] = _save(fig, out / "beta.png")
+    if res.bands or (res.distances is not None and res.distances.size):
+        panels = res.bands or [None]
+        fig, ax = _figure(len(panels), 1, (8, 3.6 * len(panels)))
+        for p, b in enumerate(panels):
+            a = ax[p, 0]
+            if b is not None:
+                with np.errstate(invalid="ignore"):
+                    y = np.sqrt(np.maximum(res.band_d[b.name], 0))
+                a.plot(t[:cut], y[:cut], label="with constraints" + cut_note)
+                valid = cut - 1 if cut < len(t) else cut
+                top = [b.upper, np.nanmax(y[:valid]) if valid else 0.0]
+                if cut < len(t):
+                    a.axvline(t[cut - 1], color="k", ls=":", lw=0.8)
+                if compare is not None and b.name in compare.band_d:
+                    yc = np.sqrt(np.maximum(compare.band_d[b.name], 0))
+                    a.plot(compare.t, yc, ls="--", label="without constraints (tau = 0)")
+                    top.append(np.nanmax(yc))
+                a.axhline(b.lower, color="r", ls=":", label=f"lower r = {b.lower:g}")
+                a.axhline(b.upper, color="r", ls="-.", label=f"upper R = {b.upper:g}")
+                a.set_ylim(0, 1.15 * max(v for v in top if np.isfinite(v)))
+                a.set_ylabel(f"sqrt(d) of band {b.name!r}")
+            else:
+                for i, pn in enumerate(res.pair_names):
+                    a.plot(t, res.distances[:, i], label=f"|{pn}| with constraints")
+                    if compare is not None and compare.distances is not None:
+                        a.plot(compare.t, compare.distances[:, i], ls="--", label=f"|{pn}| without constraints")
+                a.set_ylabel("inter-robot distance")
+            a.legend(fontsize=8)
+        ax[0, 0].set_title(f"distance against the band: {tag}", fontsize=9)
+        ax[-1, 0].set_xlabel("t [s]")
+        files["plot_distance"] = _save(fig, out / "distance.png")
+    if res.alpha_hat.shape[1]:
+        fig, ax = _figure(1, 1, (8, 3.6))
+        for i in range(res.alpha_hat.shape[1]):
+            ax[0, 0].plot(t, res.alpha_hat[:, i], label=f"alpha_hat[{i}]")
+        ax[0, 0].set_xlabel("t [s]")
+        ax[0, 0].set_ylabel("alpha_hat")
+        ax[0, 0].set_title(f"adaptive parameter: {tag}", fontsize=9)
+        ax[0, 0].legend(fontsize=8)
+        files["plot_alpha_hat"] = _save(fig, out / "alpha_hat.png")
+    if res.dim and len(t):
+        import matplotlib.patches as mpatches
+
+        fig, ax = _figure(1, 1, (7, 6))
+        a = ax[0, 0]
+        d = res.dim
+        for i, rn in enumerate(res.robots):
+            line, = a.plot(res.q[:cut, i * d], res.q[:cut, i * d + 1], label=f"{rn} with constraints")
+            a.plot(res.q[0, i * d], res.q[0, i * d + 1], "o", color=line.get_color(), ms=7)
+            a.plot(res.q[cut - 1, i * d], res.q[cut - 1, i * d + 1], "s" if cut == len(t) else "*",
+                   color=line.get_color(), ms=5 if cut == len(t) else 11)
+            if compare is not None and len(compare.t):
+                a.plot(compare.q[:, i * d], compare.q[:, i * d + 1], ls="--", color=line.get_color(), alpha=0.6,
+                       label=f"{rn} without constraints")
+        for arr in res.arrivals:
+            c = res.targets_final[arr.name]
+            a.add_patch(mpatches.Circle((c[0], c[1]), arr.radius, fill=False, color="k", ls="-" if arr.active else ":"))
+            a.plot(c[0], c[1], "kx")
+            a.annotate(arr.name, (c[0], c[1]), textcoords="offset points", xytext=(6, 6), fontsize=8)
+        a.set_aspect("equal", adjustable="datalim")
+        a.set_xlabel("x")
+        a.set_ylabel("y")
+        a.set_title(f"paths of {res.name}: o start, {'square end' if cut == len(t) else 'star: left the domain'}, "
+                    f"x target, circle: arrival radius" + (f"\n{cut_note.strip()}" if cut_note else ""), fontsize=9)
+        a.legend(fontsize=8)
+        files["plot_paths"] = _save(fig, out / "paths.png")
+    if res.errors:
+        fig, ax = _figure(1, 1, (8, 3.8))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for name, e in res.errors.items():
+                ax[0, 0].semilogy(t[:cut], np.maximum(np.abs(e[:cut]), 1e-16), label=f"|e| {name}")
+        ax[0, 0].set_xlabel("t [s]")
+        ax[0, 0].set_ylabel("|e(q, t)| (log)")
+        note = " (band: barrier ln[(R^2-d)(d-r^2)])" if res.bands else ""
+        ax[0, 0].set_title(f"constraint error functions e{note}: {tag}", fontsize=9)
+        ax[0, 0].legend(fontsize=8)
+        files["plot_errors"] = _save(fig, out / "errors.png")
+    fig, ax = _figure(2, 1, (8, 6))
+    for j, c in enumerate(res.coordinates):
+        ax[0, 0].plot(t[:cut], res.q[:cut, j], label=c)
+        ax[1, 0].plot(t[:cut], res.tau[:cut, j], label=f"tau_{c}")
+    if cut < len(t):
+        ax[0, 0].axvline(t[cut - 1], color="k", ls=":", lw=0.8)
+        ax[1, 0].set_yscale("symlog", linthresh=10.0)
+    ax[0, 0].set_ylabel("q")
+    ax[0, 0].legend(fontsize=8, ncol=4)
+    ax[1, 0].set_ylabel("tau")
+    ax[1, 0].set_xlabel("t [s]")
+    ax[1, 0].legend(fontsize=8, ncol=4)
+    ax[0, 0].set_title(f"coordinates and control: {tag}{cut_note}", fontsize=9)
+    files["plot_states"] = _save(fig, out / "states.png")
+    return files

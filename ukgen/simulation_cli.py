@@ -1,0 +1,70 @@
+"""``ukgen simulate``: closed-loop simulation of a spec's true plant with its generated controller."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .cli import command
+from .simulation import CONTROLLERS, INTEGRATORS, simulate, write_outputs
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="spec file (YAML)")
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="numpy",
+                   help="which generated controller drives the plant: the NumPy module or the C (compiled with "
+                        "the system compiler); default numpy")
+    p.add_argument("--t-final", type=float, default=None, help="horizon in s (default: the spec's simulation.t_final)")
+    p.add_argument("--dt", type=float, default=None,
+                   help="control period / output step in s (default: the spec's simulation.dt)")
+    p.add_argument("--integrator", choices=list(INTEGRATORS), default="rk4",
+                   help="rk4: fixed step, control held over each step (zero-order hold); rk45: scipy adaptive, "
+                        "controller evaluated inside the right-hand side (default rk4)")
+    p.add_argument("--drop", nargs="+", action="extend", default=[], metavar="NAME",
+                   help="remove these constraints before generating the controller (all of them: tau = 0)")
+    p.add_argument("--out", default=None, help="output folder (default out/<name>/)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when any event happened or the run did not complete")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the comparison run without constraints (tau = 0) used in distance.png and paths.png")
+    p.add_argument("--no-plots", action="store_true", help="write only trajectory.csv and summary.json")
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+@command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
+def _run(args: argparse.Namespace) -> int:
+    res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
+                   integrator=args.integrator, drop=args.drop)
+    compare = None
+    wants_compare = res.constraints and (res.bands or res.robots)
+    if wants_compare and not args.no_compare:
+        compare = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
+                           integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
+    out = Path(args.out) if args.out else Path("out") / res.name
+    files = write_outputs(res, out, compare, plots=not args.no_plots)
+    s = res.summary
+    print(f"{args.spec}: {res.name}: t_end {s['t_end']:g} s of {res.t_final:g} s "
+          f"({'completed' if res.completed else 'STOPPED: ' + str(res.stop_reason)}), "
+          f"{res.controller} controller, {res.integrator}, dt {res.dt:g}, {s['runtime_s']:.1f} s wall")
+    if res.constraints:
+        print(f"  ||beta||: initial {_fmt(s.get('beta_norm_initial'))}, final {_fmt(s.get('beta_norm_final'))}, "
+              f"max after t = {s['transient_end']:g} s: {_fmt(s.get('beta_norm_max_after_transient'))}")
+        if s.get("beta_undefined_first_t") is not None:
+            print(f"  beta undefined (controller outside its domain, outputs zero) from t = "
+                  f"{s['beta_undefined_first_t']:g} s; largest defined ||beta|| {_fmt(s.get('beta_norm_max'))} "
+                  f"at t = {s.get('beta_norm_max_t'):.6g} s")
+    if "distance_min" in s:
+        print(f"  inter-robot distance: min {_fmt(s['distance_min'])}, max {_fmt(s['distance_max'])}")
+    for name, err in s.get("arrival_error_final", {}).items():
+        print(f"  arrival {name}: final error {_fmt(err)} ({'reached' if s['arrival_reached'][name] else 'NOT reached'})")
+    for ev in s["events"]:
+        print(f"  event t={ev['t']:.6g}: {ev['kind']}: {ev['detail']} (x{ev['count']}, last t={ev['t_last']:.6g})")
+    print(f"  wrote {', '.join(str(p) for p in files.values())}")
+    if args.strict and (s["events"] or not res.completed):
+        print(f"ukgen: simulate --strict: {len(s['events'])} event(s)"
+              f"{'' if res.completed else ', run did not complete'}", file=sys.stderr)
+        return 1
+    return 0
