@@ -546,8 +546,8 @@ def parse_disassembly(text: str) -> CallGraph:
         if not m:
             continue
         mnem, ops = m.group(2), m.group(3).split(";")[0].split("@")[0].strip()
-        if mnem.startswith(".") or mnem.split(".")[0] == "nop":  # literal pool data, padding
-            continue
+        if mnem.startswith(".") or mnem.split(".")[0] == "nop" or (mnem == "movs" and ops == "r0, r0"):
+            continue  # literal pool data, padding (0x0000 halfwords disassemble as movs r0, r0)
         last[cur] = (mnem, ops)
         base = mnem.split(".")[0]
         fr = g.frames[cur]

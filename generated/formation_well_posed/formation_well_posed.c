@@ -333,7 +333,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     if (!(guard_0 > 0)) {
         status |= FORMATION_WELL_POSED_STATUS_OUTSIDE_DOMAIN;
     }
-    if (!(mass_0_0 > 0) || !(mass_1_1 > 0) || !(mass_2_2 > 0) || !(mass_3_3 > 0)) {
+    if (!(mass_0_0 > 0) || !(mass_2_2 > 0)) {
         status |= FORMATION_WELL_POSED_STATUS_MASS_NOT_PD;
     }
     if (status) {

@@ -323,7 +323,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     if (!(guard_0 > 0)) {
         status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
     }
-    if (!(mass_0_0 > 0) || !(mass_1_1 > 0) || !(mass_2_2 > 0) || !(mass_3_3 > 0)) {
+    if (!(mass_0_0 > 0) || !(mass_2_2 > 0)) {
         status |= ZHU_YANG_2022_STATUS_MASS_NOT_PD;
     }
     if (status) {

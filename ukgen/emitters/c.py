@@ -78,8 +78,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         pre=mixed(plan.pre),
         post=mixed(plan.post),
         fast=fast_paths(plan, mixed),
-        guards=[names[ref("guard", g)] for g in range(plan.nguard)],
-        masses=[names[ref("mass", j, j)] for j in range(n)] if plan.mass_mode == "diag" else [],
+        guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
+        masses=_distinct(plan, [ref("mass", j, j) for j in range(n)], names) if plan.mass_mode == "diag" else [],
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         p1=[names[ref("p1", j)] for j in range(n)],
         v=[names[ref("v", j)] for j in range(n)],
@@ -95,6 +95,15 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
         f"{plan.name}.c": env.get_template("c/NAME.c.jinja").render(**ctx),
     }
+
+
+def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
+    """Locals of ``targets`` for range checks, one per distinct kernel value (no repeated tests)."""
+    rhs = dict(plan.control_kernel.outputs)
+    first: dict[sp.Expr, str] = {}
+    for t in targets:
+        first.setdefault(rhs[t], names[t])
+    return list(first.values())
 
 
 def _entries(plan: Plan, S: str) -> list[tuple[int, int, sp.Symbol]]:
