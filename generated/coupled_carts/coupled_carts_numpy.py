@@ -68,21 +68,20 @@ def check_params(params=None):
 
 
 def _prepare(t, q, qd, alpha_hat=None):
+    """Validate shapes. A single state stays 1-D (its entries are NumPy scalars, which is much
+    faster than arrays of length 1); a batch has shape (NQ, B)."""
     q = numpy.asarray(q, dtype=float)
     qd = numpy.asarray(qd, dtype=float)
     single = q.ndim == 1
-    if single:
-        q = q[:, None]
-        qd = qd[:, None]
-    if q.shape[0] != NQ or qd.shape != q.shape:
+    if q.shape[0] != NQ or qd.shape != q.shape or q.ndim > 2:
         raise ValueError("q and qd must have shape (NQ,) or (NQ, B) with NQ = %d" % NQ)
-    B = q.shape[1]
-    t = numpy.broadcast_to(numpy.asarray(t, dtype=float), (B,))
+    B = 1 if single else q.shape[1]
+    t = numpy.float64(t) if single else numpy.broadcast_to(numpy.asarray(t, dtype=float), (B,))
     if alpha_hat is not None:
         alpha_hat = numpy.asarray(alpha_hat, dtype=float)
-        if alpha_hat.ndim == 1:
+        if alpha_hat.ndim == 1 and not single:
             alpha_hat = numpy.broadcast_to(alpha_hat[:, None], (NALPHA, B))
-        if alpha_hat.shape != (NALPHA, B):
+        if alpha_hat.shape != ((NALPHA,) if single else (NALPHA, B)):
             raise ValueError("alpha_hat must have shape (NALPHA,) or (NALPHA, B) with NALPHA = %d" % NALPHA)
     return t, q, qd, alpha_hat, B, single
 
