@@ -179,6 +179,9 @@ def _check_rows(d: Derivation) -> None:
     points = [sample_state(d, rng) for _ in range(3)]
     for i, cm in enumerate(d.model.constraints):
         row = d.A.row(i)
+        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*row, d.b[i], d.c[i]]):
+            raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
+                            cm.source.loc, cm.source.path)
         if all(e == 0 for e in row):
             raise SpecError(f"constraint {cm.name!r} has an identically zero row of A (it does not depend on q)",
                             cm.source.loc, cm.source.path)

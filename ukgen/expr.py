@@ -182,6 +182,7 @@ class _Converter:
                 return lhs / rhs
             if rhs.op == "num" and abs(rhs.value) > 1000:  # type: ignore[arg-type]
                 raise ExprError("exponent too large (at most 1000)", col)
+            _check_constant_power(lhs, rhs, col)
             return lhs ** rhs
         if isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name):
@@ -208,6 +209,32 @@ class _Converter:
         if name not in self.names:
             raise ExprError(f"unknown symbol {name!r}", col)
         return Expr.sym(name)
+
+
+def _check_constant_power(base: Expr, exponent: Expr, col: int) -> None:
+    """Reject powers whose exact value would be astronomically large (``9**9**9``).
+
+    SymPy evaluates constant powers exactly, so a constant exponent must stay within
+    [-1000, 1000] and a constant power must fit in a float.
+    """
+    from .numeric import evaluate
+
+    if exponent.symbols() - set(CONSTANTS):
+        return
+    try:
+        e = evaluate(exponent, {})
+    except (ValueError, ZeroDivisionError, OverflowError, TypeError):
+        raise ExprError("cannot evaluate the constant exponent", col) from None
+    if not abs(e) <= 1000:
+        raise ExprError("exponent too large (at most 1000)", col)
+    if base.symbols() - set(CONSTANTS):
+        return
+    try:
+        abs(evaluate(base, {}) ** e)
+    except OverflowError:
+        raise ExprError("constant power too large", col) from None
+    except (ValueError, ZeroDivisionError, TypeError):
+        pass  # a domain problem, reported where the value is used
 
 
 # ---------------------------------------------------------------------------

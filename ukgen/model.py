@@ -184,5 +184,5 @@ def _num(f: object, env: dict[str, float]) -> float:
     assert isinstance(f, Field)
     try:
         return evaluate(f.expr, env)
-    except (ValueError, ZeroDivisionError, OverflowError) as exc:
+    except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:  # TypeError: complex intermediate
         raise f.error(f"cannot evaluate at the initial state: {exc}") from None

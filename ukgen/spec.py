@@ -12,7 +12,7 @@ from pathlib import Path
 
 from .errors import Location, SpecError
 from .expr import CONSTANTS, FUNCTIONS, Expr
-from .yamlnode import Node, load_yaml
+from .yamlnode import Node, _pos, load_yaml
 
 SCHEMA_VERSION = 1
 TIME = "t"
@@ -182,9 +182,11 @@ class _SpecReader:
         items = node.mapping(optional=list(node.value) if isinstance(node.value, dict) else [])
         out: dict[str, float] = {}
         for key, child in items.items():
-            Node(key, child.file, child.path, child.line, child.col).identifier("parameter")
-            self._claim(key, child, "parameter")
-            out[key] = child.number()
+            kline, kcol = _pos(node.value, key, "key")
+            knode = Node(key, child.file, child.path, kline or child.line, kcol or child.col)
+            knode.identifier("parameter")
+            self._claim(key, knode, "parameter")
+            out[str(key)] = child.number()
         return out
 
     def _formation(self, node: Node):

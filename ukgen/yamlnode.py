@@ -27,6 +27,7 @@ def load_yaml(text: str, filename: str) -> "Node":
     """Parse YAML text into a :class:`Node`; YAML syntax errors become :class:`SpecError`."""
     yaml = YAML(typ="rt")
     yaml.allow_duplicate_keys = False
+    yaml.preserve_quotes = True  # so that columns inside quoted expressions can be corrected
     try:
         data = yaml.load(text)
     except Exception as exc:  # ruamel raises many types; all are the user's input problem
@@ -89,6 +90,8 @@ class Node:
                 hint = f" (expected one of: {', '.join(sorted(known))})" if known else ""
                 raise SpecError(f"unknown key {key!r}{hint}", Location(self.file, kline, kcol), self._child(key))
             vline, vcol = _pos(self.value, key, "value")
+            if self.value[key] is None:  # an empty value has no position of its own: use the key's
+                vline, vcol = kline, kcol
             out[key] = Node(self.value[key], self.file, self._child(key), vline or kline, vcol or kcol)
         missing = [k for k in req if k not in out]
         if missing:
