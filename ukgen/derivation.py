@@ -100,7 +100,7 @@ def derive(model: Model) -> Derivation:
     for i, cm in enumerate(model.constraints):
         a_row, c_i, b_i = _row(cm, be, q, qd, t)
         if b_i is None:  # raw row: b = -(dA/dt) q' + dc/dt
-            b_i = -sum((_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0), sp.S.Zero) + _ddt(c_i, q, qd, t)
+            b_i = -sp.Add(*[_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0]) + _ddt(c_i, q, qd, t)
         rows_A.append(a_row)
         rows_c.append(c_i)
         rows_b.append(b_i)
@@ -134,9 +134,9 @@ def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.
     inner = SympyBackend({**be.symbols, "__u": U})
     dF_U = lower(cm.dF, inner)  # type: ignore[arg-type]
     ddF_U = sp.diff(dF_U, U)
-    F = lower(cm.F, inner).subs(U, u)  # type: ignore[union-attr,arg-type]
-    dF = dF_U.subs(U, u)  # type: ignore[union-attr]
-    ddF = ddF_U.subs(U, u)  # type: ignore[union-attr]
+    F = lower(cm.F, inner).xreplace({U: u})  # type: ignore[union-attr,arg-type]
+    dF = dF_U.xreplace({U: u})  # type: ignore[union-attr]
+    ddF = ddF_U.xreplace({U: u})  # type: ignore[union-attr]
     gain = lower(cm.gain, be)
     target = lower(cm.target, be)
     fs = u.free_symbols  # type: ignore[union-attr]
@@ -144,12 +144,9 @@ def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.
     u_t = sp.diff(u, t) if t in fs else sp.S.Zero
     row = [dF * g if g != 0 else sp.S.Zero for g in grad]
     c = -(dF * u_t + gain * (F - target))
-    udot = sum((g * v for g, v in zip(grad, qd) if g != 0), sp.S.Zero) + u_t
-    u2 = sp.S.Zero  # d/dt(udot) with q'' = 0
-    for g, v in zip(grad, qd):
-        if g != 0:
-            u2 += _ddt(g, q, qd, t) * v
-    u2 += _ddt(u_t, q, qd, t)
+    udot = sp.Add(*[g * v for g, v in zip(grad, qd) if g != 0], u_t)
+    # d/dt(udot) with q'' = 0
+    u2 = sp.Add(*[_ddt(g, q, qd, t) * v for g, v in zip(grad, qd) if g != 0], _ddt(u_t, q, qd, t))
     b = -ddF * udot**2 - dF * (u2 + gain * udot)
     return row, c, b
 
@@ -157,11 +154,8 @@ def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.
 def _ddt(e: sp.Expr, q: list[sp.Symbol], qd: list[sp.Symbol], t: sp.Symbol) -> sp.Expr:
     """Total time derivative of an expression in (q, t) along q'."""
     fs = e.free_symbols
-    out = sp.diff(e, t) if t in fs else sp.S.Zero
-    for qj, vj in zip(q, qd):
-        if qj in fs:
-            out += sp.diff(e, qj) * vj
-    return out
+    terms = [sp.diff(e, qj) * vj for qj, vj in zip(q, qd) if qj in fs]
+    return sp.Add(*terms, sp.diff(e, t) if t in fs else sp.S.Zero)
 
 
 def sample_state(d: Derivation, rng: random.Random, scale: float = 3.0) -> dict[sp.Symbol, float]:
@@ -175,23 +169,25 @@ def sample_state(d: Derivation, rng: random.Random, scale: float = 3.0) -> dict[
 
 
 def _check_rows(d: Derivation) -> None:
-    rng = random.Random(1234)
-    points = [sample_state(d, rng) for _ in range(3)]
+    """Reject rows of A that are identically zero (or not finite symbolically)."""
+    import numpy as np
+
+    rows = [[e for e in d.A.row(i) if e != 0] for i in range(d.model.k)]
     for i, cm in enumerate(d.model.constraints):
-        row = d.A.row(i)
-        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*row, d.b[i], d.c[i]]):
+        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*d.A.row(i), d.b[i], d.c[i]]):
             raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
                             cm.source.loc, cm.source.path)
-        if all(e == 0 for e in row):
+        if not rows[i]:
             raise SpecError(f"constraint {cm.name!r} has an identically zero row of A (it does not depend on q)",
                             cm.source.loc, cm.source.path)
-        numerically_nonzero = False
-        for pt in points:
-            vals = [complex(e.evalf(subs=pt)) for e in row]
-            if any(abs(v) > 1e-300 for v in vals if v == v):
-                numerically_nonzero = True
-                break
-        if not numerically_nonzero and all(sp.simplify(e) == 0 for e in row):
+    rng = random.Random(1234)
+    syms = [d.t, *d.q, *d.qd, *d.params.values()]
+    with np.errstate(all="ignore"):
+        f = sp.lambdify(syms, rows, "numpy")
+        values = [f(*[pt[s] for s in syms]) for pt in (sample_state(d, rng) for _ in range(3))]
+    for i, cm in enumerate(d.model.constraints):
+        numerically_nonzero = any(abs(complex(v)) > 1e-300 for vals in values for v in vals[i] if v == v)
+        if not numerically_nonzero and all(sp.simplify(e) == 0 for e in rows[i]):
             raise SpecError(f"constraint {cm.name!r} has an identically zero row of A",
                             cm.source.loc, cm.source.path)
 
