@@ -161,3 +161,25 @@ def test_readme_quick_start_matches_ci():
     assert "pytest" in test_cmd
     ci = (ROOT / ".ci" / "run").read_text()
     assert test_cmd in ci
+
+
+def test_nonsmooth_functions(tmp_path):
+    """abs, sign, min, max in constraints: derivatives exist almost everywhere, code compiles,
+    SymPy agrees with CasADi (fabs/fmin/fmax there) and C agrees with NumPy."""
+    from ukgen.build import build
+    from ukgen.casadi_check import check_against_casadi, valid_states
+
+    text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
+        "h: x - a*sin(w*t)", "h: 'max(x, 0.1*x) + 0.01*sign(s) + 0.1*abs(s) - min(a, 2*a)*sin(w*t)'")
+    spec = tmp_path / "nonsmooth.yaml"
+    spec.write_text(text)
+    d = ukgen.derive_file(spec)
+    assert check_against_casadi(d, 200).worst <= 1e-10
+    folder, _ = build(spec, tmp_path)
+    npm = load_numpy_module(folder / "coupled_carts_numpy.py")
+    cc = CController(folder / "coupled_carts.c")
+    for t, q, qd in valid_states(d, 100, 3):
+        a = npm.control(t, q, qd, [1.0, 1.0])
+        b = cc.control(t, q, qd, [1.0, 1.0])
+        assert a[3] == b[3]
+        assert relative_error(a[0], b[0]) <= 1e-12

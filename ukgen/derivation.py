@@ -18,10 +18,33 @@ from .expr import Backend, Expr, lower
 from .model import ConstraintModel, Model
 from .spec import TIME
 
+class Abs(sp.Abs):
+    """|x| for real x: spec symbols carry no assumptions, so SymPy's own Abs would differentiate
+    through re() and im(). Here d|x|/dx = sign(x) (undefined only at 0)."""
+
+    def _eval_derivative(self, x: sp.Symbol) -> sp.Expr:
+        return sign(self.args[0]) * sp.diff(self.args[0], x)
+
+
+class sign(sp.sign):  # noqa: N801 - printed as SymPy's sign
+    """sign(x) for real x, derivative 0 almost everywhere (no DiracDelta in b)."""
+
+    def _eval_derivative(self, x: sp.Symbol) -> sp.Expr:
+        return sp.S.Zero
+
+
+def _min(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    return (a + b - Abs(a - b)) / 2
+
+
+def _max(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    return (a + b + Abs(a - b)) / 2
+
+
 _SP_FUNCS = {
     "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
     "atan2": sp.atan2, "sinh": sp.sinh, "cosh": sp.cosh, "tanh": sp.tanh, "exp": sp.exp, "log": sp.log,
-    "sqrt": sp.sqrt, "abs": sp.Abs, "sign": sp.sign, "min": sp.Min, "max": sp.Max,
+    "sqrt": sp.sqrt, "abs": Abs, "sign": sign, "min": _min, "max": _max,
 }
 
 

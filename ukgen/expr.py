@@ -131,14 +131,20 @@ def parse(source: str, names: Iterable[str]) -> Expr:
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
-        raise ExprError(f"syntax error in expression {source!r}", max((exc.offset or 1) - 1, 0)) from None
+        raise ExprError(f"syntax error in expression {_short(source)}", max((exc.offset or 1) - 1, 0)) from None
     except (ValueError, RecursionError, MemoryError):
-        raise ExprError(f"cannot parse expression {source!r}") from None
+        raise ExprError(f"cannot parse expression {_short(source)}") from None
     allowed = set(names)
     try:
         return _Converter(allowed).visit(tree.body, 0)
     except RecursionError:
         raise ExprError("expression nested too deeply") from None
+
+
+def _short(source: str, limit: int = 80) -> str:
+    """The source for an error message, cut to ``limit`` characters."""
+    text = repr(source)
+    return text if len(text) <= limit else text[: limit - 5] + "...'"
 
 
 class _Converter:
@@ -167,23 +173,17 @@ class _Converter:
                 return self.visit(node.operand, depth + 1)
             raise ExprError("only unary + and - are allowed", col)
         if isinstance(node, ast.BinOp):
-            kind = self._BINOPS.get(type(node.op))
-            if kind is None:
-                raise ExprError("only + - * / ** are allowed", col)
-            lhs = self.visit(node.left, depth + 1)
-            rhs = self.visit(node.right, depth + 1)
-            if kind == "+":
-                return lhs + rhs
-            if kind == "-":
-                return lhs - rhs
-            if kind == "*":
-                return lhs * rhs
-            if kind == "/":
-                return lhs / rhs
-            if rhs.op == "num" and abs(rhs.value) > 1000:  # type: ignore[arg-type]
-                raise ExprError("exponent too large (at most 1000)", col)
-            _check_constant_power(lhs, rhs, col)
-            return lhs ** rhs
+            # Walk the left spine iteratively: a long sum a + b + c + ... is a deep left-nested
+            # tree, and only real nesting (parentheses, right operands) should count as depth.
+            chain: list[ast.BinOp] = []
+            cur: ast.AST = node
+            while isinstance(cur, ast.BinOp):
+                chain.append(cur)
+                cur = cur.left
+            acc = self.visit(cur, depth + 1)
+            for link in reversed(chain):
+                acc = self._binop(link, acc, self.visit(link.right, depth + 1))
+            return acc
         if isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name):
                 raise ExprError("only plain function names may be called", col)
@@ -198,6 +198,24 @@ class _Converter:
                 raise ExprError(f"{name}() takes {FUNCTIONS[name]} argument(s), got {len(node.args)}", col)
             return Expr.call(name, *(self.visit(a, depth + 1) for a in node.args))
         raise ExprError(f"{type(node).__name__} is not allowed in an expression", col)
+
+    def _binop(self, node: ast.BinOp, lhs: Expr, rhs: Expr) -> Expr:
+        col = node.col_offset
+        kind = self._BINOPS.get(type(node.op))
+        if kind is None:
+            raise ExprError("only + - * / ** are allowed", col)
+        if kind == "+":
+            return lhs + rhs
+        if kind == "-":
+            return lhs - rhs
+        if kind == "*":
+            return lhs * rhs
+        if kind == "/":
+            return lhs / rhs
+        if rhs.op == "num" and abs(rhs.value) > 1000:  # type: ignore[arg-type]
+            raise ExprError("exponent too large (at most 1000)", col)
+        _check_constant_power(lhs, rhs, col)
+        return lhs ** rhs
 
     def _name(self, name: str, col: int) -> Expr:
         if name.startswith("__"):
