@@ -5,7 +5,6 @@ import keyword
 import math
 import re
 from fractions import Fraction
-from pathlib import Path
 from typing import Any, Iterable
 
 from ruamel.yaml import YAML
@@ -37,16 +36,6 @@ def load_yaml(text: str, filename: str) -> "Node":
         problem = getattr(exc, "problem", None) or type(exc).__name__
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
     return Node(data, filename, "", 1, 1)
-
-
-def read_spec_file(path: str | Path) -> "Node":
-    """Read a spec file from disk into a :class:`Node`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
-    return load_yaml(text, str(path))
 
 
 class Node:
