@@ -31,7 +31,7 @@ import sympy as sp
 
 from . import __version__
 from .derivation import Derivation
-from .linalg import LDLProgram, ldl_program
+from .linalg import SolveProgram, solve_program
 
 #: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
 #: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
@@ -127,15 +127,15 @@ class Plan:
     A_nz: list[tuple[int, int]]
     pre: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
-    #: straight-line LDL^T fast paths for S1 (into x) and S2 (into y), None where too large
-    fast: dict[str, LDLProgram | None] = field(default_factory=dict)
+    #: straight-line solves of S1 (into x) and S2 (into y), None where too large
+    fast: dict[str, SolveProgram | None] = field(default_factory=dict)
 
     @property
     def gains(self) -> list[str]:
         return ["kappa", "lambda", "k1", "k2"]
 
     def op_count(self) -> int:
-        """Operations in the straight-line parts (kernel, sparse products, LDL fast paths), after CSE."""
+        """Operations in the straight-line parts (kernel, sparse products, k x k solves), after CSE."""
         stmts = self.pre + self.post
         for prog in self.fast.values():
             if prog is not None:
@@ -309,6 +309,4 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
             r = parse_ref(lhs)
             if r is not None and r[0] == name:
                 entries[r[1]] = lhs
-        tag = name[1]
-        plan.fast[name] = ldl_program(f"f{tag}_", entries, [ref(rhs, i) for i in range(k)],
-                                      [ref(f"d{tag}", j) for j in range(k)])
+        plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)])

@@ -1,11 +1,17 @@
-"""Straight-line sparse LDL^T factorisation and solve, as SymPy statements for the emitters.
+"""Straight-line solves of the k x k systems, as SymPy statements for the emitters.
 
-For a symmetric k x k matrix whose structural zeros are known at build time, the
-factorisation ``S = L D L^T`` (unit lower ``L``) is written out entry by entry;
-zeros propagate symbolically, so only the real fill-in is computed. No square
-roots. The pivots ``d_j`` equal the squared pivots of the Cholesky factorisation,
-so the emitted code applies the same rank tests to them (see the templates) and
-falls back to the general looped routine when a test fails.
+The structural zeros of the symmetric matrix are known at build time, so the
+solve is written out entry by entry and zeros propagate symbolically:
+
+* ``k <= 3``: the adjugate (cofactor) formula, one division for the whole solve;
+* larger ``k``: ``S = L D L^T`` with unit lower ``L`` (only the real fill-in is
+  computed, no square roots), one division per pivot.
+
+Each program carries a cheap, conservative rank test (``test``). Only when it
+passes is the straight-line result used; otherwise the emitted code runs the
+general looped Cholesky routine, whose scale-invariant tests define the
+semantics (row dropping, damping, the status bits). The tests here are
+stricter than the routine's, so they never accept a system it would flag.
 """
 from __future__ import annotations
 
@@ -15,34 +21,83 @@ import sympy as sp
 
 #: Beyond this many factor statements the looped routine alone is used (code size).
 MAX_STATEMENTS = 4000
+#: Up to this size the adjugate formula is used.
+MAX_ADJUGATE = 3
+RANK_TOL = sp.Symbol("RANK_TOL")
+ZERO_TOL = sp.Symbol("ZERO_TOL")
 
 
 @dataclass
-class LDLProgram:
-    """Statements computing the pivots ``d`` (written to an array) and the solve into ``rhs``."""
+class SolveProgram:
+    """``factor`` statements, then ``if test: solve`` (which overwrites ``rhs``)."""
 
-    pivots: list[sp.Symbol]
     factor: list[tuple[sp.Symbol, sp.Expr]]
+    test: sp.Basic
     solve: list[tuple[sp.Symbol, sp.Expr]]
     temps: list[sp.Symbol]
 
 
-def ldl_program(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol],
-                pivot: list[sp.Symbol]) -> LDLProgram | None:
+def solve_program(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol]) -> SolveProgram | None:
     """``S[(i, l)]`` for ``i >= l`` names the structurally non-zero lower entries; ``rhs`` the
-    right-hand side, overwritten by the solution; ``pivot`` the names the pivots are stored under."""
+    right-hand side, overwritten by the solution. None when the program would be too large."""
+    if len(rhs) <= MAX_ADJUGATE:
+        return _adjugate(prefix, S, rhs)
+    return _ldl(prefix, S, rhs)
+
+
+def _entry(S: dict[tuple[int, int], sp.Symbol], i: int, j: int) -> sp.Expr:
+    return S.get((max(i, j), min(i, j)), sp.S.Zero)
+
+
+def _zero_test(S: dict[tuple[int, int], sp.Symbol], k: int) -> list[sp.Basic]:
+    """Every diagonal above ZERO_TOL times the trace (the routine compares with the largest
+    diagonal, which is at most the trace: this is the stricter test)."""
+    trace = sp.Add(*[_entry(S, j, j) for j in range(k)])
+    return [sp.StrictGreaterThan(_entry(S, j, j), ZERO_TOL * trace) for j in range(k)]
+
+
+def _adjugate(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol]) -> SolveProgram:
     k = len(rhs)
-    L: dict[tuple[int, int], sp.Symbol] = {}
+    M = sp.Matrix(k, k, lambda i, j: _entry(S, i, j))
     fact: list[tuple[sp.Symbol, sp.Expr]] = []
     temps: list[sp.Symbol] = []
+    cof: dict[tuple[int, int], sp.Expr] = {}
+    for i in range(k):
+        for j in range(i + 1):
+            c = M.cofactor(i, j) if k > 1 else sp.S.One
+            if c != 0:
+                s = sp.Symbol(f"{prefix}c{i}_{j}")
+                fact.append((s, c))
+                temps.append(s)
+                cof[i, j] = cof[j, i] = s
+    det = sp.Symbol(f"{prefix}det")
+    fact.append((det, sp.Add(*[M[0, j] * cof[0, j] for j in range(k) if (0, j) in cof])))
+    temps.append(det)
+    # det = prod of the LDL pivots <= prod of the diagonals (Hadamard), and each pivot ratio
+    # d_j / S_jj <= 1: det > RANK_TOL * prod S_jj implies every pivot passes the routine's test.
+    test = sp.And(sp.StrictGreaterThan(det, RANK_TOL * sp.Mul(*[M[j, j] for j in range(k)])), *_zero_test(S, k))
+    inv = sp.Symbol(f"{prefix}inv")
+    sol = [sp.Symbol(f"{prefix}y{i}") for i in range(k)]
+    solve: list[tuple[sp.Symbol, sp.Expr]] = [(inv, 1 / det)]
+    solve += [(sol[i], inv * sp.Add(*[cof[i, j] * rhs[j] for j in range(k) if (i, j) in cof])) for i in range(k)]
+    solve += [(rhs[i], sol[i]) for i in range(k)]
+    return SolveProgram(fact, test, solve, temps + [inv] + sol)
+
+
+def _ldl(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol]) -> SolveProgram | None:
+    k = len(rhs)
+    pivot = [sp.Symbol(f"{prefix}d{j}") for j in range(k)]
     inv = [sp.Symbol(f"{prefix}r{j}") for j in range(k)]  # 1/d_j: one division per pivot
+    L: dict[tuple[int, int], sp.Symbol] = {}
+    fact: list[tuple[sp.Symbol, sp.Expr]] = []
+    temps: list[sp.Symbol] = list(pivot)
     for j in range(k):
-        dj = S.get((j, j), sp.S.Zero) - sp.Add(*[L[j, m] ** 2 * pivot[m] for m in range(j) if (j, m) in L])
+        dj = _entry(S, j, j) - sp.Add(*[L[j, m] ** 2 * pivot[m] for m in range(j) if (j, m) in L])
         fact.append((pivot[j], dj))
         fact.append((inv[j], 1 / pivot[j]))
         for i in range(j + 1, k):
-            e = S.get((i, j), sp.S.Zero) - sp.Add(*[L[i, m] * L[j, m] * pivot[m]
-                                                    for m in range(j) if (i, m) in L and (j, m) in L])
+            e = _entry(S, i, j) - sp.Add(*[L[i, m] * L[j, m] * pivot[m]
+                                           for m in range(j) if (i, m) in L and (j, m) in L])
             if e != 0:
                 s = sp.Symbol(f"{prefix}L{i}_{j}")
                 fact.append((s, e * inv[j]))
@@ -50,6 +105,7 @@ def ldl_program(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.S
                 L[i, j] = s
         if len(fact) > MAX_STATEMENTS:
             return None
+    test = sp.And(*[sp.StrictGreaterThan(pivot[j], RANK_TOL * _entry(S, j, j)) for j in range(k)], *_zero_test(S, k))
     solve: list[tuple[sp.Symbol, sp.Expr]] = []
     z = [sp.Symbol(f"{prefix}z{i}") for i in range(k)]
     for i in range(k):
@@ -58,5 +114,4 @@ def ldl_program(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.S
     for i in reversed(range(k)):
         solve.append((sol[i], z[i] * inv[i] - sp.Add(*[L[m, i] * sol[m] for m in range(i + 1, k) if (m, i) in L])))
     solve += [(rhs[i], sol[i]) for i in range(k)]
-    temps += inv + z + sol
-    return LDLProgram(list(pivot), fact, solve, temps)
+    return SolveProgram(fact, test, solve, temps + inv + z + sol)

@@ -194,8 +194,6 @@ static void coupled_carts_zero(coupled_carts_real tau[], coupled_carts_real beta
 int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
     const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[])
 {
-    coupled_carts_real x[COUPLED_CARTS_NC];
-    coupled_carts_real y[COUPLED_CARTS_NC];
     int status = 0;
     (void)t;
     (void)p;
@@ -236,8 +234,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = -c_0 + A_0_0*qd[0];
-    beta[1] = -c_1 + A_1_1*qd[1];
+    const coupled_carts_real beta_0 = -c_0 + A_0_0*qd[0];
+    const coupled_carts_real beta_1 = -c_1 + A_1_1*qd[1];
     const coupled_carts_real W_0_0 = A_0_0*minv_0_0;
     const coupled_carts_real W_0_1 = A_0_0*minv_1_0;
     const coupled_carts_real W_1_0 = A_1_1*minv_1_0;
@@ -245,28 +243,24 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
     const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
     const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
-    x[0] = b_0 + W_0_0*w_0 + W_0_1*w_1;
-    x[1] = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    coupled_carts_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1;
+    coupled_carts_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
     const coupled_carts_real S2_0_0 = (A_0_0*A_0_0);
     const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
-    y[0] = beta[0];
-    y[1] = beta[1];
-    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    coupled_carts_real y_0 = beta_0;
+    coupled_carts_real y_1 = beta_1;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const coupled_carts_real d1_0 = S1_0_0;
-        const coupled_carts_real f1_r0 = (1.0/d1_0);
-        const coupled_carts_real f1_L1_0 = S1_1_0*f1_r0;
-        const coupled_carts_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
-        const coupled_carts_real f1_r1 = (1.0/d1_1);
-        coupled_carts_real scale = S1_0_0;
-        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
-        if (S1_0_0 > COUPLED_CARTS_ZERO_TOL * scale && d1_0 > COUPLED_CARTS_RANK_TOL * S1_0_0            && S1_1_1 > COUPLED_CARTS_ZERO_TOL * scale && d1_1 > COUPLED_CARTS_RANK_TOL * S1_1_1) {
-            const coupled_carts_real f1_z0 = x[0];
-            const coupled_carts_real f1_z1 = x[1] - f1_L1_0*f1_z0;
-            const coupled_carts_real f1_y1 = f1_r1*f1_z1;
-            const coupled_carts_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1;
-            x[0] = f1_y0;
-            x[1] = f1_y1;
+        const coupled_carts_real f1_c0_0 = S1_1_1;
+        const coupled_carts_real f1_c1_0 = -S1_1_0;
+        const coupled_carts_real f1_c1_1 = S1_0_0;
+        const coupled_carts_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
+        if (S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > COUPLED_CARTS_RANK_TOL*S1_0_0*S1_1_1) {
+            const coupled_carts_real f1_inv = (1.0/f1_det);
+            const coupled_carts_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
+            const coupled_carts_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
+            x_0 = f1_y0;
+            x_1 = f1_y1;
         } else {
             coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
             coupled_carts_real L1[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
@@ -274,63 +268,74 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
+            coupled_carts_real rb[COUPLED_CARTS_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
             if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L1, drop1, 1) != 0) {
                 status |= COUPLED_CARTS_STATUS_RANK_LOSS_AMA;
             }
-            coupled_carts_solve(COUPLED_CARTS_NC, L1, drop1, x);
+            coupled_carts_solve(COUPLED_CARTS_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
         }
     }
-    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const coupled_carts_real d2_0 = S2_0_0;
-        const coupled_carts_real f2_r0 = (1.0/d2_0);
-        const coupled_carts_real d2_1 = S2_1_1;
-        const coupled_carts_real f2_r1 = (1.0/d2_1);
-        coupled_carts_real scale = S2_0_0;
-        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
-        if (S2_0_0 > COUPLED_CARTS_ZERO_TOL * scale && d2_0 > COUPLED_CARTS_RANK_TOL * S2_0_0            && S2_1_1 > COUPLED_CARTS_ZERO_TOL * scale && d2_1 > COUPLED_CARTS_RANK_TOL * S2_1_1) {
-            const coupled_carts_real f2_z0 = y[0];
-            const coupled_carts_real f2_z1 = y[1];
-            const coupled_carts_real f2_y1 = f2_r1*f2_z1;
-            const coupled_carts_real f2_y0 = f2_r0*f2_z0;
-            y[0] = f2_y0;
-            y[1] = f2_y1;
+        const coupled_carts_real f2_c0_0 = S2_1_1;
+        const coupled_carts_real f2_c1_1 = S2_0_0;
+        const coupled_carts_real f2_det = S2_0_0*f2_c0_0;
+        if (S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > COUPLED_CARTS_RANK_TOL*S2_0_0*S2_1_1) {
+            const coupled_carts_real f2_inv = (1.0/f2_det);
+            const coupled_carts_real f2_y0 = f2_c0_0*f2_inv*y_0;
+            const coupled_carts_real f2_y1 = f2_c1_1*f2_inv*y_1;
+            y_0 = f2_y0;
+            y_1 = f2_y1;
         } else {
             coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
             coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
             unsigned char drop2[COUPLED_CARTS_NC];
             Sb[0] = S2_0_0;
             Sb[3] = S2_1_1;
+            coupled_carts_real rb[COUPLED_CARTS_NC];
+            rb[0] = y_0;
+            rb[1] = y_1;
             if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L2, drop2, 1) != 0) {
                 status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
             }
-            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, y);
+            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, rb);
+            y_0 = rb[0];
+            y_1 = rb[1];
         }
     }
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const coupled_carts_real p1_0 = A_0_0*x[0];
-    const coupled_carts_real u_0 = A_0_0*y[0];
-    const coupled_carts_real p1_1 = A_1_1*x[1];
-    const coupled_carts_real u_1 = A_1_1*y[1];
+    const coupled_carts_real p1_0 = A_0_0*x_0;
+    const coupled_carts_real u_0 = A_0_0*y_0;
+    const coupled_carts_real p1_1 = A_1_1*x_1;
+    const coupled_carts_real u_1 = A_1_1*y_1;
     const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
     const coupled_carts_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
     {
-        const coupled_carts_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1]);
+        const coupled_carts_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
         const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const coupled_carts_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const coupled_carts_real gain = p->kappa + robust;
-        tau[0] = p1_0 - gain * v_0;
-        tau[1] = p1_1 - gain * v_1;
-        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-        alpha_hat_dot[1] = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
-    }
-    {
-        const coupled_carts_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (beta[0] - beta[0]) + (beta[1] - beta[1])            + (alpha_hat_dot[0] - alpha_hat_dot[0])            + (alpha_hat_dot[1] - alpha_hat_dot[1]);
+        const coupled_carts_real tau_0 = p1_0 - gain * v_0;
+        const coupled_carts_real tau_1 = p1_1 - gain * v_1;
+        const coupled_carts_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        const coupled_carts_real alpha_hat_dot_1 = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
+        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
+        const coupled_carts_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (beta_0 - beta_0) + (beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0) + (alpha_hat_dot_1 - alpha_hat_dot_1);
         if (!(check == 0)) {
             coupled_carts_zero(tau, beta, alpha_hat_dot);
             return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
         }
+        tau[0] = tau_0;
+        tau[1] = tau_1;
+        beta[0] = beta_0;
+        beta[1] = beta_1;
+        alpha_hat_dot[0] = alpha_hat_dot_0;
+        alpha_hat_dot[1] = alpha_hat_dot_1;
     }
     return status;
 }

@@ -3,7 +3,7 @@
  * spec sha256 98bbf6f1c65947c0704be5cf89ff8df94e911fa24028e4c755092266d414f00f
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 345 operations
+ * Straight-line expressions after common-subexpression elimination: 337 operations
  * (SymPy count_ops) in the kernel and the sparse products of formation_well_posed_control.
  */
 #include "formation_well_posed.h"
@@ -249,8 +249,6 @@ static void formation_well_posed_zero(formation_well_posed_real tau[], formation
 int formation_well_posed_control(formation_well_posed_real t, const formation_well_posed_real q[], const formation_well_posed_real qd[], const formation_well_posed_real alpha_hat[],
     const formation_well_posed_params *p, formation_well_posed_real tau[], formation_well_posed_real beta[], formation_well_posed_real alpha_hat_dot[])
 {
-    formation_well_posed_real x[FORMATION_WELL_POSED_NC];
-    formation_well_posed_real y[FORMATION_WELL_POSED_NC];
     int status = 0;
     (void)t;
     (void)p;
@@ -341,9 +339,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
-    beta[1] = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
-    beta[2] = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
+    const formation_well_posed_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
+    const formation_well_posed_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
+    const formation_well_posed_real beta_2 = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
     const formation_well_posed_real W_0_0 = A_0_0*minv_0;
     const formation_well_posed_real W_0_1 = A_0_1*minv_1;
     const formation_well_posed_real W_0_2 = A_0_2*minv_2;
@@ -357,41 +355,34 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     const formation_well_posed_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
     const formation_well_posed_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
-    x[0] = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
-    x[1] = b_1 + W_1_0*w_0 + W_1_1*w_1;
-    x[2] = b_2 + W_2_2*w_2 + W_2_3*w_3;
+    formation_well_posed_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
+    formation_well_posed_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    formation_well_posed_real x_2 = b_2 + W_2_2*w_2 + W_2_3*w_3;
     const formation_well_posed_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
     const formation_well_posed_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const formation_well_posed_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     const formation_well_posed_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
     const formation_well_posed_real S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3);
-    y[0] = beta[0];
-    y[1] = beta[1];
-    y[2] = beta[2];
-    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    formation_well_posed_real y_0 = beta_0;
+    formation_well_posed_real y_1 = beta_1;
+    formation_well_posed_real y_2 = beta_2;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const formation_well_posed_real d1_0 = S1_0_0;
-        const formation_well_posed_real f1_r0 = (1.0/d1_0);
-        const formation_well_posed_real f1_L1_0 = S1_1_0*f1_r0;
-        const formation_well_posed_real f1_L2_0 = S1_2_0*f1_r0;
-        const formation_well_posed_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
-        const formation_well_posed_real f1_r1 = (1.0/d1_1);
-        const formation_well_posed_real f1_L2_1 = -d1_0*f1_L1_0*f1_L2_0*f1_r1;
-        const formation_well_posed_real d1_2 = S1_2_2 - d1_0*(f1_L2_0*f1_L2_0) - d1_1*(f1_L2_1*f1_L2_1);
-        const formation_well_posed_real f1_r2 = (1.0/d1_2);
-        formation_well_posed_real scale = S1_0_0;
-        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
-        scale = (S1_2_2 > scale) ? S1_2_2 : scale;
-        if (S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL * scale && d1_0 > FORMATION_WELL_POSED_RANK_TOL * S1_0_0            && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL * scale && d1_1 > FORMATION_WELL_POSED_RANK_TOL * S1_1_1            && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL * scale && d1_2 > FORMATION_WELL_POSED_RANK_TOL * S1_2_2) {
-            const formation_well_posed_real f1_z0 = x[0];
-            const formation_well_posed_real f1_z1 = x[1] - f1_L1_0*f1_z0;
-            const formation_well_posed_real f1_z2 = x[2] - f1_L2_0*f1_z0 - f1_L2_1*f1_z1;
-            const formation_well_posed_real f1_y2 = f1_r2*f1_z2;
-            const formation_well_posed_real f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2;
-            const formation_well_posed_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1 - f1_L2_0*f1_y2;
-            x[0] = f1_y0;
-            x[1] = f1_y1;
-            x[2] = f1_y2;
+        const formation_well_posed_real f1_c0_0 = S1_1_1*S1_2_2;
+        const formation_well_posed_real f1_c1_0 = -S1_1_0*S1_2_2;
+        const formation_well_posed_real f1_c1_1 = -(S1_2_0*S1_2_0) + S1_0_0*S1_2_2;
+        const formation_well_posed_real f1_c2_0 = -S1_1_1*S1_2_0;
+        const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
+        const formation_well_posed_real f1_c2_2 = -(S1_1_0*S1_1_0) + S1_0_0*S1_1_1;
+        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0;
+        if (S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
+            const formation_well_posed_real f1_inv = (1.0/f1_det);
+            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1 + f1_c2_0*x_2);
+            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1 + f1_c2_1*x_2);
+            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + f1_c2_1*x_1 + f1_c2_2*x_2);
+            x_0 = f1_y0;
+            x_1 = f1_y1;
+            x_2 = f1_y2;
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L1[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
@@ -401,36 +392,36 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             Sb[4] = S1_1_1;
             Sb[6] = S1_2_0;
             Sb[8] = S1_2_2;
+            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
+            rb[2] = x_2;
             if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L1, drop1, 1) != 0) {
                 status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA;
             }
-            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, x);
+            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
+            x_2 = rb[2];
         }
     }
-    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const formation_well_posed_real d2_0 = S2_0_0;
-        const formation_well_posed_real f2_r0 = (1.0/d2_0);
-        const formation_well_posed_real f2_L1_0 = S2_1_0*f2_r0;
-        const formation_well_posed_real f2_L2_0 = S2_2_0*f2_r0;
-        const formation_well_posed_real d2_1 = S2_1_1 - d2_0*(f2_L1_0*f2_L1_0);
-        const formation_well_posed_real f2_r1 = (1.0/d2_1);
-        const formation_well_posed_real f2_L2_1 = -d2_0*f2_L1_0*f2_L2_0*f2_r1;
-        const formation_well_posed_real d2_2 = S2_2_2 - d2_0*(f2_L2_0*f2_L2_0) - d2_1*(f2_L2_1*f2_L2_1);
-        const formation_well_posed_real f2_r2 = (1.0/d2_2);
-        formation_well_posed_real scale = S2_0_0;
-        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
-        scale = (S2_2_2 > scale) ? S2_2_2 : scale;
-        if (S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL * scale && d2_0 > FORMATION_WELL_POSED_RANK_TOL * S2_0_0            && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL * scale && d2_1 > FORMATION_WELL_POSED_RANK_TOL * S2_1_1            && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL * scale && d2_2 > FORMATION_WELL_POSED_RANK_TOL * S2_2_2) {
-            const formation_well_posed_real f2_z0 = y[0];
-            const formation_well_posed_real f2_z1 = y[1] - f2_L1_0*f2_z0;
-            const formation_well_posed_real f2_z2 = y[2] - f2_L2_0*f2_z0 - f2_L2_1*f2_z1;
-            const formation_well_posed_real f2_y2 = f2_r2*f2_z2;
-            const formation_well_posed_real f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2;
-            const formation_well_posed_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1 - f2_L2_0*f2_y2;
-            y[0] = f2_y0;
-            y[1] = f2_y1;
-            y[2] = f2_y2;
+        const formation_well_posed_real f2_c0_0 = S2_1_1*S2_2_2;
+        const formation_well_posed_real f2_c1_0 = -S2_1_0*S2_2_2;
+        const formation_well_posed_real f2_c1_1 = -(S2_2_0*S2_2_0) + S2_0_0*S2_2_2;
+        const formation_well_posed_real f2_c2_0 = -S2_1_1*S2_2_0;
+        const formation_well_posed_real f2_c2_1 = S2_1_0*S2_2_0;
+        const formation_well_posed_real f2_c2_2 = -(S2_1_0*S2_1_0) + S2_0_0*S2_1_1;
+        const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0;
+        if (S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+            const formation_well_posed_real f2_inv = (1.0/f2_det);
+            const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1 + f2_c2_0*y_2);
+            const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1 + f2_c2_1*y_2);
+            const formation_well_posed_real f2_y2 = f2_inv*(f2_c2_0*y_0 + f2_c2_1*y_1 + f2_c2_2*y_2);
+            y_0 = f2_y0;
+            y_1 = f2_y1;
+            y_2 = f2_y2;
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L2[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
@@ -440,43 +431,57 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             Sb[4] = S2_1_1;
             Sb[6] = S2_2_0;
             Sb[8] = S2_2_2;
+            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
+            rb[0] = y_0;
+            rb[1] = y_1;
+            rb[2] = y_2;
             if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L2, drop2, 1) != 0) {
                 status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AAT;
             }
-            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L2, drop2, y);
+            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L2, drop2, rb);
+            y_0 = rb[0];
+            y_1 = rb[1];
+            y_2 = rb[2];
         }
     }
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const formation_well_posed_real p1_0 = A_0_0*x[0] + A_1_0*x[1];
-    const formation_well_posed_real u_0 = A_0_0*y[0] + A_1_0*y[1];
-    const formation_well_posed_real p1_1 = A_0_1*x[0] + A_1_1*x[1];
-    const formation_well_posed_real u_1 = A_0_1*y[0] + A_1_1*y[1];
-    const formation_well_posed_real p1_2 = A_0_2*x[0] + A_2_2*x[2];
-    const formation_well_posed_real u_2 = A_0_2*y[0] + A_2_2*y[2];
-    const formation_well_posed_real p1_3 = A_0_3*x[0] + A_2_3*x[2];
-    const formation_well_posed_real u_3 = A_0_3*y[0] + A_2_3*y[2];
+    const formation_well_posed_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const formation_well_posed_real u_0 = A_0_0*y_0 + A_1_0*y_1;
+    const formation_well_posed_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
+    const formation_well_posed_real u_1 = A_0_1*y_0 + A_1_1*y_1;
+    const formation_well_posed_real p1_2 = A_0_2*x_0 + A_2_2*x_2;
+    const formation_well_posed_real u_2 = A_0_2*y_0 + A_2_2*y_2;
+    const formation_well_posed_real p1_3 = A_0_3*x_0 + A_2_3*x_2;
+    const formation_well_posed_real u_3 = A_0_3*y_0 + A_2_3*y_2;
     const formation_well_posed_real v_0 = mass_0_0*u_0;
     const formation_well_posed_real v_1 = mass_1_1*u_1;
     const formation_well_posed_real v_2 = mass_2_2*u_2;
     const formation_well_posed_real v_3 = mass_3_3*u_3;
     {
-        const formation_well_posed_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1] + beta[2] * beta[2]);
+        const formation_well_posed_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1 + beta_2 * beta_2);
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const formation_well_posed_real gain = p->kappa + robust;
-        tau[0] = p1_0 - gain * v_0;
-        tau[1] = p1_1 - gain * v_1;
-        tau[2] = p1_2 - gain * v_2;
-        tau[3] = p1_3 - gain * v_3;
-        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-    }
-    {
-        const formation_well_posed_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (tau[2] - tau[2]) + (tau[3] - tau[3]) + (beta[0] - beta[0]) + (beta[1] - beta[1]) + (beta[2] - beta[2])            + (alpha_hat_dot[0] - alpha_hat_dot[0]);
+        const formation_well_posed_real tau_0 = p1_0 - gain * v_0;
+        const formation_well_posed_real tau_1 = p1_1 - gain * v_1;
+        const formation_well_posed_real tau_2 = p1_2 - gain * v_2;
+        const formation_well_posed_real tau_3 = p1_3 - gain * v_3;
+        const formation_well_posed_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
+        const formation_well_posed_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (tau_2 - tau_2) + (tau_3 - tau_3) + (beta_0 - beta_0) + (beta_1 - beta_1) + (beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0);
         if (!(check == 0)) {
             formation_well_posed_zero(tau, beta, alpha_hat_dot);
             return status | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
         }
+        tau[0] = tau_0;
+        tau[1] = tau_1;
+        tau[2] = tau_2;
+        tau[3] = tau_3;
+        beta[0] = beta_0;
+        beta[1] = beta_1;
+        beta[2] = beta_2;
+        alpha_hat_dot[0] = alpha_hat_dot_0;
     }
     return status;
 }

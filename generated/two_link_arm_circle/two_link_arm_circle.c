@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 206 operations
+ * Straight-line expressions after common-subexpression elimination: 202 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -207,8 +207,6 @@ static void two_link_arm_circle_zero(two_link_arm_circle_real tau[], two_link_ar
 int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
     const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[])
 {
-    two_link_arm_circle_real x[TWO_LINK_ARM_CIRCLE_NC];
-    two_link_arm_circle_real y[TWO_LINK_ARM_CIRCLE_NC];
     two_link_arm_circle_real mass[TWO_LINK_ARM_CIRCLE_NQ * TWO_LINK_ARM_CIRCLE_NQ] = {0};
     two_link_arm_circle_real Lm[TWO_LINK_ARM_CIRCLE_NQ * TWO_LINK_ARM_CIRCLE_NQ];
     two_link_arm_circle_real Z[TWO_LINK_ARM_CIRCLE_NQ * (TWO_LINK_ARM_CIRCLE_NC + 1)];
@@ -300,34 +298,30 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         Z[i * (TWO_LINK_ARM_CIRCLE_NC + 1) + 2] = col[i];
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = -c_0 + A_0_0*qd[0] + A_0_1*qd[1];
-    beta[1] = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
+    const two_link_arm_circle_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1];
+    const two_link_arm_circle_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
     const two_link_arm_circle_real S1_0_0 = A_0_0*Z[0] + A_0_1*Z[3];
     const two_link_arm_circle_real S1_1_0 = A_1_0*Z[0] + A_1_1*Z[3];
     const two_link_arm_circle_real S1_1_1 = A_1_0*Z[1] + A_1_1*Z[4];
-    x[0] = b_0 + A_0_0*Z[2] + A_0_1*Z[5];
-    x[1] = b_1 + A_1_0*Z[2] + A_1_1*Z[5];
+    two_link_arm_circle_real x_0 = b_0 + A_0_0*Z[2] + A_0_1*Z[5];
+    two_link_arm_circle_real x_1 = b_1 + A_1_0*Z[2] + A_1_1*Z[5];
     const two_link_arm_circle_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
     const two_link_arm_circle_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const two_link_arm_circle_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
-    y[0] = beta[0];
-    y[1] = beta[1];
-    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    two_link_arm_circle_real y_0 = beta_0;
+    two_link_arm_circle_real y_1 = beta_1;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const two_link_arm_circle_real d1_0 = S1_0_0;
-        const two_link_arm_circle_real f1_r0 = (1.0/d1_0);
-        const two_link_arm_circle_real f1_L1_0 = S1_1_0*f1_r0;
-        const two_link_arm_circle_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
-        const two_link_arm_circle_real f1_r1 = (1.0/d1_1);
-        two_link_arm_circle_real scale = S1_0_0;
-        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
-        if (S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL * scale && d1_0 > TWO_LINK_ARM_CIRCLE_RANK_TOL * S1_0_0            && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL * scale && d1_1 > TWO_LINK_ARM_CIRCLE_RANK_TOL * S1_1_1) {
-            const two_link_arm_circle_real f1_z0 = x[0];
-            const two_link_arm_circle_real f1_z1 = x[1] - f1_L1_0*f1_z0;
-            const two_link_arm_circle_real f1_y1 = f1_r1*f1_z1;
-            const two_link_arm_circle_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1;
-            x[0] = f1_y0;
-            x[1] = f1_y1;
+        const two_link_arm_circle_real f1_c0_0 = S1_1_1;
+        const two_link_arm_circle_real f1_c1_0 = -S1_1_0;
+        const two_link_arm_circle_real f1_c1_1 = S1_0_0;
+        const two_link_arm_circle_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
+        if (S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_0_0*S1_1_1) {
+            const two_link_arm_circle_real f1_inv = (1.0/f1_det);
+            const two_link_arm_circle_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
+            const two_link_arm_circle_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
+            x_0 = f1_y0;
+            x_1 = f1_y1;
         } else {
             two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
             two_link_arm_circle_real L1[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
@@ -335,28 +329,29 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
+            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
             if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L1, drop1, 1) != 0) {
                 status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA;
             }
-            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L1, drop1, x);
+            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
         }
     }
-    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const two_link_arm_circle_real d2_0 = S2_0_0;
-        const two_link_arm_circle_real f2_r0 = (1.0/d2_0);
-        const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
-        const two_link_arm_circle_real d2_1 = S2_1_1 - d2_0*(f2_L1_0*f2_L1_0);
-        const two_link_arm_circle_real f2_r1 = (1.0/d2_1);
-        two_link_arm_circle_real scale = S2_0_0;
-        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
-        if (S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL * scale && d2_0 > TWO_LINK_ARM_CIRCLE_RANK_TOL * S2_0_0            && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL * scale && d2_1 > TWO_LINK_ARM_CIRCLE_RANK_TOL * S2_1_1) {
-            const two_link_arm_circle_real f2_z0 = y[0];
-            const two_link_arm_circle_real f2_z1 = y[1] - f2_L1_0*f2_z0;
-            const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
-            const two_link_arm_circle_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1;
-            y[0] = f2_y0;
-            y[1] = f2_y1;
+        const two_link_arm_circle_real f2_c0_0 = S2_1_1;
+        const two_link_arm_circle_real f2_c1_0 = -S2_1_0;
+        const two_link_arm_circle_real f2_c1_1 = S2_0_0;
+        const two_link_arm_circle_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0;
+        if (S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_0_0*S2_1_1) {
+            const two_link_arm_circle_real f2_inv = (1.0/f2_det);
+            const two_link_arm_circle_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1);
+            const two_link_arm_circle_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1);
+            y_0 = f2_y0;
+            y_1 = f2_y1;
         } else {
             two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
             two_link_arm_circle_real L2[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
@@ -364,35 +359,44 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S2_0_0;
             Sb[2] = S2_1_0;
             Sb[3] = S2_1_1;
+            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
+            rb[0] = y_0;
+            rb[1] = y_1;
             if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L2, drop2, 1) != 0) {
                 status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT;
             }
-            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L2, drop2, y);
+            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L2, drop2, rb);
+            y_0 = rb[0];
+            y_1 = rb[1];
         }
     }
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const two_link_arm_circle_real p1_0 = A_0_0*x[0] + A_1_0*x[1];
-    const two_link_arm_circle_real u_0 = A_0_0*y[0] + A_1_0*y[1];
-    const two_link_arm_circle_real p1_1 = A_0_1*x[0] + A_1_1*x[1];
-    const two_link_arm_circle_real u_1 = A_0_1*y[0] + A_1_1*y[1];
+    const two_link_arm_circle_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const two_link_arm_circle_real u_0 = A_0_0*y_0 + A_1_0*y_1;
+    const two_link_arm_circle_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
+    const two_link_arm_circle_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const two_link_arm_circle_real v_0 = mass[0]*u_0 + mass[2]*u_1;
     const two_link_arm_circle_real v_1 = mass[2]*u_0 + mass[3]*u_1;
     {
-        const two_link_arm_circle_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1]);
+        const two_link_arm_circle_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const two_link_arm_circle_real gain = p->kappa + robust;
-        tau[0] = p1_0 - gain * v_0;
-        tau[1] = p1_1 - gain * v_1;
-        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-    }
-    {
-        const two_link_arm_circle_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (beta[0] - beta[0]) + (beta[1] - beta[1])            + (alpha_hat_dot[0] - alpha_hat_dot[0]);
+        const two_link_arm_circle_real tau_0 = p1_0 - gain * v_0;
+        const two_link_arm_circle_real tau_1 = p1_1 - gain * v_1;
+        const two_link_arm_circle_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
+        const two_link_arm_circle_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (beta_0 - beta_0) + (beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0);
         if (!(check == 0)) {
             two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
             return status | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
         }
+        tau[0] = tau_0;
+        tau[1] = tau_1;
+        beta[0] = beta_0;
+        beta[1] = beta_1;
+        alpha_hat_dot[0] = alpha_hat_dot_0;
     }
     return status;
 }

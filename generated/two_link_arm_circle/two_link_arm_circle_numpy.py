@@ -110,12 +110,6 @@ def _factor(S, allow_damping):
     return L, drop, flag
 
 
-def _pivots_ok(diag, d):
-    """The rank tests of _factor applied to LDL^T pivots d (d_j is the squared Cholesky pivot)."""
-    scale = numpy.max(diag, axis=0)
-    return ((diag > ZERO_TOL * scale) & (d > RANK_TOL * diag)).all(axis=0)
-
-
 def _cholesky(S, mu):
     n, _, B = S.shape
     L = numpy.zeros_like(S)
@@ -279,19 +273,16 @@ def control(t, q, qd, alpha_hat, params=None):
         y_0 = beta_0
         y_1 = beta_1
         rhs = _stack([x_0, x_1], B)
-        d1_0 = S1_0_0
-        f1_r0 = d1_0**(-1.0)
-        f1_L1_0 = S1_1_0*f1_r0
-        d1_1 = S1_1_1 - d1_0*f1_L1_0**2
-        f1_r1 = d1_1**(-1.0)
-        f1_z0 = x_0
-        f1_z1 = x_1 - f1_L1_0*f1_z0
-        f1_y1 = f1_r1*f1_z1
-        f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1
+        f1_c0_0 = S1_1_1
+        f1_c1_0 = -S1_1_0
+        f1_c1_1 = S1_0_0
+        f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0
+        f1_inv = f1_det**(-1.0)
+        f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1)
+        f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1)
         x_0 = f1_y0
         x_1 = f1_y1
-        diag = _stack([S1_0_0, S1_1_1], B)
-        ok = _pivots_ok(diag, _stack([d1_0, d1_1], B))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_det, RANK_TOL*S1_0_0*S1_1_1),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + S1_1_1)),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + S1_1_1)))), (B,))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), True)
@@ -300,19 +291,16 @@ def control(t, q, qd, alpha_hat, params=None):
             x_1 = numpy.where(ok, x_1, fallback[1])
             bad1 = ~ok & badf
         rhs = _stack([y_0, y_1], B)
-        d2_0 = S2_0_0
-        f2_r0 = d2_0**(-1.0)
-        f2_L1_0 = S2_1_0*f2_r0
-        d2_1 = S2_1_1 - d2_0*f2_L1_0**2
-        f2_r1 = d2_1**(-1.0)
-        f2_z0 = y_0
-        f2_z1 = y_1 - f2_L1_0*f2_z0
-        f2_y1 = f2_r1*f2_z1
-        f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1
+        f2_c0_0 = S2_1_1
+        f2_c1_0 = -S2_1_0
+        f2_c1_1 = S2_0_0
+        f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0
+        f2_inv = f2_det**(-1.0)
+        f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1)
+        f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1)
         y_0 = f2_y0
         y_1 = f2_y1
-        diag = _stack([S2_0_0, S2_1_1], B)
-        ok = _pivots_ok(diag, _stack([d2_0, d2_1], B))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_det, RANK_TOL*S2_0_0*S2_1_1),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + S2_1_1)),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + S2_1_1)))), (B,))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 0, S2_1_0), (1, 1, S2_1_1), ], B), True)

@@ -3,7 +3,7 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 329 operations
+ * Straight-line expressions after common-subexpression elimination: 321 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
@@ -243,8 +243,6 @@ static void zhu_yang_2022_zero(zhu_yang_2022_real tau[], zhu_yang_2022_real beta
 int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
     const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[])
 {
-    zhu_yang_2022_real x[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real y[ZHU_YANG_2022_NC];
     int status = 0;
     (void)t;
     (void)p;
@@ -331,9 +329,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    beta[0] = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
-    beta[1] = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
-    beta[2] = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
+    const zhu_yang_2022_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
+    const zhu_yang_2022_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
+    const zhu_yang_2022_real beta_2 = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
     const zhu_yang_2022_real W_0_0 = A_0_0*minv_0;
     const zhu_yang_2022_real W_0_1 = A_0_1*minv_1;
     const zhu_yang_2022_real W_0_2 = A_0_2*minv_2;
@@ -347,41 +345,34 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     const zhu_yang_2022_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
     const zhu_yang_2022_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
-    x[0] = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
-    x[1] = b_1 + W_1_0*w_0 + W_1_1*w_1;
-    x[2] = b_2 + W_2_2*w_2 + W_2_3*w_3;
+    zhu_yang_2022_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
+    zhu_yang_2022_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    zhu_yang_2022_real x_2 = b_2 + W_2_2*w_2 + W_2_3*w_3;
     const zhu_yang_2022_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
     const zhu_yang_2022_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const zhu_yang_2022_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     const zhu_yang_2022_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
     const zhu_yang_2022_real S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3);
-    y[0] = beta[0];
-    y[1] = beta[1];
-    y[2] = beta[2];
-    /* x = S1^-1 x: sparse LDL^T written out; the looped routine if a rank test fails */
+    zhu_yang_2022_real y_0 = beta_0;
+    zhu_yang_2022_real y_1 = beta_1;
+    zhu_yang_2022_real y_2 = beta_2;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const zhu_yang_2022_real d1_0 = S1_0_0;
-        const zhu_yang_2022_real f1_r0 = (1.0/d1_0);
-        const zhu_yang_2022_real f1_L1_0 = S1_1_0*f1_r0;
-        const zhu_yang_2022_real f1_L2_0 = S1_2_0*f1_r0;
-        const zhu_yang_2022_real d1_1 = S1_1_1 - d1_0*(f1_L1_0*f1_L1_0);
-        const zhu_yang_2022_real f1_r1 = (1.0/d1_1);
-        const zhu_yang_2022_real f1_L2_1 = -d1_0*f1_L1_0*f1_L2_0*f1_r1;
-        const zhu_yang_2022_real d1_2 = S1_2_2 - d1_0*(f1_L2_0*f1_L2_0) - d1_1*(f1_L2_1*f1_L2_1);
-        const zhu_yang_2022_real f1_r2 = (1.0/d1_2);
-        zhu_yang_2022_real scale = S1_0_0;
-        scale = (S1_1_1 > scale) ? S1_1_1 : scale;
-        scale = (S1_2_2 > scale) ? S1_2_2 : scale;
-        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d1_0 > ZHU_YANG_2022_RANK_TOL * S1_0_0            && S1_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d1_1 > ZHU_YANG_2022_RANK_TOL * S1_1_1            && S1_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d1_2 > ZHU_YANG_2022_RANK_TOL * S1_2_2) {
-            const zhu_yang_2022_real f1_z0 = x[0];
-            const zhu_yang_2022_real f1_z1 = x[1] - f1_L1_0*f1_z0;
-            const zhu_yang_2022_real f1_z2 = x[2] - f1_L2_0*f1_z0 - f1_L2_1*f1_z1;
-            const zhu_yang_2022_real f1_y2 = f1_r2*f1_z2;
-            const zhu_yang_2022_real f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2;
-            const zhu_yang_2022_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1 - f1_L2_0*f1_y2;
-            x[0] = f1_y0;
-            x[1] = f1_y1;
-            x[2] = f1_y2;
+        const zhu_yang_2022_real f1_c0_0 = S1_1_1*S1_2_2;
+        const zhu_yang_2022_real f1_c1_0 = -S1_1_0*S1_2_2;
+        const zhu_yang_2022_real f1_c1_1 = -(S1_2_0*S1_2_0) + S1_0_0*S1_2_2;
+        const zhu_yang_2022_real f1_c2_0 = -S1_1_1*S1_2_0;
+        const zhu_yang_2022_real f1_c2_1 = S1_1_0*S1_2_0;
+        const zhu_yang_2022_real f1_c2_2 = -(S1_1_0*S1_1_0) + S1_0_0*S1_1_1;
+        const zhu_yang_2022_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0;
+        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_1_1 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_2_2 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && f1_det > ZHU_YANG_2022_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
+            const zhu_yang_2022_real f1_inv = (1.0/f1_det);
+            const zhu_yang_2022_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1 + f1_c2_0*x_2);
+            const zhu_yang_2022_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1 + f1_c2_1*x_2);
+            const zhu_yang_2022_real f1_y2 = f1_inv*(f1_c2_0*x_0 + f1_c2_1*x_1 + f1_c2_2*x_2);
+            x_0 = f1_y0;
+            x_1 = f1_y1;
+            x_2 = f1_y2;
         } else {
             zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
             zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
@@ -391,36 +382,36 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[4] = S1_1_1;
             Sb[6] = S1_2_0;
             Sb[8] = S1_2_2;
+            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
+            rb[2] = x_2;
             if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L1, drop1, 1) != 0) {
                 status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
             }
-            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, x);
+            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
+            x_2 = rb[2];
         }
     }
-    /* y = S2^-1 y: sparse LDL^T written out; the looped routine if a rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const zhu_yang_2022_real d2_0 = S2_0_0;
-        const zhu_yang_2022_real f2_r0 = (1.0/d2_0);
-        const zhu_yang_2022_real f2_L1_0 = S2_1_0*f2_r0;
-        const zhu_yang_2022_real f2_L2_0 = S2_2_0*f2_r0;
-        const zhu_yang_2022_real d2_1 = S2_1_1 - d2_0*(f2_L1_0*f2_L1_0);
-        const zhu_yang_2022_real f2_r1 = (1.0/d2_1);
-        const zhu_yang_2022_real f2_L2_1 = -d2_0*f2_L1_0*f2_L2_0*f2_r1;
-        const zhu_yang_2022_real d2_2 = S2_2_2 - d2_0*(f2_L2_0*f2_L2_0) - d2_1*(f2_L2_1*f2_L2_1);
-        const zhu_yang_2022_real f2_r2 = (1.0/d2_2);
-        zhu_yang_2022_real scale = S2_0_0;
-        scale = (S2_1_1 > scale) ? S2_1_1 : scale;
-        scale = (S2_2_2 > scale) ? S2_2_2 : scale;
-        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL * scale && d2_0 > ZHU_YANG_2022_RANK_TOL * S2_0_0            && S2_1_1 > ZHU_YANG_2022_ZERO_TOL * scale && d2_1 > ZHU_YANG_2022_RANK_TOL * S2_1_1            && S2_2_2 > ZHU_YANG_2022_ZERO_TOL * scale && d2_2 > ZHU_YANG_2022_RANK_TOL * S2_2_2) {
-            const zhu_yang_2022_real f2_z0 = y[0];
-            const zhu_yang_2022_real f2_z1 = y[1] - f2_L1_0*f2_z0;
-            const zhu_yang_2022_real f2_z2 = y[2] - f2_L2_0*f2_z0 - f2_L2_1*f2_z1;
-            const zhu_yang_2022_real f2_y2 = f2_r2*f2_z2;
-            const zhu_yang_2022_real f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2;
-            const zhu_yang_2022_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1 - f2_L2_0*f2_y2;
-            y[0] = f2_y0;
-            y[1] = f2_y1;
-            y[2] = f2_y2;
+        const zhu_yang_2022_real f2_c0_0 = S2_1_1*S2_2_2;
+        const zhu_yang_2022_real f2_c1_0 = -S2_1_0*S2_2_2;
+        const zhu_yang_2022_real f2_c1_1 = -(S2_2_0*S2_2_0) + S2_0_0*S2_2_2;
+        const zhu_yang_2022_real f2_c2_0 = -S2_1_1*S2_2_0;
+        const zhu_yang_2022_real f2_c2_1 = S2_1_0*S2_2_0;
+        const zhu_yang_2022_real f2_c2_2 = -(S2_1_0*S2_1_0) + S2_0_0*S2_1_1;
+        const zhu_yang_2022_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0;
+        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_1_1 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_2_2 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && f2_det > ZHU_YANG_2022_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+            const zhu_yang_2022_real f2_inv = (1.0/f2_det);
+            const zhu_yang_2022_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1 + f2_c2_0*y_2);
+            const zhu_yang_2022_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1 + f2_c2_1*y_2);
+            const zhu_yang_2022_real f2_y2 = f2_inv*(f2_c2_0*y_0 + f2_c2_1*y_1 + f2_c2_2*y_2);
+            y_0 = f2_y0;
+            y_1 = f2_y1;
+            y_2 = f2_y2;
         } else {
             zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
             zhu_yang_2022_real L2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
@@ -430,43 +421,57 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[4] = S2_1_1;
             Sb[6] = S2_2_0;
             Sb[8] = S2_2_2;
+            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
+            rb[0] = y_0;
+            rb[1] = y_1;
+            rb[2] = y_2;
             if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L2, drop2, 1) != 0) {
                 status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AAT;
             }
-            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, drop2, y);
+            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L2, drop2, rb);
+            y_0 = rb[0];
+            y_1 = rb[1];
+            y_2 = rb[2];
         }
     }
     /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const zhu_yang_2022_real p1_0 = A_0_0*x[0] + A_1_0*x[1];
-    const zhu_yang_2022_real u_0 = A_0_0*y[0] + A_1_0*y[1];
-    const zhu_yang_2022_real p1_1 = A_0_1*x[0] + A_1_1*x[1];
-    const zhu_yang_2022_real u_1 = A_0_1*y[0] + A_1_1*y[1];
-    const zhu_yang_2022_real p1_2 = A_0_2*x[0] + A_2_2*x[2];
-    const zhu_yang_2022_real u_2 = A_0_2*y[0] + A_2_2*y[2];
-    const zhu_yang_2022_real p1_3 = A_0_3*x[0] + A_2_3*x[2];
-    const zhu_yang_2022_real u_3 = A_0_3*y[0] + A_2_3*y[2];
+    const zhu_yang_2022_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const zhu_yang_2022_real u_0 = A_0_0*y_0 + A_1_0*y_1;
+    const zhu_yang_2022_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
+    const zhu_yang_2022_real u_1 = A_0_1*y_0 + A_1_1*y_1;
+    const zhu_yang_2022_real p1_2 = A_0_2*x_0 + A_2_2*x_2;
+    const zhu_yang_2022_real u_2 = A_0_2*y_0 + A_2_2*y_2;
+    const zhu_yang_2022_real p1_3 = A_0_3*x_0 + A_2_3*x_2;
+    const zhu_yang_2022_real u_3 = A_0_3*y_0 + A_2_3*y_2;
     const zhu_yang_2022_real v_0 = mass_0_0*u_0;
     const zhu_yang_2022_real v_1 = mass_1_1*u_1;
     const zhu_yang_2022_real v_2 = mass_2_2*u_2;
     const zhu_yang_2022_real v_3 = mass_3_3*u_3;
     {
-        const zhu_yang_2022_real nb = sqrt(beta[0] * beta[0] + beta[1] * beta[1] + beta[2] * beta[2]);
+        const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1 + beta_2 * beta_2);
         const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const zhu_yang_2022_real gain = p->kappa + robust;
-        tau[0] = p1_0 - gain * v_0;
-        tau[1] = p1_1 - gain * v_1;
-        tau[2] = p1_2 - gain * v_2;
-        tau[3] = p1_3 - gain * v_3;
-        alpha_hat_dot[0] = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-    }
-    {
-        const zhu_yang_2022_real check = (tau[0] - tau[0]) + (tau[1] - tau[1]) + (tau[2] - tau[2]) + (tau[3] - tau[3]) + (beta[0] - beta[0]) + (beta[1] - beta[1]) + (beta[2] - beta[2])            + (alpha_hat_dot[0] - alpha_hat_dot[0]);
+        const zhu_yang_2022_real tau_0 = p1_0 - gain * v_0;
+        const zhu_yang_2022_real tau_1 = p1_1 - gain * v_1;
+        const zhu_yang_2022_real tau_2 = p1_2 - gain * v_2;
+        const zhu_yang_2022_real tau_3 = p1_3 - gain * v_3;
+        const zhu_yang_2022_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
+        const zhu_yang_2022_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (tau_2 - tau_2) + (tau_3 - tau_3) + (beta_0 - beta_0) + (beta_1 - beta_1) + (beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0);
         if (!(check == 0)) {
             zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
             return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
         }
+        tau[0] = tau_0;
+        tau[1] = tau_1;
+        tau[2] = tau_2;
+        tau[3] = tau_3;
+        beta[0] = beta_0;
+        beta[1] = beta_1;
+        beta[2] = beta_2;
+        alpha_hat_dot[0] = alpha_hat_dot_0;
     }
     return status;
 }

@@ -113,12 +113,6 @@ def _factor(S, allow_damping):
     return L, drop, flag
 
 
-def _pivots_ok(diag, d):
-    """The rank tests of _factor applied to LDL^T pivots d (d_j is the squared Cholesky pivot)."""
-    scale = numpy.max(diag, axis=0)
-    return ((diag > ZERO_TOL * scale) & (d > RANK_TOL * diag)).all(axis=0)
-
-
 def _cholesky(S, mu):
     n, _, B = S.shape
     L = numpy.zeros_like(S)
@@ -351,26 +345,21 @@ def control(t, q, qd, alpha_hat, params=None):
         y_1 = beta_1
         y_2 = beta_2
         rhs = _stack([x_0, x_1, x_2], B)
-        d1_0 = S1_0_0
-        f1_r0 = d1_0**(-1.0)
-        f1_L1_0 = S1_1_0*f1_r0
-        f1_L2_0 = S1_2_0*f1_r0
-        d1_1 = S1_1_1 - d1_0*f1_L1_0**2
-        f1_r1 = d1_1**(-1.0)
-        f1_L2_1 = -d1_0*f1_L1_0*f1_L2_0*f1_r1
-        d1_2 = S1_2_2 - d1_0*f1_L2_0**2 - d1_1*f1_L2_1**2
-        f1_r2 = d1_2**(-1.0)
-        f1_z0 = x_0
-        f1_z1 = x_1 - f1_L1_0*f1_z0
-        f1_z2 = x_2 - f1_L2_0*f1_z0 - f1_L2_1*f1_z1
-        f1_y2 = f1_r2*f1_z2
-        f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2
-        f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1 - f1_L2_0*f1_y2
+        f1_c0_0 = S1_1_1*S1_2_2
+        f1_c1_0 = -S1_1_0*S1_2_2
+        f1_c1_1 = -S1_2_0**2 + S1_0_0*S1_2_2
+        f1_c2_0 = -S1_1_1*S1_2_0
+        f1_c2_1 = S1_1_0*S1_2_0
+        f1_c2_2 = -S1_1_0**2 + S1_0_0*S1_1_1
+        f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0
+        f1_inv = f1_det**(-1.0)
+        f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1 + f1_c2_0*x_2)
+        f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1 + f1_c2_1*x_2)
+        f1_y2 = f1_inv*(f1_c2_0*x_0 + f1_c2_1*x_1 + f1_c2_2*x_2)
         x_0 = f1_y0
         x_1 = f1_y1
         x_2 = f1_y2
-        diag = _stack([S1_0_0, S1_1_1, S1_2_2], B)
-        ok = _pivots_ok(diag, _stack([d1_0, d1_1, d1_2], B))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_det, RANK_TOL*S1_0_0*S1_1_1*S1_2_2),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2)),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2)),numpy.greater(S1_2_2, ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2)))), (B,))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), (2, 0, S1_2_0), (2, 2, S1_2_2), ], B), True)
@@ -380,26 +369,21 @@ def control(t, q, qd, alpha_hat, params=None):
             x_2 = numpy.where(ok, x_2, fallback[2])
             bad1 = ~ok & badf
         rhs = _stack([y_0, y_1, y_2], B)
-        d2_0 = S2_0_0
-        f2_r0 = d2_0**(-1.0)
-        f2_L1_0 = S2_1_0*f2_r0
-        f2_L2_0 = S2_2_0*f2_r0
-        d2_1 = S2_1_1 - d2_0*f2_L1_0**2
-        f2_r1 = d2_1**(-1.0)
-        f2_L2_1 = -d2_0*f2_L1_0*f2_L2_0*f2_r1
-        d2_2 = S2_2_2 - d2_0*f2_L2_0**2 - d2_1*f2_L2_1**2
-        f2_r2 = d2_2**(-1.0)
-        f2_z0 = y_0
-        f2_z1 = y_1 - f2_L1_0*f2_z0
-        f2_z2 = y_2 - f2_L2_0*f2_z0 - f2_L2_1*f2_z1
-        f2_y2 = f2_r2*f2_z2
-        f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2
-        f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1 - f2_L2_0*f2_y2
+        f2_c0_0 = S2_1_1*S2_2_2
+        f2_c1_0 = -S2_1_0*S2_2_2
+        f2_c1_1 = -S2_2_0**2 + S2_0_0*S2_2_2
+        f2_c2_0 = -S2_1_1*S2_2_0
+        f2_c2_1 = S2_1_0*S2_2_0
+        f2_c2_2 = -S2_1_0**2 + S2_0_0*S2_1_1
+        f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0
+        f2_inv = f2_det**(-1.0)
+        f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1 + f2_c2_0*y_2)
+        f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1 + f2_c2_1*y_2)
+        f2_y2 = f2_inv*(f2_c2_0*y_0 + f2_c2_1*y_1 + f2_c2_2*y_2)
         y_0 = f2_y0
         y_1 = f2_y1
         y_2 = f2_y2
-        diag = _stack([S2_0_0, S2_1_1, S2_2_2], B)
-        ok = _pivots_ok(diag, _stack([d2_0, d2_1, d2_2], B))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_det, RANK_TOL*S2_0_0*S2_1_1*S2_2_2),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2)),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2)),numpy.greater(S2_2_2, ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2)))), (B,))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 0, S2_1_0), (1, 1, S2_1_1), (2, 0, S2_2_0), (2, 2, S2_2_2), ], B), True)

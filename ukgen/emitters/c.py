@@ -16,7 +16,7 @@ from .printers import make_printer
 
 _MATH = ["sqrt", "fabs"]
 #: arrays kept as arrays inside NAME_control (all other placeholders become locals)
-_CONTROL_ARRAYS = {"beta", "x", "y", "Z"}
+_CONTROL_ARRAYS = {"Z"}
 
 
 def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
@@ -25,7 +25,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     runtime_mass = plan.mass_mode == "runtime"
 
     def scalar(kind: str, x: object) -> str:
-        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p->{x}", "alpha": f"alpha_hat[{x}]"}[kind]
+        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p->{x}", "alpha": f"alpha_hat[{x}]",
+                "const": f"{plan.name.upper()}_{x}"}[kind]
 
     def flat(kind: str, idx: tuple[int, ...]) -> str:
         rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n}
@@ -50,13 +51,26 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     decl = "const " + real + " {lhs} = {rhs};"
     assign = "{lhs} = {rhs};"
 
+    # Locals assigned more than once (the right-hand sides x, y that the solves overwrite) are
+    # declared mutable; every other local is const. First occurrence declares, later ones assign.
+    stmts_all = ck.outputs + plan.pre + [st for prog in plan.fast.values() if prog for st in prog.factor + prog.solve]
+    seen: dict[sp.Symbol, int] = {}
+    for lhs, _ in stmts_all + plan.post:
+        seen[lhs] = seen.get(lhs, 0) + 1
+    declared: set[sp.Symbol] = set()
+
     def mixed(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
-        """Declare locals, assign array elements."""
+        """Declare locals, assign array elements and re-assigned locals."""
         out = []
         for lhs, rhs in stmts:
             r = parse_ref(lhs)
             is_array = r is not None and (r[0] in _CONTROL_ARRAYS or (runtime_mass and r[0] == "mass"))
-            out.append((assign if is_array else decl).format(lhs=names[lhs], rhs=doprint(rhs)))
+            if is_array or lhs in declared:
+                fmt = assign
+            else:
+                fmt = (real + " {lhs} = {rhs};") if seen.get(lhs, 0) > 1 else decl
+                declared.add(lhs)
+            out.append(fmt.format(lhs=names[lhs], rhs=doprint(rhs)))
         return out
 
     lit = "F" if precision == "float" else ""
@@ -77,14 +91,15 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
         pre=mixed(plan.pre),
         post=mixed(plan.post),
-        fast=fast_paths(plan, mixed),
+        fast=fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, [ref("mass", j, j) for j in range(n)], names) if plan.mass_mode == "diag" else [],
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
+        betas=[names[ref("beta", i)] for i in range(k)],
+        rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
         p1=[names[ref("p1", j)] for j in range(n)],
         v=[names[ref("v", j)] for j in range(n)],
         pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
-        pivots={S: _pivots(plan, S, names) for S in ("S1", "S2")},
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, names[ref("w", j)]) for j in range(n)]],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
@@ -118,15 +133,6 @@ def _entries(plan: Plan, S: str) -> list[tuple[int, int, sp.Symbol]]:
 def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
     """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback."""
     return [(i * plan.k + l, names[s]) for i, l, s in _entries(plan, S)]
-
-
-def _pivots(plan: Plan, S: str, names: dict) -> dict[str, object] | None:
-    """Diagonal locals and pivot names for the straight-line rank tests."""
-    prog = plan.fast.get(S)
-    if prog is None:
-        return None
-    diag = {i: names[s] for i, l, s in _entries(plan, S) if i == l}
-    return {"diag": [diag.get(j, "0") for j in range(plan.k)], "d": [names[s] for s in prog.pivots]}
 
 
 def _literal(v: float, precision: str) -> str:

@@ -37,6 +37,7 @@ def name_table(plan: Plan, scalar: Callable[[str, object], str], array: ArrayInd
     names.update({s: scalar("alpha", a) for a, s in enumerate(plan.alpha)})
     temps = list(temps) + [s for prog in plan.fast.values() if prog is not None for s in prog.temps]
     names.update({s: s.name for s in temps})
+    names.update({sp.Symbol(c): scalar("const", c) for c in ("RANK_TOL", "ZERO_TOL")})
     fast = [st for prog in plan.fast.values() if prog is not None for st in prog.factor + prog.solve]
     for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post, fast):
         for lhs, rhs in stmts:
@@ -53,12 +54,13 @@ def print_statements(stmts: list[tuple[sp.Symbol, sp.Expr]], names: dict[sp.Symb
     return [fmt.format(lhs=names[lhs], rhs=doprint(rhs)) for lhs, rhs in stmts]
 
 
-def fast_paths(plan: Plan, printer: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]
-               ) -> dict[str, dict[str, list[str]] | None]:
-    """Printed LDL fast paths: ``{'S1': {'factor': [...], 'solve': [...]}, 'S2': ...}``."""
+def fast_paths(plan: Plan, printer: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]],
+               doprint: Callable[[sp.Basic], str]) -> dict[str, dict[str, list[str]] | None]:
+    """Printed straight-line solves: ``{'S1': {'factor': [...], 'test': '...', 'solve': [...]}, ...}``."""
     out: dict[str, dict[str, list[str]] | None] = {}
     for name, prog in plan.fast.items():
-        out[name] = None if prog is None else {"factor": printer(prog.factor), "solve": printer(prog.solve)}
+        out[name] = None if prog is None else {"factor": printer(prog.factor), "solve": printer(prog.solve),
+                                               "test": doprint(prog.test)}
     return out
 
 

@@ -10,7 +10,8 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     """Return ``{'NAME_numpy.py': text}``."""
 
     def scalar(kind: str, x: object) -> str:
-        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p_{x}", "alpha": f"alpha_hat[{x}]"}[kind]
+        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p_{x}", "alpha": f"alpha_hat[{x}]",
+                "const": str(x)}[kind]
 
     def array(kind: str, idx: tuple[int, ...]) -> str:
         if kind in ("mass", "minv") and plan.mass_mode == "diag":
@@ -59,13 +60,11 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, nm("w", j)) for j in range(n)]],
         entries={S: entries(S) for S in ("S1", "S2")},
-        diag={S: [nm(S, j, j) if ref(S, j, j) in names else "0.0" for j in range(k)] for S in ("S1", "S2")},
-        pivots={S: [names[s] for s in plan.fast[S].pivots] if plan.fast.get(S) else None for S in ("S1", "S2")},
         xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
         p1=[nm("p1", j) for j in range(n)], v=[nm("v", j) for j in range(n)],
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
-        fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt)),
+        fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
     )
     return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
