@@ -182,3 +182,36 @@ def test_casadi_backend_agrees(spec, generated):
         tc, bc, ac, _ = ca_c.control(t, q, qd, a)
         worst = max(worst, relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
     assert worst <= 1e-10, worst
+
+
+@pytest.mark.parametrize("robots,topology", [(3, "ring"), (5, "chain")])
+def test_large_k_ldl_path(robots, topology, tmp_path):
+    """k > 3 uses the straight-line LDL^T in a fill-reducing order: C == NumPy == pinv reference."""
+    from ukgen.build import build
+    from ukgen.scaffold import scaffold_formation
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text(scaffold_formation(robots, topology, 2, "big"))
+    d = ukgen.derive_file(spec)
+    assert d.model.k > 3
+    folder, _ = build(spec, tmp_path)
+    npm = load_numpy_module(folder / "big_numpy.py")
+    cc = CController(folder / "big.c")
+    ref = ReferenceController(d)
+    A_of = ukgen_constraints(d)
+    rng = np.random.default_rng(5)
+    fast = 0
+    for t, q, qd in valid_states(d, 300, 13):
+        a = _alpha(d, rng)
+        tn, bn, an, sn = npm.control(t, q, qd, a)
+        tc, bc, ac, sc = cc.control(t, q, qd, a)
+        assert sn == sc
+        assert max(relative_error(tn, tc), relative_error(bn, bc)) <= 1e-12
+        if sn:
+            continue
+        fast += 1
+        A = A_of(t, q, qd)
+        cond = float(np.linalg.cond(A @ A.T))
+        tr, br, ar = ref.control(t, q, qd, a)
+        assert relative_error(tr, tn) <= max(1e-12, 1e-15 * cond)
+    assert fast >= 200

@@ -84,8 +84,28 @@ def _adjugate(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Sym
     return SolveProgram(fact, test, solve, temps + [inv] + sol)
 
 
-def _ldl(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol]) -> SolveProgram | None:
-    k = len(rhs)
+def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:
+    """Reverse Cuthill-McKee order of the symmetric pattern: chains, rings and grids of
+    constraints then factor with little or no fill-in (the order is fixed at build time)."""
+    import numpy as np
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    rows, cols = [], []
+    for i, j in S:
+        rows += [i, j]
+        cols += [j, i]
+    pattern = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(k, k))
+    return [int(i) for i in reverse_cuthill_mckee(pattern, symmetric_mode=True)]
+
+
+def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol]) -> SolveProgram | None:
+    """LDL^T of P S P^T for a fill-reducing permutation P; rhs and solution are permuted alike."""
+    k = len(rhs0)
+    perm = fill_reducing_order(S0, k)
+    where = {old: new for new, old in enumerate(perm)}
+    S = {(max(where[i], where[j]), min(where[i], where[j])): v for (i, j), v in S0.items()}
+    rhs = [rhs0[perm[i]] for i in range(k)]
     pivot = [sp.Symbol(f"{prefix}d{j}") for j in range(k)]
     inv = [sp.Symbol(f"{prefix}r{j}") for j in range(k)]  # 1/d_j: one division per pivot
     L: dict[tuple[int, int], sp.Symbol] = {}
