@@ -215,3 +215,55 @@ def test_large_k_ldl_path(robots, topology, tmp_path):
         tr, br, ar = ref.control(t, q, qd, a)
         assert relative_error(tr, tn) <= max(1e-12, 1e-15 * cond)
     assert fast >= 200
+
+
+RUNTIME_MASS_SPEC = """
+version: 1
+name: coupled4
+description: four coordinates, M(q) = m I + e v v^T with v = [cos a, sin b, cos c, 1] (full, q-dependent)
+parameters: {m: 2.0, e: 0.3, g: 1.5}
+system:
+  coordinates: [a, b, c, d]
+  M:
+    - [m + e*cos(a)**2, e*cos(a)*sin(b), e*cos(a)*cos(c), e*cos(a)]
+    - [e*cos(a)*sin(b), m + e*sin(b)**2, e*sin(b)*cos(c), e*sin(b)]
+    - [e*cos(a)*cos(c), e*sin(b)*cos(c), m + e*cos(c)**2, e*cos(c)]
+    - [e*cos(a), e*sin(b), e*cos(c), m + e]
+  C: {diag: [0.1, 0.1, 0.1, 0.1]}
+  G: [0, 0, g*sin(c), 0]
+constraints:
+  - {name: s1, servo: {h: a + b - sin(t), gain: 2}}
+  - {name: s2, servo: {h: c*d - 0.5, gain: 1}}
+  - {name: v1, velocity: {A: [0, 1, 0, 1], c: -0.5*b}}
+controller: {kappa: 5, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 1}
+simulation: {initial: {q: [0.1, 0.2, 0.7, 0.9], qd: [0, 0, 0, 0]}}
+"""
+
+
+def test_runtime_mass_path(tmp_path):
+    """A 4 x 4 configuration-dependent Mb is factored at run time: C == NumPy == pinv reference."""
+    from ukgen.build import build, plan_for
+
+    spec = tmp_path / "coupled4.yaml"
+    spec.write_text(RUNTIME_MASS_SPEC)
+    assert plan_for(spec).mass_mode == "runtime"
+    d = ukgen.derive_file(spec)
+    folder, _ = build(spec, tmp_path)
+    npm = load_numpy_module(folder / "coupled4_numpy.py")
+    cc = CController(folder / "coupled4.c")
+    ref = ReferenceController(d)
+    rng = np.random.default_rng(6)
+    n_ok = 0
+    for t, q, qd in valid_states(d, 300, 17):
+        a = _alpha(d, rng)
+        tn, bn, an, sn = npm.control(t, q, qd, a)
+        tc, bc, ac, sc = cc.control(t, q, qd, a)
+        assert sn == sc
+        assert max(relative_error(tn, tc), relative_error(bn, bc)) <= 1e-12
+        if sn == 0:
+            n_ok += 1
+            tr, _, _ = ref.control(t, q, qd, a)
+            assert relative_error(tr, tn) <= 1e-10
+    assert n_ok >= 250
+    bad = npm.control(0.0, [0.1, 0.2, 0.7, 0.9], [0, 0, 0, 0], [1.0], {"m": -5.0})
+    assert bad[3] == npm.STATUS_MASS_NOT_PD == cc.control(0.0, [0.1, 0.2, 0.7, 0.9], [0, 0, 0, 0], [1.0], {"m": -5.0})[3]

@@ -182,3 +182,18 @@ def test_nonsmooth_functions(tmp_path):
         b = cc.control(t, q, qd, [1.0, 1.0])
         assert a[3] == b[3]
         assert relative_error(a[0], b[0]) <= 1e-12
+
+
+def test_symbolic_mass_inverse_checks_definiteness(generated):
+    """coupled_carts: constant coupled Mb inverted symbolically; with m2 < 0 it is indefinite
+    (det = m1 m2 < 0) and both backends say MASS_NOT_PD instead of returning a force."""
+    spec = ROOT / "specs" / "coupled_carts.yaml"
+    folder = generated(spec)
+    npm = load_numpy_module(folder / "coupled_carts_numpy.py")
+    cc = CController(folder / "coupled_carts.c")
+    from ukgen.build import plan_for
+
+    assert plan_for(spec).mass_mode == "symbolic"
+    args = (0.3, [0.2, 0.1], [0.0, 0.0], [1.0, 1.0], {"m2": -0.5})
+    assert npm.control(*args)[3] == cc.control(*args)[3] == npm.STATUS_MASS_NOT_PD
+    assert npm.control(*args[:4])[3] == 0

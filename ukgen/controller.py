@@ -115,7 +115,7 @@ class Plan:
     n: int
     k: int
     nalpha: int
-    mass_mode: str  # 'diag' | 'constant' (symbolic block inverse) | 'runtime' (Cholesky per call)
+    mass_mode: str  # 'diag' | 'symbolic' (block adjugate inverse) | 'runtime' (Cholesky per call)
     t: sp.Symbol
     q: list[sp.Symbol]
     qd: list[sp.Symbol]
@@ -125,6 +125,8 @@ class Plan:
     constraints_kernel: Kernel
     nguard: int
     A_nz: list[tuple[int, int]]
+    #: number of positive-definiteness tests of Mb (leading principal minors, symbolic mode)
+    nmpd: int = 0
     pre: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: straight-line solves of S1 (into x) and S2 (into y), None where too large
@@ -182,7 +184,7 @@ def synthesize(d: Derivation) -> Plan:
     n, k = m.n, m.k
     alpha = [sp.Symbol(f"alpha__{a}") for a in range(len(d.phi_hat))]
     A_nz = [(i, j) for i in range(k) for j in range(n) if d.A[i, j] != 0]
-    mass_mode, Minv = _mass_mode(d)
+    mass_mode, Minv, minors = _mass_mode(d)
     guards = [g for _, g in d.domains]
 
     abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), d.A[i, j]) for i, j in A_nz]
@@ -195,8 +197,9 @@ def synthesize(d: Derivation) -> Plan:
         dyn += [(ref("minv", j), 1 / d.M[j, j]) for j in range(n)]
     else:
         dyn += [(ref("mass", i, j), d.M[i, j]) for i in range(n) for j in range(i + 1) if d.M[i, j] != 0]
-    if mass_mode == "constant":
+    if mass_mode == "symbolic":
         dyn += [(ref("minv", i, j), Minv[i, j]) for i in range(n) for j in range(i + 1) if Minv[i, j] != 0]
+        dyn += [(ref("mpd", g), e) for g, e in enumerate(minors)]
     dyn += [(ref("ph", a), d.phi_hat[a]) for a in range(len(alpha))]
 
     plan = Plan(
@@ -208,30 +211,37 @@ def synthesize(d: Derivation) -> Plan:
         alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
         control_kernel=_cse(abc + guard_out + dyn), constraints_kernel=_cse(abc + guard_out),
-        nguard=len(guards), A_nz=A_nz,
+        nguard=len(guards), A_nz=A_nz, nmpd=len(minors),
     )
     _sparse_products(plan, d, Minv)
     return plan
 
 
-MAX_SYMBOLIC_BLOCK = 4
+#: Largest diagonal block of Mb inverted symbolically (by its adjugate), for a constant Mb and
+#: for a configuration-dependent one.
+MAX_CONSTANT_BLOCK = 4
+MAX_MOVING_BLOCK = 3
 
 
-def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None]:
-    """Diagonal Mb: symbolic 1/m. Constant Mb with diagonal blocks of size <= 4: symbolic block
-    inverse. Anything else: a Cholesky factorisation per call."""
+def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None, list[sp.Expr]]:
+    """Diagonal Mb: symbolic 1/m. Mb whose diagonal blocks are small (<= 4 if constant, <= 3 if it
+    depends on q or t): symbolic block inverse adj(B)/det(B), positive definiteness checked at run
+    time by the leading principal minors (Sylvester). Anything else: Cholesky per call."""
     n = d.model.n
     M = d.M
     if all(M[i, j] == 0 for i in range(n) for j in range(n) if i != j):
-        return "diag", None
+        return "diag", None, []
     moving = set(d.q) | {d.t}
-    if any(e.free_symbols & moving for e in M):
-        return "runtime", None
+    limit = MAX_MOVING_BLOCK if any(e.free_symbols & moving for e in M) else MAX_CONSTANT_BLOCK
     blocks = M.get_diag_blocks()
-    if max(b.shape[0] for b in blocks) > MAX_SYMBOLIC_BLOCK:
-        return "runtime", None
-    inv = sp.diag(*[b.inv(method="LU") if b.shape[0] > 1 else sp.Matrix([[1 / b[0, 0]]]) for b in blocks])
-    return "constant", inv
+    if max(b.shape[0] for b in blocks) > limit:
+        return "runtime", None, []
+    inverses, minors = [], []
+    for b in blocks:
+        m = b.shape[0]
+        minors += [b[:j, :j].det(method="berkowitz") for j in range(1, m + 1)]
+        inverses.append(b.adjugate() / minors[-1] if m > 1 else sp.Matrix([[1 / b[0, 0]]]))
+    return "symbolic", sp.diag(*inverses), minors
 
 
 def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:

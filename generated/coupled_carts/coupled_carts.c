@@ -3,7 +3,7 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 96 operations
+ * Straight-line expressions after common-subexpression elimination: 90 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
@@ -210,9 +210,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real w1 = p->a*p->w*cos(w0);
     const coupled_carts_real w2 = p->a*sin(w0);
     const coupled_carts_real w3 = p->m1 + p->m2;
-    const coupled_carts_real w4 = (1.0/w3);
-    const coupled_carts_real w5 = w4*(p->m2*p->m2);
-    const coupled_carts_real w6 = (1.0/(p->m2 - w5));
+    const coupled_carts_real w4 = (1.0/p->m1);
     const coupled_carts_real A_0_0 = 1;
     const coupled_carts_real A_1_1 = 1;
     const coupled_carts_real b_0 = -p->l*(qd[0] - w1) - w2*(p->w*p->w);
@@ -224,11 +222,16 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real mass_0_0 = w3;
     const coupled_carts_real mass_1_0 = p->m2;
     const coupled_carts_real mass_1_1 = p->m2;
-    const coupled_carts_real minv_0_0 = w4*(1 + w5*w6);
-    const coupled_carts_real minv_1_0 = -p->m2*w4*w6;
-    const coupled_carts_real minv_1_1 = w6;
+    const coupled_carts_real minv_0_0 = w4;
+    const coupled_carts_real minv_1_0 = -w4;
+    const coupled_carts_real minv_1_1 = w3*w4/p->m2;
+    const coupled_carts_real mpd_0 = w3;
+    const coupled_carts_real mpd_1 = p->m1*p->m2;
     const coupled_carts_real ph_0 = 1;
     const coupled_carts_real ph_1 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
+    if (!(mpd_0 > 0) || !(mpd_1 > 0)) {
+        status |= COUPLED_CARTS_STATUS_MASS_NOT_PD;
+    }
     if (status) {
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return status;

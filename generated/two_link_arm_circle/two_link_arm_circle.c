@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 202 operations
+ * Straight-line expressions after common-subexpression elimination: 231 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -207,12 +207,6 @@ static void two_link_arm_circle_zero(two_link_arm_circle_real tau[], two_link_ar
 int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
     const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[])
 {
-    two_link_arm_circle_real mass[TWO_LINK_ARM_CIRCLE_NQ * TWO_LINK_ARM_CIRCLE_NQ] = {0};
-    two_link_arm_circle_real Lm[TWO_LINK_ARM_CIRCLE_NQ * TWO_LINK_ARM_CIRCLE_NQ];
-    two_link_arm_circle_real Z[TWO_LINK_ARM_CIRCLE_NQ * (TWO_LINK_ARM_CIRCLE_NC + 1)];
-    two_link_arm_circle_real col[TWO_LINK_ARM_CIRCLE_NQ];
-    unsigned char dropm[TWO_LINK_ARM_CIRCLE_NQ];
-    int i;
     int status = 0;
     (void)t;
     (void)p;
@@ -246,8 +240,17 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real w18 = w15*w17*sin(q[1]);
     const two_link_arm_circle_real w19 = qd[1]*w18;
     const two_link_arm_circle_real w20 = (p->l1*p->l1);
-    const two_link_arm_circle_real w21 = (1.0/3.0)*(p->l2*p->l2);
-    const two_link_arm_circle_real w22 = w17*cos(q[1]);
+    const two_link_arm_circle_real w21 = (p->l2*p->l2);
+    const two_link_arm_circle_real w22 = (1.0/3.0)*w21;
+    const two_link_arm_circle_real w23 = cos(q[1]);
+    const two_link_arm_circle_real w24 = w17*w23;
+    const two_link_arm_circle_real w25 = p->m1*w20;
+    const two_link_arm_circle_real w26 = (1.0/3.0)*w25 + p->m2*(w20 + w22 + w24);
+    const two_link_arm_circle_real w27 = p->m2*(w22 + (1.0/2.0)*w24);
+    const two_link_arm_circle_real w28 = p->m2*w22;
+    const two_link_arm_circle_real w29 = w20*(p->m2*p->m2);
+    const two_link_arm_circle_real w30 = w22*w29 - 1.0/4.0*w21*w29*(w23*w23) + (1.0/9.0)*p->m2*w21*w25;
+    const two_link_arm_circle_real w31 = (1.0/w30);
     const two_link_arm_circle_real A_0_0 = w3;
     const two_link_arm_circle_real A_0_1 = -w1;
     const two_link_arm_circle_real A_1_0 = w6;
@@ -258,53 +261,34 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real c_1 = -w14 - p->gs*(w2 - w8 - p->yc);
     const two_link_arm_circle_real w_0 = w16 - qd[0]*w19 - w19*(qd[0] + qd[1]) + p->g*w4*(p->m2 + (1.0/2.0)*p->m1);
     const two_link_arm_circle_real w_1 = w16 + w18*(qd[0]*qd[0]);
-    mass[0] = p->m2*(w20 + w21 + w22) + (1.0/3.0)*p->m1*w20;
-    mass[2] = p->m2*(w21 + (1.0/2.0)*w22);
-    mass[3] = p->m2*w21;
+    const two_link_arm_circle_real mass_0_0 = w26;
+    const two_link_arm_circle_real mass_1_0 = w27;
+    const two_link_arm_circle_real mass_1_1 = w28;
+    const two_link_arm_circle_real minv_0_0 = w28*w31;
+    const two_link_arm_circle_real minv_1_0 = -w27*w31;
+    const two_link_arm_circle_real minv_1_1 = w26*w31;
+    const two_link_arm_circle_real mpd_0 = w26;
+    const two_link_arm_circle_real mpd_1 = w30;
     const two_link_arm_circle_real ph_0 = 1;
-    if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NQ, mass, Lm, dropm, 0) < 0) {
+    if (!(mpd_0 > 0) || !(mpd_1 > 0)) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD;
     }
     if (status) {
         two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
         return status;
     }
-    /* Z = Mb^-1 [A^T, w]: one factorisation of Mb, NC + 1 solves. */
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        col[i] = 0;
-    }
-    col[0] = A_0_0;
-    col[1] = A_0_1;
-    two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NQ, Lm, dropm, col);
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        Z[i * (TWO_LINK_ARM_CIRCLE_NC + 1) + 0] = col[i];
-    }
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        col[i] = 0;
-    }
-    col[0] = A_1_0;
-    col[1] = A_1_1;
-    two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NQ, Lm, dropm, col);
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        Z[i * (TWO_LINK_ARM_CIRCLE_NC + 1) + 1] = col[i];
-    }
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        col[i] = 0;
-    }
-    col[0] = w_0;
-    col[1] = w_1;
-    two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NQ, Lm, dropm, col);
-    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NQ; ++i) {
-        Z[i * (TWO_LINK_ARM_CIRCLE_NC + 1) + 2] = col[i];
-    }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
     const two_link_arm_circle_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1];
     const two_link_arm_circle_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
-    const two_link_arm_circle_real S1_0_0 = A_0_0*Z[0] + A_0_1*Z[3];
-    const two_link_arm_circle_real S1_1_0 = A_1_0*Z[0] + A_1_1*Z[3];
-    const two_link_arm_circle_real S1_1_1 = A_1_0*Z[1] + A_1_1*Z[4];
-    two_link_arm_circle_real x_0 = b_0 + A_0_0*Z[2] + A_0_1*Z[5];
-    two_link_arm_circle_real x_1 = b_1 + A_1_0*Z[2] + A_1_1*Z[5];
+    const two_link_arm_circle_real W_0_0 = A_0_0*minv_0_0 + A_0_1*minv_1_0;
+    const two_link_arm_circle_real W_0_1 = A_0_0*minv_1_0 + A_0_1*minv_1_1;
+    const two_link_arm_circle_real W_1_0 = A_1_0*minv_0_0 + A_1_1*minv_1_0;
+    const two_link_arm_circle_real W_1_1 = A_1_0*minv_1_0 + A_1_1*minv_1_1;
+    const two_link_arm_circle_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1;
+    const two_link_arm_circle_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
+    const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
+    two_link_arm_circle_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1;
+    two_link_arm_circle_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
     const two_link_arm_circle_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
     const two_link_arm_circle_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const two_link_arm_circle_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
@@ -375,8 +359,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real u_0 = A_0_0*y_0 + A_1_0*y_1;
     const two_link_arm_circle_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     const two_link_arm_circle_real u_1 = A_0_1*y_0 + A_1_1*y_1;
-    const two_link_arm_circle_real v_0 = mass[0]*u_0 + mass[2]*u_1;
-    const two_link_arm_circle_real v_1 = mass[2]*u_0 + mass[3]*u_1;
+    const two_link_arm_circle_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
+    const two_link_arm_circle_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
     {
         const two_link_arm_circle_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;

@@ -93,7 +93,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         post=mixed(plan.post),
         fast=fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
-        masses=_distinct(plan, [ref("mass", j, j) for j in range(n)], names) if plan.mass_mode == "diag" else [],
+        masses=_distinct(plan, [ref("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
+                         else [ref("mpd", g) for g in range(plan.nmpd)], names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         betas=[names[ref("beta", i)] for i in range(k)],
         rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},

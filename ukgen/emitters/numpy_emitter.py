@@ -54,7 +54,8 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         abc_temps=print_statements(kk.temps, abc_names, abc_print, fmt),
         abc_out=print_statements(kk.outputs, abc_names, abc_print, fmt),
         guards=[nm("guard", g) for g in range(plan.nguard)],
-        masses=[nm("mass", j, j) for j in range(n)] if plan.mass_mode == "diag" else [],
+        masses=[nm("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
+        else [nm("mpd", g) for g in range(plan.nmpd)],
         mass_entries=[(i, j, nm("mass", i, j)) for i in range(n) for j in range(i + 1)
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
