@@ -1,0 +1,1 @@
+"""ukgen benchmarks (run with ``python bench/run.py [--quick]``; see docs/performance.md)."""
