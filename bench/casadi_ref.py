@@ -1,59 +1,25 @@
 """CasADi controllers for the benchmark.
 
-``generate_files(spec, backend='casadi')`` (ukgen's CasADi backend) is used when it
-exists and works. This module provides the benchmark's own CasADi build of the same
-controller, used (a) as a fallback when the backend is missing or broken and (b) for
-the variant with CasADi's own common-subexpression elimination (``Function`` option
-``cse=True``), a stronger baseline than the backend's default. The C entry point has
-the signature of ``NAME_control`` with its own parameter struct.
+The controller is ukgen's CasADi backend formulation (``ukgen.emitters.casadi_backend``);
+this module adds the variant with CasADi's own common-subexpression elimination
+(``Function`` option ``cse=True``), a stronger baseline than the backend's default. The C
+entry point has the signature of ``NAME_control`` with its own parameter struct.
 """
 from __future__ import annotations
 
 import casadi as ca
 
-from ukgen.casadi_check import CasadiBackend, casadi_model
-from ukgen.expr import lower
+from ukgen.emitters.casadi_backend import casadi_controller
 
 GAINS = ("kappa", "lambda", "k1", "k2")
 
 
-def controller_function(model, name: str, prefer_backend: bool = True) -> ca.Function:
-    """``f(t, q, qd, alpha_hat, [params..., kappa, lambda, k1, k2]) -> (tau, beta, alpha_hat_dot)`` in SX."""
-    if prefer_backend:  # ukgen's backend formulation, so the benchmark times exactly what it ships
-        try:
-            from ukgen.emitters.casadi_backend import casadi_controller
-        except ImportError:
-            pass
-        else:
-            fn = casadi_controller(model)
-            ins = fn.sx_in()
-            return ca.Function(name, ins, fn.call(ins))
-    cm = casadi_model(model)
-    be = CasadiBackend(cm.symbols)
-
-    def mat(rows):
-        return ca.vertcat(*[ca.horzcat(*[ca.SX(lower(e, be)) for e in r]) for r in rows])
-
-    def vec(items):
-        return ca.vertcat(*[ca.SX(lower(e, be)) for e in items])
-
-    M, C, G, f = mat(model.M), mat(model.C), vec(model.G), vec(model.f)
-    ph = vec([fl.expr for fl in model.spec.controller.phi_hat])
-    alpha = ca.SX.sym("alpha_hat", ph.shape[0])
-    gains = ca.SX.sym("gains", 4)
-    kappa, lam, k1, k2 = gains[0], gains[1], gains[2], gains[3]
-    A, b, c, qd = cm.A, cm.b, cm.c, cm.qd
-    beta = ca.mtimes(A, qd) - c
-    w = ca.mtimes(C, qd) + G + f
-    x = ca.solve(ca.mtimes(A, ca.solve(M, A.T)), b + ca.mtimes(A, ca.solve(M, w)))
-    y = ca.solve(ca.mtimes(A, A.T), beta)
-    v = ca.mtimes(M, ca.mtimes(A.T, y))
-    nb = ca.norm_2(beta)
-    phi = ca.dot(alpha, ph)
-    robust = ca.if_else(nb * phi > lam, phi / nb, phi * phi / lam)
-    tau = ca.mtimes(A.T, x) - (kappa + robust) * v
-    ahd = k1 * ph * nb - k2 * alpha
-    return ca.Function(name, [cm.t, cm.q, qd, alpha, ca.vertcat(cm.p, gains)], [tau, beta, ahd])
+def controller_function(model, name: str) -> ca.Function:
+    """``f(t, q, qd, alpha_hat, [params..., kappa, lambda, k1, k2]) -> (tau, beta, alpha_hat_dot)`` in SX:
+    exactly the formulation ukgen's CasADi backend ships, renamed."""
+    fn = casadi_controller(model)
+    ins = fn.sx_in()
+    return ca.Function(name, ins, fn.call(ins))
 
 
 def with_cse(fn: ca.Function, name: str) -> ca.Function:

@@ -142,21 +142,11 @@ def spec_impls(path: Path, idx: int, workdir: Path, extra: bool, report: dict) -
     ukgen_header = files[f"{name}.h"]
     info["ops_ukgen"] = plan_for(path).op_count()
 
-    # (2) CasADi's code generator through ukgen's backend (or the benchmark's own build of it)
-    try:
-        cfiles = generate_files(path, backend="casadi")
-        if f"{name}_casadi.h" not in cfiles or f"{name}_casadi_control" not in cfiles.get(f"{name}_casadi.c", ""):
-            raise RuntimeError("unexpected file set " + ", ".join(cfiles))
-        add("casadi", "CasADi C (ukgen --backend casadi)", "double", f"{name}_casadi_control", f"{name}_casadi.h",
-            f"{name}_casadi_params", cfiles)
-        info["casadi_source"] = "ukgen.build.generate_files(spec, backend='casadi')"
-    except Exception as exc:  # the backend is missing or broken: the benchmark's own CasADi build
-        log(f"{name}: CasADi backend unavailable ({type(exc).__name__}: {exc}); using bench/casadi_ref.py")
-        fn = casadi_ref.controller_function(model, f"{name}_casfb_impl")
-        cfiles = casadi_ref.c_files(model, fn, f"{name}_casfb")
-        add("casadi", "CasADi C (bench/casadi_ref.py)", "double", f"{name}_casfb_control", f"{name}_casfb.h",
-            f"{name}_casfb_params", cfiles)
-        info["casadi_source"] = f"bench/casadi_ref.py ({type(exc).__name__}: {exc})"
+    # (2) CasADi's code generator through ukgen's backend
+    cfiles = generate_files(path, backend="casadi")
+    add("casadi", "CasADi C (ukgen --backend casadi)", "double", f"{name}_casadi_control", f"{name}_casadi.h",
+        f"{name}_casadi_params", cfiles)
+    info["casadi_source"] = "ukgen.build.generate_files(spec, backend='casadi')"
     fn = casadi_ref.controller_function(model, f"{name}_cas_count")
     info["casadi_instructions"] = fn.n_instructions()
     info["casadi_ops"] = casadi_ref.arithmetic_ops(fn)
