@@ -6,7 +6,8 @@ import sys
 from pathlib import Path
 
 from .cli import command
-from .simulation import CONTROLLERS, INTEGRATORS, simulate, write_outputs
+from .report import write_outputs
+from .simulation import CONTROLLERS, INTEGRATORS, simulate
 
 
 def _add(p: argparse.ArgumentParser) -> None:
