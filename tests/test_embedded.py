@@ -39,7 +39,7 @@ def need(*tools: str) -> None:
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} not found: install the Debian package {PACKAGES[tool]}")
     if "arm-none-eabi-gcc" in tools:
-        from ukgen.embed import CPU_FLAGS
+        from ukgen.embed_build import CPU_FLAGS
 
         libm = subprocess.run(["arm-none-eabi-gcc", *CPU_FLAGS, "-print-file-name=libm.a"],
                               capture_output=True, text=True).stdout.strip()
@@ -113,7 +113,7 @@ def test_qemu_agrees_with_host_double(precision, states, sources, host):
     build (same flag, same tau), which shows the difference is float precision, not the target.
     """
     need(*ARM, "qemu-system-arm")
-    from ukgen.embed import run_on_qemu
+    from ukgen.embed_build import run_on_qemu
 
     out = run_on_qemu(None, precision, states, files=files_of(sources(precision)))
     assert out.states == len(states)
@@ -148,7 +148,8 @@ def test_qemu_agrees_with_host_double(precision, states, sources, host):
 
 def test_float_image_has_no_double_helpers(states, sources, tmp_path):
     need(*ARM)
-    from ukgen.embed import build_image, embed_check
+    from ukgen.embed import embed_check
+    from ukgen.embed_build import build_image
 
     image = build_image(files_of(sources("float")), "float", states[:2], tmp_path / "img")
     syms = subprocess.run(["arm-none-eabi-nm", str(image.elf)], capture_output=True, text=True, check=True).stdout
@@ -235,11 +236,11 @@ def test_embed_check_cli_json_double(capsys):
 
 
 def test_missing_toolchain_is_a_clear_error(monkeypatch, capsys):
-    import ukgen.embed as embed
+    import ukgen.embed_build as embed_build
     from ukgen.cli import main
 
     real_which = shutil.which
-    monkeypatch.setattr(embed.shutil, "which",
+    monkeypatch.setattr(embed_build.shutil, "which",
                         lambda t, *a, **k: None if t.startswith("arm-none-eabi") else real_which(t))
     rc = main(["embed-check", str(SPEC)])
     err = capsys.readouterr().err
@@ -252,7 +253,7 @@ def test_missing_toolchain_is_a_clear_error(monkeypatch, capsys):
 
 
 def test_disassembly_call_graph_and_frames():
-    from ukgen.embed import _worst, parse_disassembly
+    from ukgen.embed_analysis import _worst, parse_disassembly
 
     listing = """
 00000100 <f>:
@@ -286,7 +287,7 @@ def test_disassembly_call_graph_and_frames():
 
 
 def test_op_count_of_c_source():
-    from ukgen.embed import count_ops
+    from ukgen.embed_analysis import count_ops
 
     src = """
     #include <math.h>
