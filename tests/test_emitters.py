@@ -267,3 +267,51 @@ def test_runtime_mass_path(tmp_path):
     assert n_ok >= 250
     bad = npm.control(0.0, [0.1, 0.2, 0.7, 0.9], [0, 0, 0, 0], [1.0], {"m": -5.0})
     assert bad[3] == npm.STATUS_MASS_NOT_PD == cc.control(0.0, [0.1, 0.2, 0.7, 0.9], [0, 0, 0, 0], [1.0], {"m": -5.0})[3]
+
+
+UNTOUCHED_SPEC = """
+version: 1
+name: drones3
+description: 3-D formation; robot c's x and y appear in no constraint (their w_j, 1/m_j are not needed)
+parameters: {m: 1.5, cd: 0.4, s: 0.3, l: 1.0}
+formation:
+  dim: 3
+  robots:
+    - {name: a, mass: m, damping: cd, position: [0, 0, 1], velocity: [0, 0, 0]}
+    - {name: b, mass: m, damping: cd, position: [2, 0, 1]}
+    - {name: c, mass: 1.2*m, damping: cd, position: [1, 1.5, 1]}
+constraints:
+  - {name: ab, band: {d: (x1-x2)**2+(y1-y2)**2+(z1-z2)**2, lower: 1, upper: 3}}
+  - {name: goal_a, arrival: {robot: a, target: [3, 3, 2], radius: s, gain: l}}
+  - {name: goal_b, arrival: {robot: b, target: [5, 3, 2], radius: s, gain: l}}
+  - {name: sync_z, velocity: {A: {z3: 1, z1: -1}, c: -(z3 - z1)}}
+controller: {kappa: 20, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 2}
+"""
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_coordinates_without_constraints(precision, tmp_path):
+    """Coordinates no constraint touches leave no unused locals (-Werror) and get no force."""
+    from ukgen.build import build
+
+    spec = tmp_path / "drones3.yaml"
+    spec.write_text(UNTOUCHED_SPEC)
+    folder, _ = build(spec, tmp_path / precision, precision=precision)
+    flags = WARN + (["-Wdouble-promotion"] if precision == "float" else [])
+    for cc in ("gcc", "clang"):
+        if have(cc):
+            res = subprocess.run([cc, *flags, "-O2", "-c", str(folder / "drones3.c"), "-o", str(tmp_path / "x.o")],
+                                 capture_output=True, text=True)
+            assert res.returncode == 0, res.stderr
+    if precision == "double":
+        d = ukgen.derive_file(spec)
+        npm = load_numpy_module(folder / "drones3_numpy.py")
+        c_ctrl = CController(folder / "drones3.c")
+        ref = ReferenceController(d)
+        for t, q, qd in valid_states(d, 100, 21):
+            tn, bn, an, sn = npm.control(t, q, qd, [2.0])
+            tc, *_ , sc = c_ctrl.control(t, q, qd, [2.0])
+            assert sn == sc and relative_error(tn, tc) <= 1e-12
+            if sn == 0:
+                assert relative_error(ref.control(t, q, qd, [2.0])[0], tn) <= 1e-10
+                assert tn[6] == 0.0 and tn[7] == 0.0  # x3, y3: in no row of A

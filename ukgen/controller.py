@@ -210,10 +210,21 @@ def synthesize(d: Derivation) -> Plan:
                                                   "k2": spec.controller.k2},
         alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
-        control_kernel=_cse(abc + guard_out + dyn), constraints_kernel=_cse(abc + guard_out),
+        control_kernel=Kernel([], []), constraints_kernel=_cse(abc + guard_out),
         nguard=len(guards), A_nz=A_nz, nmpd=len(minors),
     )
     _sparse_products(plan, d, Minv)
+    # Only what the products and checks read goes into the control kernel: a coordinate that no
+    # constraint touches needs neither its w_j nor its Mb^-1 entry (and unused C locals are errors).
+    used: set[sp.Basic] = set()
+    for _, e in plan.pre + plan.post:
+        used |= e.free_symbols
+    always = {"guard", "ph", "mpd"} | ({"mass"} if mass_mode != "symbolic" else set())
+    if mass_mode == "runtime":
+        always |= {"w", "A"}  # read by the run-time solves Mb^-1 [A^T, w]
+    needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
+              if lhs in used or (parse_ref(lhs) or ("",))[0] in always]
+    plan.control_kernel = _cse(needed)
     return plan
 
 

@@ -102,7 +102,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         v=[names[ref("v", j)] for j in range(n)],
         pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
-        + [[(j, names[ref("w", j)]) for j in range(n)]],
+        + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
         op_count=plan.op_count(),
     )

@@ -59,7 +59,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         mass_entries=[(i, j, nm("mass", i, j)) for i in range(n) for j in range(i + 1)
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
-        + [[(j, nm("w", j)) for j in range(n)]],
+        + [[(j, nm("w", j)) for j in range(n)]] if plan.mass_mode == "runtime" else [],
         entries={S: entries(S) for S in ("S1", "S2")},
         xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
