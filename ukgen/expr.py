@@ -99,9 +99,6 @@ class Expr:
             stack.extend(node.args)
         return out
 
-    def is_zero(self) -> bool:
-        return self.op == "num" and self.value == 0
-
 
 def _wrap(x: "Expr | int | float") -> Expr:
     return x if isinstance(x, Expr) else Expr.num(x)

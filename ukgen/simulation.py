@@ -88,13 +88,6 @@ def read_spec_text(spec_path: str | Path) -> str:
         raise UkgenError(f"cannot read spec {spec_path}: {exc}") from None
 
 
-def constraint_names(text: str) -> list[str]:
-    from ruamel.yaml import YAML
-
-    data = YAML(typ="rt").load(text)
-    return [str(c.get("name")) for c in (data.get("constraints") or [])]
-
-
 def drop_constraints(text: str, names: Sequence[str], filename: str = "<spec>") -> str | None:
     """The spec text without the named constraint entries (ruamel round trip, comments kept).
 

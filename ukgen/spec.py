@@ -7,7 +7,7 @@ initial state inside a band) happen in :mod:`ukgen.model`.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import Location, SpecError
@@ -99,7 +99,6 @@ class Spec:
     simulation: SimulationSpec
     robots: list[Robot] | None = None
     dim: int | None = None
-    root_loc: Location = field(default_factory=lambda: Location("<spec>"))
 
     @property
     def velocities(self) -> list[str]:
@@ -172,7 +171,6 @@ class _SpecReader:
             file=self.root.file, sha256=self.sha, name=name, description=description, version=version,
             parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
             constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
-            root_loc=self.root.loc,
         )
 
     # -- sections ---------------------------------------------------------

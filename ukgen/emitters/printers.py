@@ -72,18 +72,6 @@ class NumpyPrinter(_NameTable, NumPyPrinter):
         super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
         self._names = names
 
-    def _print_Min(self, expr: sp.Min) -> str:  # noqa: N802
-        return self._fold("numpy.minimum", expr.args)
-
-    def _print_Max(self, expr: sp.Max) -> str:  # noqa: N802
-        return self._fold("numpy.maximum", expr.args)
-
-    def _fold(self, fn: str, args) -> str:
-        out = self._print(args[0])
-        for a in args[1:]:
-            out = f"{fn}({out}, {self._print(a)})"
-        return out
-
     def _print_not_supported(self, expr):
         raise PrintError(f"cannot express {expr} in NumPy (is an expression not differentiable twice?)")
 
