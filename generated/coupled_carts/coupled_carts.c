@@ -166,7 +166,7 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
         const coupled_carts_real w2 = p->a*sin(w0);
         A[0] = 1;
         A[3] = 1;
-        b[0] = -p->l*(qd[0] - w1) - w2*(p->w*p->w);
+        b[0] = -(p->l*(qd[0] - w1) + w2*(p->w*p->w));
         b[1] = -p->g*qd[1];
         c[0] = w1 - p->l*(q[0] - w2);
         c[1] = -p->g*q[1];
@@ -200,7 +200,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
 
     {
         /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: coupled_carts_check_params) */
-        const coupled_carts_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1])            + (alpha_hat[0] - alpha_hat[0])            + (alpha_hat[1] - alpha_hat[1]);
+        const coupled_carts_real check = ((t - t) + ((q[0] - q[0]) + (qd[0] - qd[0]))) + (((q[1] - q[1]) + (qd[1] - qd[1])) + ((alpha_hat[0] - alpha_hat[0]) + (alpha_hat[1] - alpha_hat[1])));
         if (!(check == 0)) {
             coupled_carts_zero(tau, beta, alpha_hat_dot);
             return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
@@ -213,7 +213,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real w4 = (1.0/p->m1);
     const coupled_carts_real A_0_0 = 1;
     const coupled_carts_real A_1_1 = 1;
-    const coupled_carts_real b_0 = -p->l*(qd[0] - w1) - w2*(p->w*p->w);
+    const coupled_carts_real b_0 = -(p->l*(qd[0] - w1) + w2*(p->w*p->w));
     const coupled_carts_real b_1 = -p->g*qd[1];
     const coupled_carts_real c_0 = w1 - p->l*(q[0] - w2);
     const coupled_carts_real c_1 = -p->g*q[1];
@@ -237,8 +237,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const coupled_carts_real beta_0 = -c_0 + A_0_0*qd[0];
-    const coupled_carts_real beta_1 = -c_1 + A_1_1*qd[1];
+    const coupled_carts_real beta_0 = A_0_0*qd[0] - c_0;
+    const coupled_carts_real beta_1 = A_1_1*qd[1] - c_1;
     const coupled_carts_real W_0_0 = A_0_0*minv_0_0;
     const coupled_carts_real W_0_1 = A_0_0*minv_1_0;
     const coupled_carts_real W_1_0 = A_1_1*minv_1_0;
@@ -246,8 +246,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
     const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
     const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
-    coupled_carts_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1;
-    coupled_carts_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    coupled_carts_real x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1);
+    coupled_carts_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
     const coupled_carts_real S2_0_0 = (A_0_0*A_0_0);
     const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
     coupled_carts_real y_0 = beta_0;
@@ -328,7 +328,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         const coupled_carts_real alpha_hat_dot_1 = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
         /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const coupled_carts_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (beta_0 - beta_0) + (beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0) + (alpha_hat_dot_1 - alpha_hat_dot_1);
+        const coupled_carts_real check = ((tau_0 - tau_0) + ((tau_1 - tau_1) + (beta_0 - beta_0))) + ((beta_1 - beta_1) + ((alpha_hat_dot_0 - alpha_hat_dot_0) + (alpha_hat_dot_1 - alpha_hat_dot_1)));
         if (!(check == 0)) {
             coupled_carts_zero(tau, beta, alpha_hat_dot);
             return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;

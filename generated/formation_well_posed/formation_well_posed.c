@@ -177,10 +177,10 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         const formation_well_posed_real w5 = (h0*h0);
         const formation_well_posed_real h1 = q[1] - q[3];
         const formation_well_posed_real w6 = (h1*h1);
-        const formation_well_posed_real w7 = w3 + w4 - 2*w5 - 2*w6;
+        const formation_well_posed_real w7 = w3 + w4 - (2*w5 + 2*w6);
         const formation_well_posed_real w8 = -w3;
         const formation_well_posed_real w9 = w5 + w6;
-        const formation_well_posed_real w10 = -w8 - w9;
+        const formation_well_posed_real w10 = -(w8 + w9);
         const formation_well_posed_real w11 = (1.0/w10);
         const formation_well_posed_real w12 = -w4;
         const formation_well_posed_real w13 = w12 + w9;
@@ -196,9 +196,9 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         const formation_well_posed_real w23 = w18 - 2*p->yb1;
         const formation_well_posed_real w24 = w0 - 2*p->xb2;
         const formation_well_posed_real w25 = w17 - 2*p->yb2;
-        const formation_well_posed_real w26 = w19*qd[1] + w2*qd[0] + w20*qd[2] + w21*qd[3];
-        const formation_well_posed_real w27 = -2*qd[2] + 2*qd[0];
-        const formation_well_posed_real w28 = -2*qd[3] + 2*qd[1];
+        const formation_well_posed_real w26 = (w19*qd[1] + w2*qd[0]) + (w20*qd[2] + w21*qd[3]);
+        const formation_well_posed_real w27 = 2*qd[0] - 2*qd[2];
+        const formation_well_posed_real w28 = 2*qd[1] - 2*qd[3];
         const formation_well_posed_real w29 = w10*w13;
         const formation_well_posed_real w30 = (p->D_star*p->D_star);
         const formation_well_posed_real h2 = q[0] - p->xb1;
@@ -213,10 +213,10 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         A[5] = w23;
         A[10] = w24;
         A[11] = w25;
-        b[0] = (w26*w26)*(2*w15 + w11*w7/(w13*w13) - w14*w7/(w10*w10)) - w16*(p->g_band*w26 + w27*qd[0] + w28*qd[1] - w27*qd[2] - w28*qd[3]);
-        b[1] = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w22*qd[0] + w23*qd[1]);
-        b[2] = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w24*qd[2] + w25*qd[3]);
-        c[0] = -p->g_band*(-log((w12 + w30)*(-w30 - w8)) + log(w29));
+        b[0] = (w26*w26)*(2*w15 + w11*w7/(w13*w13) - w14*w7/(w10*w10)) - w16*(p->g_band*w26 + (w27*qd[0] + w28*qd[1]) - (w27*qd[2] + w28*qd[3]));
+        b[1] = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + p->l1*(w22*qd[0] + w23*qd[1])));
+        b[2] = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + p->l2*(w24*qd[2] + w25*qd[3])));
+        c[0] = -p->g_band*(log(w29) - log((w12 + w30)*(-(w30 + w8))));
         c[1] = -p->l1*((h2*h2) + (h3*h3) - (p->s1*p->s1));
         c[2] = -p->l2*((h4*h4) + (h5*h5) - (p->s2*p->s2));
         guard[0] = w29;
@@ -255,7 +255,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
 
     {
         /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: formation_well_posed_check_params) */
-        const formation_well_posed_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1]) + (q[2] - q[2]) + (qd[2] - qd[2]) + (q[3] - q[3]) + (qd[3] - qd[3])            + (alpha_hat[0] - alpha_hat[0]);
+        const formation_well_posed_real check = (((t - t) + (q[0] - q[0])) + ((qd[0] - qd[0]) + ((q[1] - q[1]) + (qd[1] - qd[1])))) + (((q[2] - q[2]) + (qd[2] - qd[2])) + ((q[3] - q[3]) + ((qd[3] - qd[3]) + (alpha_hat[0] - alpha_hat[0]))));
         if (!(check == 0)) {
             formation_well_posed_zero(tau, beta, alpha_hat_dot);
             return FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
@@ -270,10 +270,10 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w5 = (h0*h0);
     const formation_well_posed_real h1 = q[1] - q[3];
     const formation_well_posed_real w6 = (h1*h1);
-    const formation_well_posed_real w7 = w3 + w4 - 2*w5 - 2*w6;
+    const formation_well_posed_real w7 = w3 + w4 - (2*w5 + 2*w6);
     const formation_well_posed_real w8 = -w3;
     const formation_well_posed_real w9 = w5 + w6;
-    const formation_well_posed_real w10 = -w8 - w9;
+    const formation_well_posed_real w10 = -(w8 + w9);
     const formation_well_posed_real w11 = (1.0/w10);
     const formation_well_posed_real w12 = -w4;
     const formation_well_posed_real w13 = w12 + w9;
@@ -289,9 +289,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w23 = w18 - 2*p->yb1;
     const formation_well_posed_real w24 = w0 - 2*p->xb2;
     const formation_well_posed_real w25 = w17 - 2*p->yb2;
-    const formation_well_posed_real w26 = w19*qd[1] + w2*qd[0] + w20*qd[2] + w21*qd[3];
-    const formation_well_posed_real w27 = -2*qd[2] + 2*qd[0];
-    const formation_well_posed_real w28 = -2*qd[3] + 2*qd[1];
+    const formation_well_posed_real w26 = (w19*qd[1] + w2*qd[0]) + (w20*qd[2] + w21*qd[3]);
+    const formation_well_posed_real w27 = 2*qd[0] - 2*qd[2];
+    const formation_well_posed_real w28 = 2*qd[1] - 2*qd[3];
     const formation_well_posed_real w29 = w10*w13;
     const formation_well_posed_real w30 = (p->D_star*p->D_star);
     const formation_well_posed_real w31 = (1.0/p->m1);
@@ -308,10 +308,10 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real A_1_1 = w23;
     const formation_well_posed_real A_2_2 = w24;
     const formation_well_posed_real A_2_3 = w25;
-    const formation_well_posed_real b_0 = (w26*w26)*(2*w15 + w11*w7/(w13*w13) - w14*w7/(w10*w10)) - w16*(p->g_band*w26 + w27*qd[0] + w28*qd[1] - w27*qd[2] - w28*qd[3]);
-    const formation_well_posed_real b_1 = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w22*qd[0] + w23*qd[1]);
-    const formation_well_posed_real b_2 = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w24*qd[2] + w25*qd[3]);
-    const formation_well_posed_real c_0 = -p->g_band*(-log((w12 + w30)*(-w30 - w8)) + log(w29));
+    const formation_well_posed_real b_0 = (w26*w26)*(2*w15 + w11*w7/(w13*w13) - w14*w7/(w10*w10)) - w16*(p->g_band*w26 + (w27*qd[0] + w28*qd[1]) - (w27*qd[2] + w28*qd[3]));
+    const formation_well_posed_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + p->l1*(w22*qd[0] + w23*qd[1])));
+    const formation_well_posed_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + p->l2*(w24*qd[2] + w25*qd[3])));
+    const formation_well_posed_real c_0 = -p->g_band*(log(w29) - log((w12 + w30)*(-(w30 + w8))));
     const formation_well_posed_real c_1 = -p->l1*((h2*h2) + (h3*h3) - (p->s1*p->s1));
     const formation_well_posed_real c_2 = -p->l2*((h4*h4) + (h5*h5) - (p->s2*p->s2));
     const formation_well_posed_real guard_0 = w29;
@@ -339,9 +339,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const formation_well_posed_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
-    const formation_well_posed_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
-    const formation_well_posed_real beta_2 = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
+    const formation_well_posed_real beta_0 = (A_0_0*qd[0] + A_0_1*qd[1]) + (A_0_2*qd[2] + A_0_3*qd[3]) - c_0;
+    const formation_well_posed_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
+    const formation_well_posed_real beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
     const formation_well_posed_real W_0_0 = A_0_0*minv_0;
     const formation_well_posed_real W_0_1 = A_0_1*minv_1;
     const formation_well_posed_real W_0_2 = A_0_2*minv_2;
@@ -350,15 +350,15 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real W_1_1 = A_1_1*minv_1;
     const formation_well_posed_real W_2_2 = A_2_2*minv_2;
     const formation_well_posed_real W_2_3 = A_2_3*minv_3;
-    const formation_well_posed_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1 + A_0_2*W_0_2 + A_0_3*W_0_3;
+    const formation_well_posed_real S1_0_0 = (A_0_0*W_0_0 + A_0_1*W_0_1) + (A_0_2*W_0_2 + A_0_3*W_0_3);
     const formation_well_posed_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
     const formation_well_posed_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     const formation_well_posed_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
     const formation_well_posed_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
-    formation_well_posed_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
-    formation_well_posed_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
-    formation_well_posed_real x_2 = b_2 + W_2_2*w_2 + W_2_3*w_3;
-    const formation_well_posed_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
+    formation_well_posed_real x_0 = (b_0 + W_0_0*w_0) + (W_0_1*w_1 + (W_0_2*w_2 + W_0_3*w_3));
+    formation_well_posed_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
+    formation_well_posed_real x_2 = b_2 + (W_2_2*w_2 + W_2_3*w_3);
+    const formation_well_posed_real S2_0_0 = ((A_0_0*A_0_0) + (A_0_1*A_0_1)) + ((A_0_2*A_0_2) + (A_0_3*A_0_3));
     const formation_well_posed_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const formation_well_posed_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     const formation_well_posed_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
@@ -370,16 +370,16 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     {
         const formation_well_posed_real f1_c0_0 = S1_1_1*S1_2_2;
         const formation_well_posed_real f1_c1_0 = -S1_1_0*S1_2_2;
-        const formation_well_posed_real f1_c1_1 = -(S1_2_0*S1_2_0) + S1_0_0*S1_2_2;
+        const formation_well_posed_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
         const formation_well_posed_real f1_c2_0 = -S1_1_1*S1_2_0;
         const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
-        const formation_well_posed_real f1_c2_2 = -(S1_1_0*S1_1_0) + S1_0_0*S1_1_1;
-        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0;
-        if (S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
+        const formation_well_posed_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
+        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
+        if (S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
             const formation_well_posed_real f1_inv = (1.0/f1_det);
-            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1 + f1_c2_0*x_2);
-            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1 + f1_c2_1*x_2);
-            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + f1_c2_1*x_1 + f1_c2_2*x_2);
+            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
+            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
+            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
             x_0 = f1_y0;
             x_1 = f1_y1;
             x_2 = f1_y2;
@@ -409,16 +409,16 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     {
         const formation_well_posed_real f2_c0_0 = S2_1_1*S2_2_2;
         const formation_well_posed_real f2_c1_0 = -S2_1_0*S2_2_2;
-        const formation_well_posed_real f2_c1_1 = -(S2_2_0*S2_2_0) + S2_0_0*S2_2_2;
+        const formation_well_posed_real f2_c1_1 = S2_0_0*S2_2_2 - (S2_2_0*S2_2_0);
         const formation_well_posed_real f2_c2_0 = -S2_1_1*S2_2_0;
         const formation_well_posed_real f2_c2_1 = S2_1_0*S2_2_0;
-        const formation_well_posed_real f2_c2_2 = -(S2_1_0*S2_1_0) + S2_0_0*S2_1_1;
-        const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0;
-        if (S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+        const formation_well_posed_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
+        const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
+        if (S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
             const formation_well_posed_real f2_inv = (1.0/f2_det);
-            const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1 + f2_c2_0*y_2);
-            const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1 + f2_c2_1*y_2);
-            const formation_well_posed_real f2_y2 = f2_inv*(f2_c2_0*y_0 + f2_c2_1*y_1 + f2_c2_2*y_2);
+            const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
+            const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
+            const formation_well_posed_real f2_y2 = f2_inv*(f2_c2_0*y_0 + (f2_c2_1*y_1 + f2_c2_2*y_2));
             y_0 = f2_y0;
             y_1 = f2_y1;
             y_2 = f2_y2;
@@ -458,7 +458,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real v_2 = mass_2_2*u_2;
     const formation_well_posed_real v_3 = mass_3_3*u_3;
     {
-        const formation_well_posed_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1 + beta_2 * beta_2);
+        const formation_well_posed_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
@@ -469,7 +469,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real tau_3 = p1_3 - gain * v_3;
         const formation_well_posed_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const formation_well_posed_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (tau_2 - tau_2) + (tau_3 - tau_3) + (beta_0 - beta_0) + (beta_1 - beta_1) + (beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0);
+        const formation_well_posed_real check = (((tau_0 - tau_0) + (tau_1 - tau_1)) + ((tau_2 - tau_2) + (tau_3 - tau_3))) + (((beta_0 - beta_0) + (beta_1 - beta_1)) + ((beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
         if (!(check == 0)) {
             formation_well_posed_zero(tau, beta, alpha_hat_dot);
             return status | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;

@@ -179,10 +179,10 @@ int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_a
         A[1] = -w1;
         A[2] = w5;
         A[3] = w4;
-        b[0] = -p->gs*(w8 - w9 + qd[0]*w3) - qd[0]*(-w10 - qd[0]*w5) - qd[1]*(-w10 - qd[0]*w4) - w11*w12;
-        b[1] = -p->gs*(w10 + w13 + qd[0]*w5) - qd[0]*(-w9 + qd[0]*w3) - qd[1]*(-w9 - qd[0]*w1) - w11*w7;
-        c[0] = -w8 - p->gs*(w5 - w12 - p->xc);
-        c[1] = -w13 - p->gs*(w2 - w7 - p->yc);
+        b[0] = -((p->gs*(w8 + qd[0]*w3 - w9) + qd[0]*(-(w10 + qd[0]*w5))) + (qd[1]*(-(w10 + qd[0]*w4)) + w11*w12));
+        b[1] = -((p->gs*(w10 + (w13 + qd[0]*w5)) + qd[0]*(qd[0]*w3 - w9)) + (qd[1]*(-(w9 + qd[0]*w1)) + w11*w7));
+        c[0] = -(w8 + p->gs*(w5 - (w12 + p->xc)));
+        c[1] = -(w13 + p->gs*(w2 - (w7 + p->yc)));
     }
     if (!two_link_arm_circle_finite(A, TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NQ) || !two_link_arm_circle_finite(b, TWO_LINK_ARM_CIRCLE_NC) || !two_link_arm_circle_finite(c, TWO_LINK_ARM_CIRCLE_NC)) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
@@ -213,7 +213,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
 
     {
         /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: two_link_arm_circle_check_params) */
-        const two_link_arm_circle_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1])            + (alpha_hat[0] - alpha_hat[0]);
+        const two_link_arm_circle_real check = ((t - t) + ((q[0] - q[0]) + (qd[0] - qd[0]))) + ((q[1] - q[1]) + ((qd[1] - qd[1]) + (alpha_hat[0] - alpha_hat[0])));
         if (!(check == 0)) {
             two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
             return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
@@ -245,21 +245,21 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real w23 = cos(q[1]);
     const two_link_arm_circle_real w24 = w17*w23;
     const two_link_arm_circle_real w25 = p->m1*w20;
-    const two_link_arm_circle_real w26 = (1.0/3.0)*w25 + p->m2*(w20 + w22 + w24);
+    const two_link_arm_circle_real w26 = (1.0/3.0)*w25 + p->m2*(w20 + (w22 + w24));
     const two_link_arm_circle_real w27 = p->m2*(w22 + (1.0/2.0)*w24);
     const two_link_arm_circle_real w28 = p->m2*w22;
     const two_link_arm_circle_real w29 = w20*(p->m2*p->m2);
-    const two_link_arm_circle_real w30 = w22*w29 - 1.0/4.0*w21*w29*(w23*w23) + (1.0/9.0)*p->m2*w21*w25;
+    const two_link_arm_circle_real w30 = w22*w29 + (1.0/9.0)*p->m2*w21*w25 - 1.0/4.0*w21*w29*(w23*w23);
     const two_link_arm_circle_real w31 = (1.0/w30);
     const two_link_arm_circle_real A_0_0 = w3;
     const two_link_arm_circle_real A_0_1 = -w1;
     const two_link_arm_circle_real A_1_0 = w6;
     const two_link_arm_circle_real A_1_1 = w5;
-    const two_link_arm_circle_real b_0 = -p->gs*(w9 - w10 + qd[0]*w3) - qd[0]*(-w11 - qd[0]*w6) - qd[1]*(-w11 - qd[0]*w5) - w12*w13;
-    const two_link_arm_circle_real b_1 = -p->gs*(w11 + w14 + qd[0]*w6) - qd[0]*(-w10 + qd[0]*w3) - qd[1]*(-w10 - qd[0]*w1) - w12*w8;
-    const two_link_arm_circle_real c_0 = -w9 - p->gs*(w6 - w13 - p->xc);
-    const two_link_arm_circle_real c_1 = -w14 - p->gs*(w2 - w8 - p->yc);
-    const two_link_arm_circle_real w_0 = w16 - qd[0]*w19 - w19*(qd[0] + qd[1]) + p->g*w4*(p->m2 + (1.0/2.0)*p->m1);
+    const two_link_arm_circle_real b_0 = -((p->gs*(w9 + qd[0]*w3 - w10) + qd[0]*(-(w11 + qd[0]*w6))) + (qd[1]*(-(w11 + qd[0]*w5)) + w12*w13));
+    const two_link_arm_circle_real b_1 = -((p->gs*(w11 + (w14 + qd[0]*w6)) + qd[0]*(qd[0]*w3 - w10)) + (qd[1]*(-(w10 + qd[0]*w1)) + w12*w8));
+    const two_link_arm_circle_real c_0 = -(w9 + p->gs*(w6 - (w13 + p->xc)));
+    const two_link_arm_circle_real c_1 = -(w14 + p->gs*(w2 - (w8 + p->yc)));
+    const two_link_arm_circle_real w_0 = w16 + p->g*w4*(p->m2 + (1.0/2.0)*p->m1) - (qd[0]*w19 + w19*(qd[0] + qd[1]));
     const two_link_arm_circle_real w_1 = w16 + w18*(qd[0]*qd[0]);
     const two_link_arm_circle_real mass_0_0 = w26;
     const two_link_arm_circle_real mass_1_0 = w27;
@@ -278,8 +278,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const two_link_arm_circle_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1];
-    const two_link_arm_circle_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
+    const two_link_arm_circle_real beta_0 = A_0_0*qd[0] + A_0_1*qd[1] - c_0;
+    const two_link_arm_circle_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
     const two_link_arm_circle_real W_0_0 = A_0_0*minv_0_0 + A_0_1*minv_1_0;
     const two_link_arm_circle_real W_0_1 = A_0_0*minv_1_0 + A_0_1*minv_1_1;
     const two_link_arm_circle_real W_1_0 = A_1_0*minv_0_0 + A_1_1*minv_1_0;
@@ -287,8 +287,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1;
     const two_link_arm_circle_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
     const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
-    two_link_arm_circle_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1;
-    two_link_arm_circle_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
+    two_link_arm_circle_real x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1);
+    two_link_arm_circle_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
     const two_link_arm_circle_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
     const two_link_arm_circle_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const two_link_arm_circle_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
@@ -371,7 +371,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real tau_1 = p1_1 - gain * v_1;
         const two_link_arm_circle_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const two_link_arm_circle_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (beta_0 - beta_0) + (beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0);
+        const two_link_arm_circle_real check = ((tau_0 - tau_0) + (tau_1 - tau_1)) + ((beta_0 - beta_0) + ((beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
         if (!(check == 0)) {
             two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
             return status | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;

@@ -175,7 +175,7 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         const zhu_yang_2022_real w5 = (h0*h0);
         const zhu_yang_2022_real h1 = q[1] - q[3];
         const zhu_yang_2022_real w6 = (h1*h1);
-        const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
+        const zhu_yang_2022_real w7 = w3 + w4 - (2*w5 + 2*w6);
         const zhu_yang_2022_real w8 = w5 + w6;
         const zhu_yang_2022_real w9 = w3 - w8;
         const zhu_yang_2022_real w10 = (1.0/w9);
@@ -192,9 +192,9 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
         const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
         const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
-        const zhu_yang_2022_real w24 = -2*qd[2] + 2*qd[0];
-        const zhu_yang_2022_real w25 = -2*qd[3] + 2*qd[1];
-        const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
+        const zhu_yang_2022_real w24 = 2*qd[0] - 2*qd[2];
+        const zhu_yang_2022_real w25 = 2*qd[1] - 2*qd[3];
+        const zhu_yang_2022_real h2 = (w17*qd[1] + w18*qd[2]) + (w19*qd[3] + w2*qd[0]);
         const zhu_yang_2022_real h3 = q[0] - p->xb1;
         const zhu_yang_2022_real h4 = q[1] - p->yb1;
         const zhu_yang_2022_real h5 = q[2] - p->xb2;
@@ -207,9 +207,9 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         A[5] = w21;
         A[10] = w22;
         A[11] = w23;
-        b[0] = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - w24*qd[2] - w25*qd[3]);
-        b[1] = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w20*qd[0] + w21*qd[1]);
-        b[2] = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w22*qd[2] + w23*qd[3]);
+        b[0] = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - (w24*qd[2] + w25*qd[3]));
+        b[1] = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + p->l1*(w20*qd[0] + w21*qd[1])));
+        b[2] = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + p->l2*(w22*qd[2] + w23*qd[3])));
         c[0] = 0;
         c[1] = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
         c[2] = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
@@ -249,7 +249,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
 
     {
         /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: zhu_yang_2022_check_params) */
-        const zhu_yang_2022_real check = (t - t) + (q[0] - q[0]) + (qd[0] - qd[0]) + (q[1] - q[1]) + (qd[1] - qd[1]) + (q[2] - q[2]) + (qd[2] - qd[2]) + (q[3] - q[3]) + (qd[3] - qd[3])            + (alpha_hat[0] - alpha_hat[0]);
+        const zhu_yang_2022_real check = (((t - t) + (q[0] - q[0])) + ((qd[0] - qd[0]) + ((q[1] - q[1]) + (qd[1] - qd[1])))) + (((q[2] - q[2]) + (qd[2] - qd[2])) + ((q[3] - q[3]) + ((qd[3] - qd[3]) + (alpha_hat[0] - alpha_hat[0]))));
         if (!(check == 0)) {
             zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
             return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
@@ -264,7 +264,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real w5 = (h0*h0);
     const zhu_yang_2022_real h1 = q[1] - q[3];
     const zhu_yang_2022_real w6 = (h1*h1);
-    const zhu_yang_2022_real w7 = w3 + w4 - 2*w5 - 2*w6;
+    const zhu_yang_2022_real w7 = w3 + w4 - (2*w5 + 2*w6);
     const zhu_yang_2022_real w8 = w5 + w6;
     const zhu_yang_2022_real w9 = w3 - w8;
     const zhu_yang_2022_real w10 = (1.0/w9);
@@ -281,11 +281,11 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real w21 = w16 - 2*p->yb1;
     const zhu_yang_2022_real w22 = w0 - 2*p->xb2;
     const zhu_yang_2022_real w23 = w15 - 2*p->yb2;
-    const zhu_yang_2022_real w24 = -2*qd[2] + 2*qd[0];
-    const zhu_yang_2022_real w25 = -2*qd[3] + 2*qd[1];
+    const zhu_yang_2022_real w24 = 2*qd[0] - 2*qd[2];
+    const zhu_yang_2022_real w25 = 2*qd[1] - 2*qd[3];
     const zhu_yang_2022_real w26 = (1.0/p->m1);
     const zhu_yang_2022_real w27 = (1.0/p->m2);
-    const zhu_yang_2022_real h2 = w17*qd[1] + w18*qd[2] + w19*qd[3] + w2*qd[0];
+    const zhu_yang_2022_real h2 = (w17*qd[1] + w18*qd[2]) + (w19*qd[3] + w2*qd[0]);
     const zhu_yang_2022_real h3 = q[0] - p->xb1;
     const zhu_yang_2022_real h4 = q[1] - p->yb1;
     const zhu_yang_2022_real h5 = q[2] - p->xb2;
@@ -298,9 +298,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real A_1_1 = w21;
     const zhu_yang_2022_real A_2_2 = w22;
     const zhu_yang_2022_real A_2_3 = w23;
-    const zhu_yang_2022_real b_0 = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - w24*qd[2] - w25*qd[3]);
-    const zhu_yang_2022_real b_1 = -2*(qd[0]*qd[0]) - 2*(qd[1]*qd[1]) - p->l1*(w20*qd[0] + w21*qd[1]);
-    const zhu_yang_2022_real b_2 = -2*(qd[2]*qd[2]) - 2*(qd[3]*qd[3]) - p->l2*(w22*qd[2] + w23*qd[3]);
+    const zhu_yang_2022_real b_0 = (h2*h2)*(2*w13 + w10*w7/(w11*w11) - w12*w7/(w9*w9)) - w14*(w24*qd[0] + w25*qd[1] - (w24*qd[2] + w25*qd[3]));
+    const zhu_yang_2022_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + p->l1*(w20*qd[0] + w21*qd[1])));
+    const zhu_yang_2022_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + p->l2*(w22*qd[2] + w23*qd[3])));
     const zhu_yang_2022_real c_0 = 0;
     const zhu_yang_2022_real c_1 = -p->l1*((h3*h3) + (h4*h4) - (p->s1*p->s1));
     const zhu_yang_2022_real c_2 = -p->l2*((h5*h5) + (h6*h6) - (p->s2*p->s2));
@@ -329,9 +329,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         return status;
     }
     /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const zhu_yang_2022_real beta_0 = -c_0 + A_0_0*qd[0] + A_0_1*qd[1] + A_0_2*qd[2] + A_0_3*qd[3];
-    const zhu_yang_2022_real beta_1 = -c_1 + A_1_0*qd[0] + A_1_1*qd[1];
-    const zhu_yang_2022_real beta_2 = -c_2 + A_2_2*qd[2] + A_2_3*qd[3];
+    const zhu_yang_2022_real beta_0 = (A_0_0*qd[0] + A_0_1*qd[1]) + (A_0_2*qd[2] + A_0_3*qd[3]) - c_0;
+    const zhu_yang_2022_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
+    const zhu_yang_2022_real beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
     const zhu_yang_2022_real W_0_0 = A_0_0*minv_0;
     const zhu_yang_2022_real W_0_1 = A_0_1*minv_1;
     const zhu_yang_2022_real W_0_2 = A_0_2*minv_2;
@@ -340,15 +340,15 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real W_1_1 = A_1_1*minv_1;
     const zhu_yang_2022_real W_2_2 = A_2_2*minv_2;
     const zhu_yang_2022_real W_2_3 = A_2_3*minv_3;
-    const zhu_yang_2022_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1 + A_0_2*W_0_2 + A_0_3*W_0_3;
+    const zhu_yang_2022_real S1_0_0 = (A_0_0*W_0_0 + A_0_1*W_0_1) + (A_0_2*W_0_2 + A_0_3*W_0_3);
     const zhu_yang_2022_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
     const zhu_yang_2022_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     const zhu_yang_2022_real S1_2_0 = A_0_2*W_2_2 + A_0_3*W_2_3;
     const zhu_yang_2022_real S1_2_2 = A_2_2*W_2_2 + A_2_3*W_2_3;
-    zhu_yang_2022_real x_0 = b_0 + W_0_0*w_0 + W_0_1*w_1 + W_0_2*w_2 + W_0_3*w_3;
-    zhu_yang_2022_real x_1 = b_1 + W_1_0*w_0 + W_1_1*w_1;
-    zhu_yang_2022_real x_2 = b_2 + W_2_2*w_2 + W_2_3*w_3;
-    const zhu_yang_2022_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1) + (A_0_2*A_0_2) + (A_0_3*A_0_3);
+    zhu_yang_2022_real x_0 = (b_0 + W_0_0*w_0) + (W_0_1*w_1 + (W_0_2*w_2 + W_0_3*w_3));
+    zhu_yang_2022_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
+    zhu_yang_2022_real x_2 = b_2 + (W_2_2*w_2 + W_2_3*w_3);
+    const zhu_yang_2022_real S2_0_0 = ((A_0_0*A_0_0) + (A_0_1*A_0_1)) + ((A_0_2*A_0_2) + (A_0_3*A_0_3));
     const zhu_yang_2022_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const zhu_yang_2022_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     const zhu_yang_2022_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
@@ -360,16 +360,16 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     {
         const zhu_yang_2022_real f1_c0_0 = S1_1_1*S1_2_2;
         const zhu_yang_2022_real f1_c1_0 = -S1_1_0*S1_2_2;
-        const zhu_yang_2022_real f1_c1_1 = -(S1_2_0*S1_2_0) + S1_0_0*S1_2_2;
+        const zhu_yang_2022_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
         const zhu_yang_2022_real f1_c2_0 = -S1_1_1*S1_2_0;
         const zhu_yang_2022_real f1_c2_1 = S1_1_0*S1_2_0;
-        const zhu_yang_2022_real f1_c2_2 = -(S1_1_0*S1_1_0) + S1_0_0*S1_1_1;
-        const zhu_yang_2022_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0;
-        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_1_1 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && S1_2_2 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + S1_1_1 + S1_2_2) && f1_det > ZHU_YANG_2022_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
+        const zhu_yang_2022_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
+        const zhu_yang_2022_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
+        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > ZHU_YANG_2022_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
             const zhu_yang_2022_real f1_inv = (1.0/f1_det);
-            const zhu_yang_2022_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1 + f1_c2_0*x_2);
-            const zhu_yang_2022_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1 + f1_c2_1*x_2);
-            const zhu_yang_2022_real f1_y2 = f1_inv*(f1_c2_0*x_0 + f1_c2_1*x_1 + f1_c2_2*x_2);
+            const zhu_yang_2022_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
+            const zhu_yang_2022_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
+            const zhu_yang_2022_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
             x_0 = f1_y0;
             x_1 = f1_y1;
             x_2 = f1_y2;
@@ -399,16 +399,16 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     {
         const zhu_yang_2022_real f2_c0_0 = S2_1_1*S2_2_2;
         const zhu_yang_2022_real f2_c1_0 = -S2_1_0*S2_2_2;
-        const zhu_yang_2022_real f2_c1_1 = -(S2_2_0*S2_2_0) + S2_0_0*S2_2_2;
+        const zhu_yang_2022_real f2_c1_1 = S2_0_0*S2_2_2 - (S2_2_0*S2_2_0);
         const zhu_yang_2022_real f2_c2_0 = -S2_1_1*S2_2_0;
         const zhu_yang_2022_real f2_c2_1 = S2_1_0*S2_2_0;
-        const zhu_yang_2022_real f2_c2_2 = -(S2_1_0*S2_1_0) + S2_0_0*S2_1_1;
-        const zhu_yang_2022_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0;
-        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_1_1 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && S2_2_2 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + S2_1_1 + S2_2_2) && f2_det > ZHU_YANG_2022_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+        const zhu_yang_2022_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
+        const zhu_yang_2022_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
+        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > ZHU_YANG_2022_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
             const zhu_yang_2022_real f2_inv = (1.0/f2_det);
-            const zhu_yang_2022_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1 + f2_c2_0*y_2);
-            const zhu_yang_2022_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1 + f2_c2_1*y_2);
-            const zhu_yang_2022_real f2_y2 = f2_inv*(f2_c2_0*y_0 + f2_c2_1*y_1 + f2_c2_2*y_2);
+            const zhu_yang_2022_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
+            const zhu_yang_2022_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
+            const zhu_yang_2022_real f2_y2 = f2_inv*(f2_c2_0*y_0 + (f2_c2_1*y_1 + f2_c2_2*y_2));
             y_0 = f2_y0;
             y_1 = f2_y1;
             y_2 = f2_y2;
@@ -448,7 +448,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real v_2 = mass_2_2*u_2;
     const zhu_yang_2022_real v_3 = mass_3_3*u_3;
     {
-        const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1 + beta_2 * beta_2);
+        const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
         const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
@@ -459,7 +459,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         const zhu_yang_2022_real tau_3 = p1_3 - gain * v_3;
         const zhu_yang_2022_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const zhu_yang_2022_real check = (tau_0 - tau_0) + (tau_1 - tau_1) + (tau_2 - tau_2) + (tau_3 - tau_3) + (beta_0 - beta_0) + (beta_1 - beta_1) + (beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0);
+        const zhu_yang_2022_real check = (((tau_0 - tau_0) + (tau_1 - tau_1)) + ((tau_2 - tau_2) + (tau_3 - tau_3))) + (((beta_0 - beta_0) + (beta_1 - beta_1)) + ((beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
         if (!(check == 0)) {
             zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
             return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;

@@ -12,7 +12,7 @@ import sympy as sp
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
 from .common import environment, fast_paths, header_comment, name_table, print_statements
-from .printers import make_printer
+from .printers import balanced_sum, make_printer
 
 _MATH = ["sqrt", "fabs"]
 #: arrays kept as arrays inside NAME_control (all other placeholders become locals)
@@ -73,6 +73,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
             out.append(fmt.format(lhs=names[lhs], rhs=doprint(rhs)))
         return out
 
+    betas = [names[ref("beta", i)] for i in range(k)]
     lit = "F" if precision == "float" else ""
     suffix = "f" if precision == "float" else ""
     ctx = dict(
@@ -96,7 +97,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         masses=_distinct(plan, [ref("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
                          else [ref("mpd", g) for g in range(plan.nmpd)], names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
-        betas=[names[ref("beta", i)] for i in range(k)],
+        betas=betas,
         rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
         p1=[names[ref("p1", j)] for j in range(n)],
         v=[names[ref("v", j)] for j in range(n)],
@@ -105,6 +106,13 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
         op_count=plan.op_count(),
+        # x - x is 0 for every finite x and NaN otherwise: one comparison tests many values
+        input_check=balanced_sum([f"({x} - {x})" for x in ["t", *[f"{a}[{i}]" for i in range(n) for a in ("q", "qd")],
+                                                          *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]]),
+        output_check=balanced_sum([f"({x} - {x})" for x in [*[f"tau_{j}" for j in range(n)], *betas,
+                                                           *[f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]]]),
+        beta_norm2=balanced_sum([f"{b} * {b}" for b in betas]),
+        phi=balanced_sum([f"alpha_hat[{a}] * {names[ref('ph', a)]}" for a in range(plan.nalpha)]),
     )
     env = environment()
     return {

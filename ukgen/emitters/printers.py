@@ -12,6 +12,7 @@ import sympy as sp
 from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.precedence import precedence
 
 from ..errors import UkgenError
 
@@ -35,7 +36,30 @@ class _NameTable:
         return self._print_Symbol(expr)
 
 
-class CPrinter(_NameTable, C99CodePrinter):
+class _BalancedSums:
+    """Sums printed as balanced trees, identically in C and NumPy (same rounding in both)."""
+
+    def _print_Add(self, expr: sp.Add, order: str | None = None) -> str:  # noqa: N802
+        """A sum as ``P - N`` with both parts summed as balanced trees: C compilers may not
+        reassociate floating-point sums, so ``a + b + c + d`` would be a chain of dependent adds."""
+        pos: list[str] = []
+        neg: list[str] = []
+        for term in self._as_ordered_terms(expr, order=order):
+            t = self._print(term)
+            negative = t.startswith("-") and not term.is_Add
+            if negative:
+                t = t[1:]
+            if precedence(term) < precedence(expr) or term.is_Add:
+                t = f"({t})"
+            (neg if negative else pos).append(t)
+        if not pos:
+            return "-" + balanced_sum(neg, paren=len(neg) > 1)
+        if not neg:
+            return balanced_sum(pos)
+        return f"{balanced_sum(pos)} - {balanced_sum(neg, paren=len(neg) > 1)}"
+
+
+class CPrinter(_NameTable, _BalancedSums, C99CodePrinter):
     """C99 printer; ``precision='float'`` prints ``sinf``, ``1.0F`` and so on."""
 
     def __init__(self, names: Mapping[sp.Symbol, str], precision: str = "double") -> None:
@@ -65,7 +89,17 @@ class CPrinter(_NameTable, C99CodePrinter):
         raise PrintError(f"cannot express {expr} in C (is an expression not differentiable twice?)")
 
 
-class NumpyPrinter(_NameTable, NumPyPrinter):
+def balanced_sum(terms: list[str], paren: bool = False) -> str:
+    """``t0 + t1 + ...`` parenthesised as a balanced binary tree (depth log2 of the count), so the
+    adds can run in parallel: C compilers do not reassociate floating-point sums."""
+    if len(terms) == 1:
+        return terms[0]
+    h = len(terms) // 2
+    s = f"{balanced_sum(terms[:h], paren=h > 1)} + {balanced_sum(terms[h:], paren=len(terms) - h > 1)}"
+    return f"({s})" if paren else s
+
+
+class NumpyPrinter(_NameTable, _BalancedSums, NumPyPrinter):
     """NumPy printer writing ``numpy.sin(...)``; works elementwise on batches."""
 
     def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
