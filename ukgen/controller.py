@@ -146,7 +146,10 @@ class Plan:
 
 
 def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
-    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("w"), order="none")
+    """SymPy CSE after pulling common factors out of sums (``2*x - 2*y`` -> ``2*(x - y)``, an exact
+    rewrite): fewer products, and CSE then sees the shared differences."""
+    exprs = [sp.factor_terms(e) for _, e in outputs]
+    temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w"), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
     names = sp.numbered_symbols("h")
 
@@ -274,35 +277,10 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     pre: list[tuple[sp.Symbol, sp.Expr]] = []
     for i in range(k):
         pre.append((ref("beta", i), sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()]) - ref("c", i)))
-    # W = A Mb^-1 (sparse), shared by S1 and the right-hand side x
-    W: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
-    if mode != "runtime":
-        for i in range(k):
-            for m in sorted({m for j in rows[i] for m in minv_row(j)}):
-                e = sp.Add(*[a * minv(j, m) for j, a in rows[i].items() if minv(j, m) != 0])
-                if e != 0:
-                    W[i][m] = ref("W", i, m)
-                    pre.append((W[i][m], e))
-    for i in range(k):
-        for l in range(i + 1):
-            if mode == "runtime":
-                s1 = sp.Add(*[rows[i][j] * ref("Z", j, l) for j in sorted(rows[i])])
-            else:
-                s1 = sp.Add(*[W[i][m] * rows[l][m] for m in sorted(W[i]) if m in rows[l]])
-            if s1 != 0:
-                pre.append((ref("S1", i, l), s1))
-    for i in range(k):
-        if mode == "runtime":
-            r = ref("b", i) + sp.Add(*[a * ref("Z", j, k) for j, a in rows[i].items()])
-        else:
-            r = ref("b", i) + sp.Add(*[W[i][m] * ref("w", m) for m in sorted(W[i])])
-        pre.append((ref("x", i), r))
-    for i in range(k):
-        for l in range(i + 1):
-            common = rows[i].keys() & rows[l].keys()
-            s2 = sp.Add(*[rows[i][j] * rows[l][j] for j in sorted(common)])
-            if s2 != 0:
-                pre.append((ref("S2", i, l), s2))
+    if mode == "diag":
+        pre += _diag_products(d, rows, k)
+    else:
+        pre += _general_products(plan, rows, minv, minv_row)
     for i in range(k):
         pre.append((ref("y", i), ref("beta", i)))
     cols: list[list[tuple[int, sp.Symbol]]] = [[] for _ in range(n)]
@@ -331,3 +309,87 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
             if r is not None and r[0] == name:
                 entries[r[1]] = lhs
         plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)])
+
+
+def _general_products(plan: Plan, rows: list[dict[int, sp.Symbol]], minv, minv_row) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """S1, x and S2 for a non-diagonal Mb: W = A Mb^-1 (sparse) is shared by S1 and x."""
+    n, k = plan.n, plan.k
+    runtime = plan.mass_mode == "runtime"
+    pre: list[tuple[sp.Symbol, sp.Expr]] = []
+    W: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
+    if not runtime:
+        for i in range(k):
+            for m in sorted({m for j in rows[i] for m in minv_row(j)}):
+                e = sp.Add(*[a * minv(j, m) for j, a in rows[i].items() if minv(j, m) != 0])
+                if e != 0:
+                    W[i][m] = ref("W", i, m)
+                    pre.append((W[i][m], e))
+    for i in range(k):
+        for l in range(i + 1):
+            if runtime:
+                s1 = sp.Add(*[rows[i][j] * ref("Z", j, l) for j in sorted(rows[i])])
+            else:
+                s1 = sp.Add(*[W[i][m] * rows[l][m] for m in sorted(W[i]) if m in rows[l]])
+            if s1 != 0:
+                pre.append((ref("S1", i, l), s1))
+    for i in range(k):
+        if runtime:
+            r = ref("b", i) + sp.Add(*[a * ref("Z", j, k) for j, a in rows[i].items()])
+        else:
+            r = ref("b", i) + sp.Add(*[W[i][m] * ref("w", m) for m in sorted(W[i])])
+        pre.append((ref("x", i), r))
+    for i in range(k):
+        for l in range(i + 1):
+            common = rows[i].keys() & rows[l].keys()
+            s2 = sp.Add(*[rows[i][j] * rows[l][j] for j in sorted(common)])
+            if s2 != 0:
+                pre.append((ref("S2", i, l), s2))
+    return pre
+
+
+def _diag_products(d: Derivation, rows: list[dict[int, sp.Symbol]], k: int) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """S2 = A A^T, S1 = A Mb^-1 A^T and x = b + A Mb^-1 w for a diagonal Mb.
+
+    Coordinates with the same nominal mass (a robot's x and y, say) form a group sharing one
+    ``1/m``. Each entry of S2 is a sum of per-group partial sums G_g of products A_ik A_lk, and
+    the same partial sums give S1 = sum_g G_g / m_g: the products are formed once for both.
+    """
+    group: dict[int, int] = {}
+    rep: list[int] = []  # the coordinate whose Mb^-1 entry stands for its group
+    keys: dict[sp.Expr, int] = {}
+    for j in range(d.model.n):
+        g = keys.setdefault(d.M[j, j], len(keys))
+        if g == len(rep):
+            rep.append(j)
+        group[j] = g
+    out: list[tuple[sp.Symbol, sp.Expr]] = []
+    s1: list[tuple[sp.Symbol, sp.Expr]] = []
+    for i in range(k):
+        for l in range(i + 1):
+            parts: dict[int, list[sp.Expr]] = {}
+            for j in sorted(rows[i].keys() & rows[l].keys()):
+                parts.setdefault(group[j], []).append(rows[i][j] * rows[l][j])
+            if not parts:
+                continue
+            S2 = ref("S2", i, l)
+            if len(parts) == 1:
+                (g, terms), = parts.items()
+                out.append((S2, sp.Add(*terms)))
+                s1.append((ref("S1", i, l), ref("minv", rep[g]) * S2))
+                continue
+            sums: list[tuple[int, sp.Expr]] = []
+            for g, terms in parts.items():
+                if len(terms) == 1:
+                    sums.append((g, terms[0]))
+                else:
+                    out.append((ref("G", i, l, g), sp.Add(*terms)))
+                    sums.append((g, ref("G", i, l, g)))
+            out.append((S2, sp.Add(*[e for _, e in sums])))
+            s1.append((ref("S1", i, l), sp.Add(*[ref("minv", rep[g]) * e for g, e in sums])))
+    xs = []
+    for i in range(k):
+        parts = {}
+        for j, a in sorted(rows[i].items()):
+            parts.setdefault(group[j], []).append(a * ref("w", j))
+        xs.append((ref("x", i), ref("b", i) + sp.Add(*[ref("minv", rep[g]) * sp.Add(*t) for g, t in parts.items()])))
+    return out + s1 + xs

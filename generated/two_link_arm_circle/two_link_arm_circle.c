@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 231 operations
+ * Straight-line expressions after common-subexpression elimination: 232 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -162,27 +162,29 @@ int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_a
     }
     {
         const two_link_arm_circle_real w0 = q[0] + q[1];
-        const two_link_arm_circle_real w1 = p->l2*sin(w0);
-        const two_link_arm_circle_real w2 = w1 + p->l1*sin(q[0]);
-        const two_link_arm_circle_real w3 = -w2;
-        const two_link_arm_circle_real w4 = p->l2*cos(w0);
-        const two_link_arm_circle_real w5 = w4 + p->l1*cos(q[0]);
-        const two_link_arm_circle_real w6 = t*p->w;
-        const two_link_arm_circle_real w7 = p->rc*sin(w6);
-        const two_link_arm_circle_real w8 = p->w*w7;
-        const two_link_arm_circle_real w9 = qd[1]*w1;
-        const two_link_arm_circle_real w10 = qd[1]*w4;
+        const two_link_arm_circle_real w1 = sin(w0);
+        const two_link_arm_circle_real w2 = p->l2*w1;
+        const two_link_arm_circle_real w3 = w2 + p->l1*sin(q[0]);
+        const two_link_arm_circle_real w4 = cos(w0);
+        const two_link_arm_circle_real w5 = p->l2*w4;
+        const two_link_arm_circle_real w6 = w5 + p->l1*cos(q[0]);
+        const two_link_arm_circle_real w7 = t*p->w;
+        const two_link_arm_circle_real w8 = sin(w7);
+        const two_link_arm_circle_real w9 = qd[0]*w3 + qd[1]*w2;
+        const two_link_arm_circle_real w10 = qd[0]*w6 + qd[1]*w5;
         const two_link_arm_circle_real w11 = (p->w*p->w);
-        const two_link_arm_circle_real w12 = p->rc*cos(w6);
-        const two_link_arm_circle_real w13 = -p->w*w12;
-        A[0] = w3;
-        A[1] = -w1;
-        A[2] = w5;
-        A[3] = w4;
-        b[0] = -((p->gs*(w8 + qd[0]*w3 - w9) + qd[0]*(-(w10 + qd[0]*w5))) + (qd[1]*(-(w10 + qd[0]*w4)) + w11*w12));
-        b[1] = -((p->gs*(w10 + (w13 + qd[0]*w5)) + qd[0]*(qd[0]*w3 - w9)) + (qd[1]*(-(w9 + qd[0]*w1)) + w11*w7));
-        c[0] = -(w8 + p->gs*(w5 - (w12 + p->xc)));
-        c[1] = -(w13 + p->gs*(w2 - (w7 + p->yc)));
+        const two_link_arm_circle_real w12 = p->rc*cos(w7);
+        const two_link_arm_circle_real w13 = qd[0] + qd[1];
+        const two_link_arm_circle_real w14 = -p->w*w12;
+        const two_link_arm_circle_real w15 = p->rc*w8;
+        A[0] = -w3;
+        A[1] = -w2;
+        A[2] = w6;
+        A[3] = w5;
+        b[0] = qd[0]*w10 + p->l2*qd[1]*w13*w4 - (p->gs*(p->rc*p->w*w8 - w9) + w11*w12);
+        b[1] = qd[0]*w9 + p->l2*qd[1]*w1*w13 - (p->gs*(w10 + w14) + w11*w15);
+        c[0] = -(p->gs*(w6 - (w12 + p->xc)) + p->w*w15);
+        c[1] = -(w14 + p->gs*(w3 - (w15 + p->yc)));
     }
     if (!two_link_arm_circle_finite(A, TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NQ) || !two_link_arm_circle_finite(b, TWO_LINK_ARM_CIRCLE_NC) || !two_link_arm_circle_finite(c, TWO_LINK_ARM_CIRCLE_NC)) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
@@ -220,55 +222,54 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         }
     }
     const two_link_arm_circle_real w0 = q[0] + q[1];
-    const two_link_arm_circle_real w1 = p->l2*sin(w0);
-    const two_link_arm_circle_real w2 = w1 + p->l1*sin(q[0]);
-    const two_link_arm_circle_real w3 = -w2;
+    const two_link_arm_circle_real w1 = sin(w0);
+    const two_link_arm_circle_real w2 = p->l2*w1;
+    const two_link_arm_circle_real w3 = w2 + p->l1*sin(q[0]);
     const two_link_arm_circle_real w4 = p->l1*cos(q[0]);
-    const two_link_arm_circle_real w5 = p->l2*cos(w0);
-    const two_link_arm_circle_real w6 = w4 + w5;
-    const two_link_arm_circle_real w7 = t*p->w;
-    const two_link_arm_circle_real w8 = p->rc*sin(w7);
-    const two_link_arm_circle_real w9 = p->w*w8;
-    const two_link_arm_circle_real w10 = qd[1]*w1;
-    const two_link_arm_circle_real w11 = qd[1]*w5;
+    const two_link_arm_circle_real w5 = cos(w0);
+    const two_link_arm_circle_real w6 = p->l2*w5;
+    const two_link_arm_circle_real w7 = w4 + w6;
+    const two_link_arm_circle_real w8 = t*p->w;
+    const two_link_arm_circle_real w9 = sin(w8);
+    const two_link_arm_circle_real w10 = qd[0]*w3 + qd[1]*w2;
+    const two_link_arm_circle_real w11 = qd[0]*w7 + qd[1]*w6;
     const two_link_arm_circle_real w12 = (p->w*p->w);
-    const two_link_arm_circle_real w13 = p->rc*cos(w7);
-    const two_link_arm_circle_real w14 = -p->w*w13;
-    const two_link_arm_circle_real w15 = (1.0/2.0)*p->m2;
-    const two_link_arm_circle_real w16 = p->g*w15*w5;
-    const two_link_arm_circle_real w17 = p->l1*p->l2;
-    const two_link_arm_circle_real w18 = w15*w17*sin(q[1]);
-    const two_link_arm_circle_real w19 = qd[1]*w18;
+    const two_link_arm_circle_real w13 = p->rc*cos(w8);
+    const two_link_arm_circle_real w14 = qd[0] + qd[1];
+    const two_link_arm_circle_real w15 = -p->w*w13;
+    const two_link_arm_circle_real w16 = p->rc*w9;
+    const two_link_arm_circle_real w17 = p->l1*sin(q[1]);
+    const two_link_arm_circle_real w18 = p->l2*p->m2;
+    const two_link_arm_circle_real w19 = qd[1]*w17*w18;
     const two_link_arm_circle_real w20 = (p->l1*p->l1);
     const two_link_arm_circle_real w21 = (p->l2*p->l2);
-    const two_link_arm_circle_real w22 = (1.0/3.0)*w21;
-    const two_link_arm_circle_real w23 = cos(q[1]);
-    const two_link_arm_circle_real w24 = w17*w23;
-    const two_link_arm_circle_real w25 = p->m1*w20;
-    const two_link_arm_circle_real w26 = (1.0/3.0)*w25 + p->m2*(w20 + (w22 + w24));
-    const two_link_arm_circle_real w27 = p->m2*(w22 + (1.0/2.0)*w24);
-    const two_link_arm_circle_real w28 = p->m2*w22;
-    const two_link_arm_circle_real w29 = w20*(p->m2*p->m2);
-    const two_link_arm_circle_real w30 = w22*w29 + (1.0/9.0)*p->m2*w21*w25 - 1.0/4.0*w21*w29*(w23*w23);
-    const two_link_arm_circle_real w31 = (1.0/w30);
-    const two_link_arm_circle_real A_0_0 = w3;
-    const two_link_arm_circle_real A_0_1 = -w1;
-    const two_link_arm_circle_real A_1_0 = w6;
-    const two_link_arm_circle_real A_1_1 = w5;
-    const two_link_arm_circle_real b_0 = -((p->gs*(w9 + qd[0]*w3 - w10) + qd[0]*(-(w11 + qd[0]*w6))) + (qd[1]*(-(w11 + qd[0]*w5)) + w12*w13));
-    const two_link_arm_circle_real b_1 = -((p->gs*(w11 + (w14 + qd[0]*w6)) + qd[0]*(qd[0]*w3 - w10)) + (qd[1]*(-(w10 + qd[0]*w1)) + w12*w8));
-    const two_link_arm_circle_real c_0 = -(w9 + p->gs*(w6 - (w13 + p->xc)));
-    const two_link_arm_circle_real c_1 = -(w14 + p->gs*(w2 - (w8 + p->yc)));
-    const two_link_arm_circle_real w_0 = w16 + p->g*w4*(p->m2 + (1.0/2.0)*p->m1) - (qd[0]*w19 + w19*(qd[0] + qd[1]));
-    const two_link_arm_circle_real w_1 = w16 + w18*(qd[0]*qd[0]);
-    const two_link_arm_circle_real mass_0_0 = w26;
-    const two_link_arm_circle_real mass_1_0 = w27;
-    const two_link_arm_circle_real mass_1_1 = w28;
-    const two_link_arm_circle_real minv_0_0 = w28*w31;
-    const two_link_arm_circle_real minv_1_0 = -w27*w31;
-    const two_link_arm_circle_real minv_1_1 = w26*w31;
-    const two_link_arm_circle_real mpd_0 = w26;
-    const two_link_arm_circle_real mpd_1 = w30;
+    const two_link_arm_circle_real w22 = cos(q[1]);
+    const two_link_arm_circle_real w23 = 3*p->l1*w22;
+    const two_link_arm_circle_real w24 = p->m1*w20 + p->m2*(w21 + (3*w20 + p->l2*w23));
+    const two_link_arm_circle_real w25 = (1.0/3.0)*w24;
+    const two_link_arm_circle_real w26 = w23 + 2*p->l2;
+    const two_link_arm_circle_real w27 = p->m2*w21;
+    const two_link_arm_circle_real w28 = 4*p->m1 + 12*p->m2 - 9*p->m2*(w22*w22);
+    const two_link_arm_circle_real w29 = 1/(w20*w28);
+    const two_link_arm_circle_real w30 = 12*w29;
+    const two_link_arm_circle_real A_0_0 = -w3;
+    const two_link_arm_circle_real A_0_1 = -w2;
+    const two_link_arm_circle_real A_1_0 = w7;
+    const two_link_arm_circle_real A_1_1 = w6;
+    const two_link_arm_circle_real b_0 = qd[0]*w11 + p->l2*qd[1]*w14*w5 - (p->gs*(p->rc*p->w*w9 - w10) + w12*w13);
+    const two_link_arm_circle_real b_1 = qd[0]*w10 + p->l2*qd[1]*w1*w14 - (p->gs*(w11 + w15) + w12*w16);
+    const two_link_arm_circle_real c_0 = -(p->gs*(w7 - (w13 + p->xc)) + p->w*w16);
+    const two_link_arm_circle_real c_1 = -(w15 + p->gs*(w3 - (w16 + p->yc)));
+    const two_link_arm_circle_real w_0 = (1.0/2.0)*p->g*p->m2*w6 + (1.0/2.0)*p->g*w4*(p->m1 + 2*p->m2) - (1.0/2.0*qd[0]*w19 + 1.0/2.0*w14*w19);
+    const two_link_arm_circle_real w_1 = (1.0/2.0)*w18*(p->g*w5 + w17*(qd[0]*qd[0]));
+    const two_link_arm_circle_real mass_0_0 = w25;
+    const two_link_arm_circle_real mass_1_0 = (1.0/6.0)*w18*w26;
+    const two_link_arm_circle_real mass_1_1 = (1.0/3.0)*w27;
+    const two_link_arm_circle_real minv_0_0 = w30;
+    const two_link_arm_circle_real minv_1_0 = -6*w26*w29/p->l2;
+    const two_link_arm_circle_real minv_1_1 = w24*w30/(p->m2*w21);
+    const two_link_arm_circle_real mpd_0 = w25;
+    const two_link_arm_circle_real mpd_1 = (1.0/36.0)*w20*w27*w28;
     const two_link_arm_circle_real ph_0 = 1;
     if (!(mpd_0 > 0) || !(mpd_1 > 0)) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD;
