@@ -25,11 +25,12 @@ def _depth(text: str) -> int:
     return best
 
 
-_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
+_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv,
+        ast.Pow: operator.pow}
 
 
 def _evaluate(text: str, values: dict[str, float]) -> float:
-    """Evaluate printed arithmetic (+, -, *, /, parentheses, names, numbers) without eval."""
+    """Evaluate printed arithmetic (+, -, *, /, **, parentheses, names, numbers) without eval."""
     def ev(node: ast.AST) -> float:
         if isinstance(node, ast.BinOp):
             return _OPS[type(node.op)](ev(node.left), ev(node.right))
