@@ -261,16 +261,6 @@ def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None, list[sp.Expr]]:
 def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     n, k = plan.n, plan.k
     mode = plan.mass_mode
-
-    def minv(j: int, m: int) -> sp.Expr:
-        if mode == "diag":
-            return ref("minv", j) if j == m else sp.S.Zero
-        assert Minv is not None
-        return ref("minv", max(j, m), min(j, m)) if Minv[j, m] != 0 else sp.S.Zero
-
-    def minv_row(j: int) -> list[int]:
-        return [j] if mode == "diag" else [m for m in range(n) if Minv[j, m] != 0]  # type: ignore[index]
-
     rows: list[dict[int, sp.Symbol]] = [{} for _ in range(k)]
     for i, j in plan.A_nz:
         rows[i][j] = ref("A", i, j)
@@ -280,7 +270,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     if mode == "diag":
         pre += _diag_products(d, rows, k)
     else:
-        pre += _general_products(plan, rows, minv, minv_row)
+        pre += _general_products(plan, rows, Minv)
     for i in range(k):
         pre.append((ref("y", i), ref("beta", i)))
     cols: list[list[tuple[int, sp.Symbol]]] = [[] for _ in range(n)]
@@ -311,16 +301,19 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)])
 
 
-def _general_products(plan: Plan, rows: list[dict[int, sp.Symbol]], minv, minv_row) -> list[tuple[sp.Symbol, sp.Expr]]:
-    """S1, x and S2 for a non-diagonal Mb: W = A Mb^-1 (sparse) is shared by S1 and x."""
+def _general_products(plan: Plan, rows: list[dict[int, sp.Symbol]],
+                      Minv: sp.Matrix | None) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """S1, x and S2 for a non-diagonal Mb: W = A Mb^-1 (sparse, from the symbolic block inverse
+    ``Minv``) is shared by S1 and x; with a run-time Mb the solves Z = Mb^-1 [A^T, w] stand in."""
     n, k = plan.n, plan.k
     runtime = plan.mass_mode == "runtime"
     pre: list[tuple[sp.Symbol, sp.Expr]] = []
     W: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
     if not runtime:
+        assert Minv is not None
         for i in range(k):
-            for m in sorted({m for j in rows[i] for m in minv_row(j)}):
-                e = sp.Add(*[a * minv(j, m) for j, a in rows[i].items() if minv(j, m) != 0])
+            for m in sorted({m for j in rows[i] for m in range(n) if Minv[j, m] != 0}):
+                e = sp.Add(*[a * ref("minv", max(j, m), min(j, m)) for j, a in rows[i].items() if Minv[j, m] != 0])
                 if e != 0:
                     W[i][m] = ref("W", i, m)
                     pre.append((W[i][m], e))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sympy as sp
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import environment, fast_paths, header_comment, name_table, print_statements
+from .common import environment, fast_paths, header_comment, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
 _MATH = ["sqrt", "fabs"]
@@ -111,8 +111,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
                                                           *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]]),
         output_check=balanced_sum([f"({x} - {x})" for x in [*[f"tau_{j}" for j in range(n)], *betas,
                                                            *[f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]]]),
-        beta_norm2=balanced_sum([f"{b} * {b}" for b in betas]),
-        phi=balanced_sum([f"alpha_hat[{a}] * {names[ref('ph', a)]}" for a in range(plan.nalpha)]),
+        **tail_sums(plan, names),
     )
     env = environment()
     return {

@@ -8,7 +8,8 @@ from typing import Callable
 import jinja2
 import sympy as sp
 
-from ..controller import Plan, parse_ref
+from ..controller import Plan, parse_ref, ref
+from .printers import balanced_sum
 
 #: How each placeholder array is indexed: 'flat' arrays of given row length, or 1-D.
 ArrayIndex = Callable[[str, tuple[int, ...]], str]
@@ -62,6 +63,15 @@ def fast_paths(plan: Plan, printer: Callable[[list[tuple[sp.Symbol, sp.Expr]]], 
         out[name] = None if prog is None else {"factor": printer(prog.factor), "solve": printer(prog.solve),
                                                "test": doprint(prog.test)}
     return out
+
+
+def tail_sums(plan: Plan, names: dict[sp.Symbol, str]) -> dict[str, str]:
+    """``||beta||^2`` and ``phi = alpha_hat . phi_hat`` as balanced sums, spelled alike in C and
+    NumPy so both round the same way."""
+    return {
+        "beta_norm2": balanced_sum([f"{names[ref('beta', i)]} * {names[ref('beta', i)]}" for i in range(plan.k)]),
+        "phi": balanced_sum([f"alpha_hat[{a}] * {names[ref('ph', a)]}" for a in range(plan.nalpha)]),
+    }
 
 
 def header_comment(version: str, spec_file: str, spec_sha256: str) -> list[str]:

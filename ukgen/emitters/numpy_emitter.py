@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import environment, fast_paths, header_comment, name_table, print_statements
-from .printers import balanced_sum, make_printer
+from .common import environment, fast_paths, header_comment, name_table, print_statements, tail_sums
+from .printers import make_printer
 
 
 def emit_numpy(plan: Plan) -> dict[str, str]:
@@ -67,8 +67,6 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
-        # the same association as the C emitter (same rounding)
-        beta_norm2=balanced_sum([f"{b} * {b}" for b in (nm("beta", i) for i in range(k))]),
-        phi=balanced_sum([f"alpha_hat[{a}] * {nm('ph', a)}" for a in range(plan.nalpha)]),
+        **tail_sums(plan, names),
     )
     return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
