@@ -197,3 +197,45 @@ def test_symbolic_mass_inverse_checks_definiteness(generated):
     args = (0.3, [0.2, 0.1], [0.0, 0.0], [1.0, 1.0], {"m2": -0.5})
     assert npm.control(*args)[3] == cc.control(*args)[3] == npm.STATUS_MASS_NOT_PD
     assert npm.control(*args[:4])[3] == 0
+
+
+def test_huge_finite_inputs_are_not_called_nonfinite(paper):
+    """The C tests the sum of the state first; a sum that overflows although every value is finite
+    must not be reported as a non-finite input (each value is then tested on its own)."""
+    npm, _, _ = paper
+    q, qd = [1.7e308, 5.0, 2.0, 2.0], [1.7e308, 0.0, 0.0, 0.0]
+    assert sum([0.0, *q, *qd, 5.0]) == float("inf")  # the fast test does fire
+    (t, _, _, s), _ = _both(paper, 0.0, q, qd, [5.0])
+    assert not s & npm.STATUS_NONFINITE_INPUT and s & npm.STATUS_OUTSIDE_DOMAIN and not t.any()
+
+
+def test_huge_finite_outputs_are_stored(paper, generated):
+    """Outputs near the largest double whose sum, as the emitted C adds them, overflows: finite, so
+    stored and not flagged, in C as in NumPy (the C then tests each value on its own)."""
+    import re
+
+    from test_printers import _evaluate
+
+    npm, cc, _ = paper
+    source = (generated(PAPER) / "zhu_yang_2022.c").read_text()
+    out_sum = re.findall(r"_real sum = (.*);", source)[-1]  # the output test (the last one)
+    assert "tau_0" in out_sum
+    rng = np.random.default_rng(3)
+    big = float(np.finfo(float).max)
+    for _ in range(2000):
+        q = [float(x) for x in np.array([1.0, 5.0, 2.0, 2.0]) + rng.uniform(-0.3, 0.3, 4)]
+        qd = [float(x) for x in rng.uniform(-1, 1, 4)]
+        t0, t1 = (np.array(npm.control(0.0, q, qd, [5.0], {"kappa": kap})[0]) for kap in (0.0, 1.0))
+        v = t0 - t1  # tau = p1 - (kappa + robust) v
+        kappa, k2 = rng.uniform(0.5, 0.99) * big / np.abs(v).max(), rng.choice([-1, 1]) * rng.uniform(0.5, 0.99) * big / 5
+        expect = t0 - kappa * v
+        (tn, bn, an, sn) = npm.control(0.0, q, qd, [5.0], {"kappa": kappa, "k2": k2})
+        values = {f"tau_{j}": float(x) for j, x in enumerate(expect)} | {"alpha_hat_dot_0": float(an[0])}
+        if sn == 0 and np.all(np.isfinite(expect)) and not np.isfinite(_evaluate(out_sum, values)):
+            break
+    else:
+        pytest.fail("no case where the output sum overflows")
+    tc, bc, ac, sc = cc.control(0.0, q, qd, [5.0], {"kappa": kappa, "k2": k2})
+    assert sc == 0
+    assert relative_error(expect, tc) < 1e-12 and relative_error(tn, tc) < 1e-12
+    assert relative_error(an, ac) < 1e-12 and relative_error(bn, bc) < 1e-12

@@ -25,6 +25,7 @@ identity ``X^+ = X^T (X X^T)^+`` and ``Mb^-1`` where the paper prints ``M^-1``),
 """
 from __future__ import annotations
 
+import random
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -53,16 +54,20 @@ STATUS_FLAGS = [
 def count_ops(e: sp.Basic) -> int:
     """Arithmetic operations and function calls in an expression tree, as emitted: a sum or
     product of m terms is m - 1 operations, a power x**k with 1 < |k| <= 4 is |k| - 1 products
-    (plus a division when k < 0), any other power or function call is one operation."""
+    (plus a division when k < 0), any other power or function call is one operation. A term
+    ``-x*y`` of a sum costs what ``x*y`` does (the sum is printed as ``P - N``), and a sum of
+    negative terms only is one negation more."""
     total = 0
-    stack = [e]
+    stack: list[tuple[sp.Basic, bool]] = [(e, False)]
     while stack:
-        node = stack.pop()
+        node, in_sum = stack.pop()
         if node.is_Atom:
             continue
         args = node.args
-        if node.is_Add or node.is_Mul:
-            total += len(args) - 1
+        if node.is_Add:
+            total += len(args) - 1 + all(a.could_extract_minus_sign() for a in args)
+        elif node.is_Mul:
+            total += len(args) - 1 - (in_sum and args[0] == -1)
         elif node.is_Pow:
             ex = node.exp
             if ex.is_Integer and 1 < abs(int(ex)) <= 4:
@@ -72,7 +77,7 @@ def count_ops(e: sp.Basic) -> int:
             args = (node.base,)
         else:
             total += 1
-        stack.extend(args)
+        stack.extend((a, bool(node.is_Add)) for a in args)
     return total
 
 
@@ -261,21 +266,27 @@ def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None, list[sp.Expr]]:
 def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     n, k = plan.n, plan.k
     mode = plan.mass_mode
-    rows: list[dict[int, sp.Symbol]] = [{} for _ in range(k)]
+    # A row often holds +-1 multiples of one entry (a spacing constraint depends on q_i - q_j):
+    # those are written as the signed entry, so the kernel computes each magnitude once and the
+    # products share it (A_i0 A_i0 = A_i2 A_i2 when A_i2 = -A_i0). Run-time Mb solves read all of A.
+    same = {} if mode == "runtime" else signed_duplicates(d.A, plan.A_nz)
+    rows: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
     for i, j in plan.A_nz:
-        rows[i][j] = ref("A", i, j)
+        j0, sign = same.get((i, j), (j, 1))
+        rows[i][j] = sign * ref("A", i, j0)
     pre: list[tuple[sp.Symbol, sp.Expr]] = []
     for i in range(k):
-        pre.append((ref("beta", i), sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()]) - ref("c", i)))
+        beta = sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()])
+        pre.append((ref("beta", i), sp.collect(beta, sorted(beta.free_symbols - set(plan.qd), key=str)) - ref("c", i)))
     if mode == "diag":
         pre += _diag_products(d, rows, k)
     else:
         pre += _general_products(plan, rows, Minv)
     for i in range(k):
         pre.append((ref("y", i), ref("beta", i)))
-    cols: list[list[tuple[int, sp.Symbol]]] = [[] for _ in range(n)]
+    cols: list[list[tuple[int, sp.Expr]]] = [[] for _ in range(n)]
     for i, j in plan.A_nz:
-        cols[j].append((i, ref("A", i, j)))
+        cols[j].append((i, rows[i][j]))
     post: list[tuple[sp.Symbol, sp.Expr]] = []
     for j in range(n):
         post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
@@ -301,7 +312,42 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)])
 
 
-def _general_products(plan: Plan, rows: list[dict[int, sp.Symbol]],
+def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int, int], tuple[int, int]]:
+    """Entries of a row of ``A`` that are exactly +-1 times an earlier entry of the same row:
+    ``{(i, j): (j0, sign)}``. Candidates must agree numerically at a random point (30 digits);
+    only a symbolic proof, ``expand(A_ij - sign A_ij0) == 0``, makes them equal. An entry that
+    cannot be proved equal is simply kept (no wrong answer, one missed saving)."""
+    rng = random.Random(20221)
+    symbols = sorted(A.free_symbols, key=lambda s: s.name)
+    point = {s: sp.Float(rng.uniform(0.5, 2.0), 30) for s in symbols}
+    value: dict[tuple[int, int], sp.Expr | None] = {}
+    for i, j in nz:
+        try:
+            v = A[i, j].evalf(30, subs=point)
+        except (ArithmeticError, TypeError, ValueError):  # pragma: no cover - evalf rarely raises
+            v = None
+        value[(i, j)] = v if v is not None and v.is_real and v.is_finite and v != 0 else None
+    out: dict[tuple[int, int], tuple[int, int]] = {}
+    seen: dict[int, list[int]] = {}
+    for i, j in nz:
+        vj = value[(i, j)]
+        for j0 in seen.get(i, []) if vj is not None else []:
+            v0 = value[(i, j0)]
+            if v0 is None or A[i, j].free_symbols != A[i, j0].free_symbols:
+                continue
+            for sign in (1, -1):
+                if abs(vj - sign * v0) <= sp.Float("1e-20") * abs(v0) and \
+                        sp.expand(A[i, j] - sign * A[i, j0]) == 0:
+                    out[(i, j)] = (j0, sign)
+                    break
+            if (i, j) in out:
+                break
+        if (i, j) not in out:
+            seen.setdefault(i, []).append(j)
+    return out
+
+
+def _general_products(plan: Plan, rows: list[dict[int, sp.Expr]],
                       Minv: sp.Matrix | None) -> list[tuple[sp.Symbol, sp.Expr]]:
     """S1, x and S2 for a non-diagonal Mb: W = A Mb^-1 (sparse, from the symbolic block inverse
     ``Minv``) is shared by S1 and x; with a run-time Mb the solves Z = Mb^-1 [A^T, w] stand in."""
@@ -340,7 +386,7 @@ def _general_products(plan: Plan, rows: list[dict[int, sp.Symbol]],
     return pre
 
 
-def _diag_products(d: Derivation, rows: list[dict[int, sp.Symbol]], k: int) -> list[tuple[sp.Symbol, sp.Expr]]:
+def _diag_products(d: Derivation, rows: list[dict[int, sp.Expr]], k: int) -> list[tuple[sp.Symbol, sp.Expr]]:
     """S2 = A A^T, S1 = A Mb^-1 A^T and x = b + A Mb^-1 w for a diagonal Mb.
 
     Coordinates with the same nominal mass (a robot's x and y, say) form a group sharing one
@@ -357,6 +403,7 @@ def _diag_products(d: Derivation, rows: list[dict[int, sp.Symbol]], k: int) -> l
         group[j] = g
     out: list[tuple[sp.Symbol, sp.Expr]] = []
     s1: list[tuple[sp.Symbol, sp.Expr]] = []
+    named: dict[sp.Expr, sp.Expr] = {}  # a partial sum written once, however many groups share it
     for i in range(k):
         for l in range(i + 1):
             parts: dict[int, list[sp.Expr]] = {}
@@ -364,25 +411,33 @@ def _diag_products(d: Derivation, rows: list[dict[int, sp.Symbol]], k: int) -> l
                 parts.setdefault(group[j], []).append(rows[i][j] * rows[l][j])
             if not parts:
                 continue
-            S2 = ref("S2", i, l)
-            if len(parts) == 1:
-                (g, terms), = parts.items()
-                out.append((S2, sp.Add(*terms)))
-                s1.append((ref("S1", i, l), ref("minv", rep[g]) * S2))
-                continue
-            sums: list[tuple[int, sp.Expr]] = []
+            # equal partial sums (signed duplicate entries make them so) are added once:
+            # S2 = sum_s count_s G_s, S1 = sum_s G_s (sum of 1/m over the groups with sum s)
+            minv: dict[sp.Expr, list[sp.Expr]] = {}
             for g, terms in parts.items():
-                if len(terms) == 1:
-                    sums.append((g, terms[0]))
-                else:
-                    out.append((ref("G", i, l, g), sp.Add(*terms)))
-                    sums.append((g, ref("G", i, l, g)))
-            out.append((S2, sp.Add(*[e for _, e in sums])))
-            s1.append((ref("S1", i, l), sp.Add(*[ref("minv", rep[g]) * e for g, e in sums])))
+                minv.setdefault(sp.Add(*terms), []).append(ref("minv", rep[g]))
+            S2 = ref("S2", i, l)
+            if len(minv) == 1 and len(parts) == 1:
+                (e, (mi,)), = minv.items()
+                out.append((S2, e))
+                s1.append((ref("S1", i, l), mi * S2))
+                continue
+            sums: list[tuple[sp.Expr, list[sp.Expr]]] = []
+            for g, (e, ms) in enumerate(minv.items()):
+                if not e.is_Add:
+                    sums.append((e, ms))
+                    continue
+                if e not in named:
+                    named[e] = ref("G", i, l, g)
+                    out.append((named[e], e))
+                sums.append((named[e], ms))
+            out.append((S2, sp.Add(*[len(ms) * e for e, ms in sums])))
+            s1.append((ref("S1", i, l), sp.Add(*[e * sp.Add(*ms) for e, ms in sums])))
     xs = []
     for i in range(k):
         parts = {}
         for j, a in sorted(rows[i].items()):
             parts.setdefault(group[j], []).append(a * ref("w", j))
-        xs.append((ref("x", i), ref("b", i) + sp.Add(*[ref("minv", rep[g]) * sp.Add(*t) for g, t in parts.items()])))
+        xs.append((ref("x", i), ref("b", i) + sp.Add(*[ref("minv", rep[g]) * sp.factor_terms(sp.Add(*t))
+                                                         for g, t in parts.items()])))
     return out + s1 + xs

@@ -3,12 +3,22 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 90 operations
+ * Straight-line expressions after common-subexpression elimination: 84 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
 
 #include <math.h>
+
+/* Branch hints: the error and rank-loss paths are cold, so the compiler keeps the hot path's
+ * values in registers and moves spills and calls there (no effect on results). */
+#if defined(__GNUC__) || defined(__clang__)
+#define COUPLED_CARTS_LIKELY(x) __builtin_expect(!!(x), 1)
+#define COUPLED_CARTS_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define COUPLED_CARTS_LIKELY(x) (x)
+#define COUPLED_CARTS_UNLIKELY(x) (x)
+#endif
 
 #define COUPLED_CARTS_ERRORS (COUPLED_CARTS_STATUS_MASS_NOT_PD | COUPLED_CARTS_STATUS_NONFINITE_INPUT | COUPLED_CARTS_STATUS_OUTSIDE_DOMAIN | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT)
 
@@ -199,9 +209,12 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     (void)p;
 
     {
-        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: coupled_carts_check_params) */
-        const coupled_carts_real check = ((t - t) + ((q[0] - q[0]) + (qd[0] - qd[0]))) + (((q[1] - q[1]) + (qd[1] - qd[1])) + ((alpha_hat[0] - alpha_hat[0]) + (alpha_hat[1] - alpha_hat[1])));
-        if (!(check == 0)) {
+        /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
+         * is finite unless it overflows: one test in the common case, each value tested only if the
+         * sum is not finite (parameters: coupled_carts_check_params). */
+        const coupled_carts_real sum = (t + (q[0] + q[1])) + ((qd[0] + qd[1]) + (alpha_hat[0] + alpha_hat[1]));
+        if (COUPLED_CARTS_UNLIKELY(!(sum - sum == 0)) && !(isfinite(t) && coupled_carts_finite(q, COUPLED_CARTS_NQ)
+                && coupled_carts_finite(qd, COUPLED_CARTS_NQ) && coupled_carts_finite(alpha_hat, COUPLED_CARTS_NALPHA))) {
             coupled_carts_zero(tau, beta, alpha_hat_dot);
             return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
         }
@@ -229,36 +242,70 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real mpd_1 = p->m1*p->m2;
     const coupled_carts_real ph_0 = 1;
     const coupled_carts_real ph_1 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
-    if (!(mpd_0 > 0) || !(mpd_1 > 0)) {
+    if (COUPLED_CARTS_UNLIKELY(!(mpd_0 > 0) || !(mpd_1 > 0))) {
         status |= COUPLED_CARTS_STATUS_MASS_NOT_PD;
     }
-    if (status) {
+    if (COUPLED_CARTS_UNLIKELY(status)) {
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return status;
     }
-    /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
+    /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
     const coupled_carts_real beta_0 = A_0_0*qd[0] - c_0;
     const coupled_carts_real beta_1 = A_1_1*qd[1] - c_1;
     const coupled_carts_real W_0_0 = A_0_0*minv_0_0;
     const coupled_carts_real W_0_1 = A_0_0*minv_1_0;
     const coupled_carts_real W_1_0 = A_1_1*minv_1_0;
     const coupled_carts_real W_1_1 = A_1_1*minv_1_1;
-    const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
-    const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
-    const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
     coupled_carts_real x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1);
     coupled_carts_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
     const coupled_carts_real S2_0_0 = (A_0_0*A_0_0);
     const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
     coupled_carts_real y_0 = beta_0;
     coupled_carts_real y_1 = beta_1;
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
+    {
+        const coupled_carts_real f2_c0_0 = S2_1_1;
+        const coupled_carts_real f2_c1_1 = S2_0_0;
+        const coupled_carts_real f2_det = S2_0_0*f2_c0_0;
+        if (COUPLED_CARTS_LIKELY(S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > COUPLED_CARTS_RANK_TOL*S2_0_0*S2_1_1)) {
+            const coupled_carts_real f2_inv = (1.0/f2_det);
+            const coupled_carts_real f2_y0 = f2_c0_0*f2_inv*y_0;
+            const coupled_carts_real f2_y1 = f2_c1_1*f2_inv*y_1;
+            y_0 = f2_y0;
+            y_1 = f2_y1;
+        } else {
+            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
+            coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
+            unsigned char drop2[COUPLED_CARTS_NC];
+            Sb[0] = S2_0_0;
+            Sb[3] = S2_1_1;
+            coupled_carts_real rb[COUPLED_CARTS_NC];
+            rb[0] = y_0;
+            rb[1] = y_1;
+            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L2, drop2, 1) != 0) {
+                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
+            }
+            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, rb);
+            y_0 = rb[0];
+            y_1 = rb[1];
+        }
+    }
+    /* u = A^T y, v = Mb u (sparse) */
+    const coupled_carts_real u_0 = A_0_0*y_0;
+    const coupled_carts_real u_1 = A_1_1*y_1;
+    const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
+    const coupled_carts_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
+    /* S1 = A Mb^-1 A^T (sparse) */
+    const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
+    const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
+    const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
     /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
         const coupled_carts_real f1_c0_0 = S1_1_1;
         const coupled_carts_real f1_c1_0 = -S1_1_0;
         const coupled_carts_real f1_c1_1 = S1_0_0;
         const coupled_carts_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
-        if (S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > COUPLED_CARTS_RANK_TOL*S1_0_0*S1_1_1) {
+        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > COUPLED_CARTS_RANK_TOL*S1_0_0*S1_1_1)) {
             const coupled_carts_real f1_inv = (1.0/f1_det);
             const coupled_carts_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
             const coupled_carts_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
@@ -282,41 +329,9 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             x_1 = rb[1];
         }
     }
-    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
-    {
-        const coupled_carts_real f2_c0_0 = S2_1_1;
-        const coupled_carts_real f2_c1_1 = S2_0_0;
-        const coupled_carts_real f2_det = S2_0_0*f2_c0_0;
-        if (S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > COUPLED_CARTS_RANK_TOL*S2_0_0*S2_1_1) {
-            const coupled_carts_real f2_inv = (1.0/f2_det);
-            const coupled_carts_real f2_y0 = f2_c0_0*f2_inv*y_0;
-            const coupled_carts_real f2_y1 = f2_c1_1*f2_inv*y_1;
-            y_0 = f2_y0;
-            y_1 = f2_y1;
-        } else {
-            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
-            coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-            unsigned char drop2[COUPLED_CARTS_NC];
-            Sb[0] = S2_0_0;
-            Sb[3] = S2_1_1;
-            coupled_carts_real rb[COUPLED_CARTS_NC];
-            rb[0] = y_0;
-            rb[1] = y_1;
-            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L2, drop2, 1) != 0) {
-                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
-            }
-            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, rb);
-            y_0 = rb[0];
-            y_1 = rb[1];
-        }
-    }
-    /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
+    /* p1 = A^T x (sparse) */
     const coupled_carts_real p1_0 = A_0_0*x_0;
-    const coupled_carts_real u_0 = A_0_0*y_0;
     const coupled_carts_real p1_1 = A_1_1*x_1;
-    const coupled_carts_real u_1 = A_1_1*y_1;
-    const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
-    const coupled_carts_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
     {
         const coupled_carts_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
         const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
@@ -327,18 +342,20 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real tau_1 = p1_1 - gain * v_1;
         const coupled_carts_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         const coupled_carts_real alpha_hat_dot_1 = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
-        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const coupled_carts_real check = ((tau_0 - tau_0) + ((tau_1 - tau_1) + (beta_0 - beta_0))) + ((beta_1 - beta_1) + ((alpha_hat_dot_0 - alpha_hat_dot_0) + (alpha_hat_dot_1 - alpha_hat_dot_1)));
-        if (!(check == 0)) {
-            coupled_carts_zero(tau, beta, alpha_hat_dot);
-            return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
-        }
         tau[0] = tau_0;
         tau[1] = tau_1;
         beta[0] = beta_0;
         beta[1] = beta_1;
         alpha_hat_dot[0] = alpha_hat_dot_0;
         alpha_hat_dot[1] = alpha_hat_dot_1;
+        /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+        const coupled_carts_real sum = (tau_0 + tau_1) + (alpha_hat_dot_0 + alpha_hat_dot_1);
+        if (COUPLED_CARTS_UNLIKELY(!(sum - sum == 0)) && !(coupled_carts_finite(tau, COUPLED_CARTS_NQ) && coupled_carts_finite(beta, COUPLED_CARTS_NC)
+                && coupled_carts_finite(alpha_hat_dot, COUPLED_CARTS_NALPHA))) {
+            coupled_carts_zero(tau, beta, alpha_hat_dot);
+            return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

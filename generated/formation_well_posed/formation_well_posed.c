@@ -3,12 +3,22 @@
  * spec sha256 98bbf6f1c65947c0704be5cf89ff8df94e911fa24028e4c755092266d414f00f
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 303 operations
+ * Straight-line expressions after common-subexpression elimination: 272 operations
  * (SymPy count_ops) in the kernel and the sparse products of formation_well_posed_control.
  */
 #include "formation_well_posed.h"
 
 #include <math.h>
+
+/* Branch hints: the error and rank-loss paths are cold, so the compiler keeps the hot path's
+ * values in registers and moves spills and calls there (no effect on results). */
+#if defined(__GNUC__) || defined(__clang__)
+#define FORMATION_WELL_POSED_LIKELY(x) __builtin_expect(!!(x), 1)
+#define FORMATION_WELL_POSED_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define FORMATION_WELL_POSED_LIKELY(x) (x)
+#define FORMATION_WELL_POSED_UNLIKELY(x) (x)
+#endif
 
 #define FORMATION_WELL_POSED_ERRORS (FORMATION_WELL_POSED_STATUS_MASS_NOT_PD | FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT | FORMATION_WELL_POSED_STATUS_OUTSIDE_DOMAIN | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT)
 #define FORMATION_WELL_POSED_NGUARD 1
@@ -245,9 +255,12 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     (void)p;
 
     {
-        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: formation_well_posed_check_params) */
-        const formation_well_posed_real check = (((t - t) + (q[0] - q[0])) + ((qd[0] - qd[0]) + ((q[1] - q[1]) + (qd[1] - qd[1])))) + (((q[2] - q[2]) + (qd[2] - qd[2])) + ((q[3] - q[3]) + ((qd[3] - qd[3]) + (alpha_hat[0] - alpha_hat[0]))));
-        if (!(check == 0)) {
+        /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
+         * is finite unless it overflows: one test in the common case, each value tested only if the
+         * sum is not finite (parameters: formation_well_posed_check_params). */
+        const formation_well_posed_real sum = ((t + q[0]) + (q[1] + (q[2] + q[3]))) + ((qd[0] + qd[1]) + (qd[2] + (qd[3] + alpha_hat[0])));
+        if (FORMATION_WELL_POSED_UNLIKELY(!(sum - sum == 0)) && !(isfinite(t) && formation_well_posed_finite(q, FORMATION_WELL_POSED_NQ)
+                && formation_well_posed_finite(qd, FORMATION_WELL_POSED_NQ) && formation_well_posed_finite(alpha_hat, FORMATION_WELL_POSED_NALPHA))) {
             formation_well_posed_zero(tau, beta, alpha_hat_dot);
             return FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
         }
@@ -269,32 +282,28 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w14 = (1.0/w13);
     const formation_well_posed_real w15 = 2*w14;
     const formation_well_posed_real w16 = w11*w15;
-    const formation_well_posed_real w17 = -w0;
-    const formation_well_posed_real w18 = -w4;
-    const formation_well_posed_real w19 = q[0] - p->xb1;
-    const formation_well_posed_real w20 = q[1] - p->yb1;
-    const formation_well_posed_real w21 = q[2] - p->xb2;
-    const formation_well_posed_real w22 = q[3] - p->yb2;
-    const formation_well_posed_real w23 = (w0*qd[0] + w17*qd[2]) + (w18*qd[3] + w4*qd[1]);
-    const formation_well_posed_real w24 = qd[0] - qd[2];
-    const formation_well_posed_real w25 = qd[1] - qd[3];
-    const formation_well_posed_real w26 = w13*w7;
-    const formation_well_posed_real w27 = (p->D_star*p->D_star);
+    const formation_well_posed_real w17 = q[0] - p->xb1;
+    const formation_well_posed_real w18 = q[1] - p->yb1;
+    const formation_well_posed_real w19 = q[2] - p->xb2;
+    const formation_well_posed_real w20 = q[3] - p->yb2;
+    const formation_well_posed_real w21 = w0*qd[0] + w4*qd[1] - (w0*qd[2] + w4*qd[3]);
+    const formation_well_posed_real w22 = qd[0] - qd[2];
+    const formation_well_posed_real w23 = qd[1] - qd[3];
+    const formation_well_posed_real w24 = w13*w7;
+    const formation_well_posed_real w25 = (p->D_star*p->D_star);
     const formation_well_posed_real A_0_0 = w0*w16;
     const formation_well_posed_real A_0_1 = w16*w4;
-    const formation_well_posed_real A_0_2 = w16*w17;
-    const formation_well_posed_real A_0_3 = w16*w18;
-    const formation_well_posed_real A_1_0 = 2*w19;
-    const formation_well_posed_real A_1_1 = 2*w20;
-    const formation_well_posed_real A_2_2 = 2*w21;
-    const formation_well_posed_real A_2_3 = 2*w22;
-    const formation_well_posed_real b_0 = w15*w8*(2*(w23*w23)*(2 + w11 - w10*w14) - w10*(p->g_band*w23 + (w24*qd[0] + w25*qd[1]) - (w24*qd[2] + w25*qd[3])));
-    const formation_well_posed_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w19*qd[0] + w20*qd[1])));
-    const formation_well_posed_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w21*qd[2] + w22*qd[3])));
-    const formation_well_posed_real c_0 = -p->g_band*(log(w26) - log((w2 + w27)*(-(w12 + w27))));
-    const formation_well_posed_real c_1 = -p->l1*((w19*w19) + (w20*w20) - (p->s1*p->s1));
-    const formation_well_posed_real c_2 = -p->l2*((w21*w21) + (w22*w22) - (p->s2*p->s2));
-    const formation_well_posed_real guard_0 = w26;
+    const formation_well_posed_real A_1_0 = 2*w17;
+    const formation_well_posed_real A_1_1 = 2*w18;
+    const formation_well_posed_real A_2_2 = 2*w19;
+    const formation_well_posed_real A_2_3 = 2*w20;
+    const formation_well_posed_real b_0 = w15*w8*(2*(w21*w21)*(2 + w11 - w10*w14) - w10*(p->g_band*w21 + (w22*qd[0] + w23*qd[1]) - (w22*qd[2] + w23*qd[3])));
+    const formation_well_posed_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w17*qd[0] + w18*qd[1])));
+    const formation_well_posed_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w19*qd[2] + w20*qd[3])));
+    const formation_well_posed_real c_0 = -p->g_band*(log(w24) - log((w2 + w25)*(-(w12 + w25))));
+    const formation_well_posed_real c_1 = -p->l1*((w17*w17) + (w18*w18) - (p->s1*p->s1));
+    const formation_well_posed_real c_2 = -p->l2*((w19*w19) + (w20*w20) - (p->s2*p->s2));
+    const formation_well_posed_real guard_0 = w24;
     const formation_well_posed_real w_0 = p->c_d*qd[0];
     const formation_well_posed_real w_1 = p->c_d*qd[1];
     const formation_well_posed_real w_2 = p->c_d*qd[2];
@@ -306,77 +315,32 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real minv_0 = (1.0/p->m1);
     const formation_well_posed_real minv_2 = (1.0/p->m2);
     const formation_well_posed_real ph_0 = 1;
-    if (!(guard_0 > 0)) {
+    if (FORMATION_WELL_POSED_UNLIKELY(!(guard_0 > 0))) {
         status |= FORMATION_WELL_POSED_STATUS_OUTSIDE_DOMAIN;
     }
-    if (!(mass_0_0 > 0) || !(mass_2_2 > 0)) {
+    if (FORMATION_WELL_POSED_UNLIKELY(!(mass_0_0 > 0) || !(mass_2_2 > 0))) {
         status |= FORMATION_WELL_POSED_STATUS_MASS_NOT_PD;
     }
-    if (status) {
+    if (FORMATION_WELL_POSED_UNLIKELY(status)) {
         formation_well_posed_zero(tau, beta, alpha_hat_dot);
         return status;
     }
-    /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const formation_well_posed_real beta_0 = (A_0_0*qd[0] + A_0_1*qd[1]) + (A_0_2*qd[2] + A_0_3*qd[3]) - c_0;
+    /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
+    const formation_well_posed_real beta_0 = A_0_0*(qd[0] - qd[2]) + A_0_1*(qd[1] - qd[3]) - c_0;
     const formation_well_posed_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
     const formation_well_posed_real beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
     const formation_well_posed_real G_0_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
-    const formation_well_posed_real G_0_0_1 = (A_0_2*A_0_2) + (A_0_3*A_0_3);
-    const formation_well_posed_real S2_0_0 = G_0_0_0 + G_0_0_1;
+    const formation_well_posed_real S2_0_0 = 2*G_0_0_0;
     const formation_well_posed_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const formation_well_posed_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
-    const formation_well_posed_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
+    const formation_well_posed_real S2_2_0 = -(A_0_0*A_2_2 + A_0_1*A_2_3);
     const formation_well_posed_real S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3);
-    const formation_well_posed_real S1_0_0 = G_0_0_0*minv_0 + G_0_0_1*minv_2;
-    const formation_well_posed_real S1_1_0 = S2_1_0*minv_0;
-    const formation_well_posed_real S1_1_1 = S2_1_1*minv_0;
-    const formation_well_posed_real S1_2_0 = S2_2_0*minv_2;
-    const formation_well_posed_real S1_2_2 = S2_2_2*minv_2;
-    formation_well_posed_real x_0 = b_0 + (minv_0*(A_0_0*w_0 + A_0_1*w_1) + minv_2*(A_0_2*w_2 + A_0_3*w_3));
+    formation_well_posed_real x_0 = b_0 + minv_0*(A_0_0*w_0 + A_0_1*w_1) - minv_2*(A_0_0*w_2 + A_0_1*w_3);
     formation_well_posed_real x_1 = b_1 + minv_0*(A_1_0*w_0 + A_1_1*w_1);
     formation_well_posed_real x_2 = b_2 + minv_2*(A_2_2*w_2 + A_2_3*w_3);
     formation_well_posed_real y_0 = beta_0;
     formation_well_posed_real y_1 = beta_1;
     formation_well_posed_real y_2 = beta_2;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
-    {
-        const formation_well_posed_real f1_c0_0 = S1_1_1*S1_2_2;
-        const formation_well_posed_real f1_c1_0 = -S1_1_0*S1_2_2;
-        const formation_well_posed_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
-        const formation_well_posed_real f1_c2_0 = -S1_1_1*S1_2_0;
-        const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
-        const formation_well_posed_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
-        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
-        if (S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
-            const formation_well_posed_real f1_inv = (1.0/f1_det);
-            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
-            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
-            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
-            x_0 = f1_y0;
-            x_1 = f1_y1;
-            x_2 = f1_y2;
-        } else {
-            formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
-            formation_well_posed_real L1[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
-            unsigned char drop1[FORMATION_WELL_POSED_NC];
-            Sb[0] = S1_0_0;
-            Sb[3] = S1_1_0;
-            Sb[4] = S1_1_1;
-            Sb[6] = S1_2_0;
-            Sb[8] = S1_2_2;
-            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
-            rb[0] = x_0;
-            rb[1] = x_1;
-            rb[2] = x_2;
-            if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L1, drop1, 1) != 0) {
-                status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA;
-            }
-            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, rb);
-            x_0 = rb[0];
-            x_1 = rb[1];
-            x_2 = rb[2];
-        }
-    }
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
         const formation_well_posed_real f2_c0_0 = S2_1_1*S2_2_2;
@@ -386,7 +350,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f2_c2_1 = S2_1_0*S2_2_0;
         const formation_well_posed_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
         const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
-        if (S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2)) {
             const formation_well_posed_real f2_inv = (1.0/f2_det);
             const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
             const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
@@ -416,19 +380,65 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             y_2 = rb[2];
         }
     }
-    /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const formation_well_posed_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    /* u = A^T y, v = Mb u (sparse) */
     const formation_well_posed_real u_0 = A_0_0*y_0 + A_1_0*y_1;
-    const formation_well_posed_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     const formation_well_posed_real u_1 = A_0_1*y_0 + A_1_1*y_1;
-    const formation_well_posed_real p1_2 = A_0_2*x_0 + A_2_2*x_2;
-    const formation_well_posed_real u_2 = A_0_2*y_0 + A_2_2*y_2;
-    const formation_well_posed_real p1_3 = A_0_3*x_0 + A_2_3*x_2;
-    const formation_well_posed_real u_3 = A_0_3*y_0 + A_2_3*y_2;
+    const formation_well_posed_real u_2 = A_2_2*y_2 - A_0_0*y_0;
+    const formation_well_posed_real u_3 = A_2_3*y_2 - A_0_1*y_0;
     const formation_well_posed_real v_0 = mass_0_0*u_0;
     const formation_well_posed_real v_1 = mass_1_1*u_1;
     const formation_well_posed_real v_2 = mass_2_2*u_2;
     const formation_well_posed_real v_3 = mass_3_3*u_3;
+    /* S1 = A Mb^-1 A^T (sparse) */
+    const formation_well_posed_real S1_0_0 = G_0_0_0*(minv_0 + minv_2);
+    const formation_well_posed_real S1_1_0 = S2_1_0*minv_0;
+    const formation_well_posed_real S1_1_1 = S2_1_1*minv_0;
+    const formation_well_posed_real S1_2_0 = S2_2_0*minv_2;
+    const formation_well_posed_real S1_2_2 = S2_2_2*minv_2;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    {
+        const formation_well_posed_real f1_c0_0 = S1_1_1*S1_2_2;
+        const formation_well_posed_real f1_c1_0 = -S1_1_0*S1_2_2;
+        const formation_well_posed_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
+        const formation_well_posed_real f1_c2_0 = -S1_1_1*S1_2_0;
+        const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
+        const formation_well_posed_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
+        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
+        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2)) {
+            const formation_well_posed_real f1_inv = (1.0/f1_det);
+            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
+            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
+            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
+            x_0 = f1_y0;
+            x_1 = f1_y1;
+            x_2 = f1_y2;
+        } else {
+            formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
+            formation_well_posed_real L1[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
+            unsigned char drop1[FORMATION_WELL_POSED_NC];
+            Sb[0] = S1_0_0;
+            Sb[3] = S1_1_0;
+            Sb[4] = S1_1_1;
+            Sb[6] = S1_2_0;
+            Sb[8] = S1_2_2;
+            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
+            rb[2] = x_2;
+            if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L1, drop1, 1) != 0) {
+                status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA;
+            }
+            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
+            x_2 = rb[2];
+        }
+    }
+    /* p1 = A^T x (sparse) */
+    const formation_well_posed_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const formation_well_posed_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
+    const formation_well_posed_real p1_2 = A_2_2*x_2 - A_0_0*x_0;
+    const formation_well_posed_real p1_3 = A_2_3*x_2 - A_0_1*x_0;
     {
         const formation_well_posed_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
@@ -440,12 +450,6 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real tau_2 = p1_2 - gain * v_2;
         const formation_well_posed_real tau_3 = p1_3 - gain * v_3;
         const formation_well_posed_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const formation_well_posed_real check = (((tau_0 - tau_0) + (tau_1 - tau_1)) + ((tau_2 - tau_2) + (tau_3 - tau_3))) + (((beta_0 - beta_0) + (beta_1 - beta_1)) + ((beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
-        if (!(check == 0)) {
-            formation_well_posed_zero(tau, beta, alpha_hat_dot);
-            return status | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
-        }
         tau[0] = tau_0;
         tau[1] = tau_1;
         tau[2] = tau_2;
@@ -454,6 +458,14 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         beta[1] = beta_1;
         beta[2] = beta_2;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+        const formation_well_posed_real sum = (tau_0 + tau_1) + (tau_2 + (tau_3 + alpha_hat_dot_0));
+        if (FORMATION_WELL_POSED_UNLIKELY(!(sum - sum == 0)) && !(formation_well_posed_finite(tau, FORMATION_WELL_POSED_NQ) && formation_well_posed_finite(beta, FORMATION_WELL_POSED_NC)
+                && formation_well_posed_finite(alpha_hat_dot, FORMATION_WELL_POSED_NALPHA))) {
+            formation_well_posed_zero(tau, beta, alpha_hat_dot);
+            return status | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

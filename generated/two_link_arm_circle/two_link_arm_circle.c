@@ -3,12 +3,22 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 232 operations
+ * Straight-line expressions after common-subexpression elimination: 219 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
 
 #include <math.h>
+
+/* Branch hints: the error and rank-loss paths are cold, so the compiler keeps the hot path's
+ * values in registers and moves spills and calls there (no effect on results). */
+#if defined(__GNUC__) || defined(__clang__)
+#define TWO_LINK_ARM_CIRCLE_LIKELY(x) __builtin_expect(!!(x), 1)
+#define TWO_LINK_ARM_CIRCLE_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define TWO_LINK_ARM_CIRCLE_LIKELY(x) (x)
+#define TWO_LINK_ARM_CIRCLE_UNLIKELY(x) (x)
+#endif
 
 #define TWO_LINK_ARM_CIRCLE_ERRORS (TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT | TWO_LINK_ARM_CIRCLE_STATUS_OUTSIDE_DOMAIN | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT)
 
@@ -214,9 +224,12 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     (void)p;
 
     {
-        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: two_link_arm_circle_check_params) */
-        const two_link_arm_circle_real check = ((t - t) + ((q[0] - q[0]) + (qd[0] - qd[0]))) + ((q[1] - q[1]) + ((qd[1] - qd[1]) + (alpha_hat[0] - alpha_hat[0])));
-        if (!(check == 0)) {
+        /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
+         * is finite unless it overflows: one test in the common case, each value tested only if the
+         * sum is not finite (parameters: two_link_arm_circle_check_params). */
+        const two_link_arm_circle_real sum = (t + (q[0] + q[1])) + (qd[0] + (qd[1] + alpha_hat[0]));
+        if (TWO_LINK_ARM_CIRCLE_UNLIKELY(!(sum - sum == 0)) && !(isfinite(t) && two_link_arm_circle_finite(q, TWO_LINK_ARM_CIRCLE_NQ)
+                && two_link_arm_circle_finite(qd, TWO_LINK_ARM_CIRCLE_NQ) && two_link_arm_circle_finite(alpha_hat, TWO_LINK_ARM_CIRCLE_NALPHA))) {
             two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
             return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
         }
@@ -271,23 +284,20 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real mpd_0 = w25;
     const two_link_arm_circle_real mpd_1 = (1.0/36.0)*w20*w27*w28;
     const two_link_arm_circle_real ph_0 = 1;
-    if (!(mpd_0 > 0) || !(mpd_1 > 0)) {
+    if (TWO_LINK_ARM_CIRCLE_UNLIKELY(!(mpd_0 > 0) || !(mpd_1 > 0))) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD;
     }
-    if (status) {
+    if (TWO_LINK_ARM_CIRCLE_UNLIKELY(status)) {
         two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
         return status;
     }
-    /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
+    /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
     const two_link_arm_circle_real beta_0 = A_0_0*qd[0] + A_0_1*qd[1] - c_0;
     const two_link_arm_circle_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
     const two_link_arm_circle_real W_0_0 = A_0_0*minv_0_0 + A_0_1*minv_1_0;
     const two_link_arm_circle_real W_0_1 = A_0_0*minv_1_0 + A_0_1*minv_1_1;
     const two_link_arm_circle_real W_1_0 = A_1_0*minv_0_0 + A_1_1*minv_1_0;
     const two_link_arm_circle_real W_1_1 = A_1_0*minv_1_0 + A_1_1*minv_1_1;
-    const two_link_arm_circle_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1;
-    const two_link_arm_circle_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
-    const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     two_link_arm_circle_real x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1);
     two_link_arm_circle_real x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1);
     const two_link_arm_circle_real S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
@@ -295,43 +305,13 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     two_link_arm_circle_real y_0 = beta_0;
     two_link_arm_circle_real y_1 = beta_1;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
-    {
-        const two_link_arm_circle_real f1_c0_0 = S1_1_1;
-        const two_link_arm_circle_real f1_c1_0 = -S1_1_0;
-        const two_link_arm_circle_real f1_c1_1 = S1_0_0;
-        const two_link_arm_circle_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
-        if (S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_0_0*S1_1_1) {
-            const two_link_arm_circle_real f1_inv = (1.0/f1_det);
-            const two_link_arm_circle_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
-            const two_link_arm_circle_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
-            x_0 = f1_y0;
-            x_1 = f1_y1;
-        } else {
-            two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
-            two_link_arm_circle_real L1[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
-            unsigned char drop1[TWO_LINK_ARM_CIRCLE_NC];
-            Sb[0] = S1_0_0;
-            Sb[2] = S1_1_0;
-            Sb[3] = S1_1_1;
-            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
-            rb[0] = x_0;
-            rb[1] = x_1;
-            if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L1, drop1, 1) != 0) {
-                status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA;
-            }
-            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L1, drop1, rb);
-            x_0 = rb[0];
-            x_1 = rb[1];
-        }
-    }
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
         const two_link_arm_circle_real f2_c0_0 = S2_1_1;
         const two_link_arm_circle_real f2_c1_0 = -S2_1_0;
         const two_link_arm_circle_real f2_c1_1 = S2_0_0;
         const two_link_arm_circle_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0;
-        if (S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_0_0*S2_1_1) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_0_0*S2_1_1)) {
             const two_link_arm_circle_real f2_inv = (1.0/f2_det);
             const two_link_arm_circle_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1);
             const two_link_arm_circle_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1);
@@ -355,13 +335,48 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             y_1 = rb[1];
         }
     }
-    /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const two_link_arm_circle_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    /* u = A^T y, v = Mb u (sparse) */
     const two_link_arm_circle_real u_0 = A_0_0*y_0 + A_1_0*y_1;
-    const two_link_arm_circle_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     const two_link_arm_circle_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const two_link_arm_circle_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
     const two_link_arm_circle_real v_1 = mass_1_0*u_0 + mass_1_1*u_1;
+    /* S1 = A Mb^-1 A^T (sparse) */
+    const two_link_arm_circle_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1;
+    const two_link_arm_circle_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
+    const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    {
+        const two_link_arm_circle_real f1_c0_0 = S1_1_1;
+        const two_link_arm_circle_real f1_c1_0 = -S1_1_0;
+        const two_link_arm_circle_real f1_c1_1 = S1_0_0;
+        const two_link_arm_circle_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_0_0*S1_1_1)) {
+            const two_link_arm_circle_real f1_inv = (1.0/f1_det);
+            const two_link_arm_circle_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
+            const two_link_arm_circle_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
+            x_0 = f1_y0;
+            x_1 = f1_y1;
+        } else {
+            two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
+            two_link_arm_circle_real L1[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
+            unsigned char drop1[TWO_LINK_ARM_CIRCLE_NC];
+            Sb[0] = S1_0_0;
+            Sb[2] = S1_1_0;
+            Sb[3] = S1_1_1;
+            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
+            if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L1, drop1, 1) != 0) {
+                status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA;
+            }
+            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
+        }
+    }
+    /* p1 = A^T x (sparse) */
+    const two_link_arm_circle_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const two_link_arm_circle_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     {
         const two_link_arm_circle_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;
@@ -371,17 +386,19 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real tau_0 = p1_0 - gain * v_0;
         const two_link_arm_circle_real tau_1 = p1_1 - gain * v_1;
         const two_link_arm_circle_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const two_link_arm_circle_real check = ((tau_0 - tau_0) + (tau_1 - tau_1)) + ((beta_0 - beta_0) + ((beta_1 - beta_1) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
-        if (!(check == 0)) {
-            two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
-            return status | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
-        }
         tau[0] = tau_0;
         tau[1] = tau_1;
         beta[0] = beta_0;
         beta[1] = beta_1;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+        const two_link_arm_circle_real sum = tau_0 + (tau_1 + alpha_hat_dot_0);
+        if (TWO_LINK_ARM_CIRCLE_UNLIKELY(!(sum - sum == 0)) && !(two_link_arm_circle_finite(tau, TWO_LINK_ARM_CIRCLE_NQ) && two_link_arm_circle_finite(beta, TWO_LINK_ARM_CIRCLE_NC)
+                && two_link_arm_circle_finite(alpha_hat_dot, TWO_LINK_ARM_CIRCLE_NALPHA))) {
+            two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
+            return status | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

@@ -3,12 +3,22 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 287 operations
+ * Straight-line expressions after common-subexpression elimination: 257 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
 
 #include <math.h>
+
+/* Branch hints: the error and rank-loss paths are cold, so the compiler keeps the hot path's
+ * values in registers and moves spills and calls there (no effect on results). */
+#if defined(__GNUC__) || defined(__clang__)
+#define ZHU_YANG_2022_LIKELY(x) __builtin_expect(!!(x), 1)
+#define ZHU_YANG_2022_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define ZHU_YANG_2022_LIKELY(x) (x)
+#define ZHU_YANG_2022_UNLIKELY(x) (x)
+#endif
 
 #define ZHU_YANG_2022_ERRORS (ZHU_YANG_2022_STATUS_MASS_NOT_PD | ZHU_YANG_2022_STATUS_NONFINITE_INPUT | ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT)
 #define ZHU_YANG_2022_NGUARD 1
@@ -239,9 +249,12 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     (void)p;
 
     {
-        /* x - x is 0 for every finite x and NaN otherwise: one test for the state (parameters: zhu_yang_2022_check_params) */
-        const zhu_yang_2022_real check = (((t - t) + (q[0] - q[0])) + ((qd[0] - qd[0]) + ((q[1] - q[1]) + (qd[1] - qd[1])))) + (((q[2] - q[2]) + (qd[2] - qd[2])) + ((q[3] - q[3]) + ((qd[3] - qd[3]) + (alpha_hat[0] - alpha_hat[0]))));
-        if (!(check == 0)) {
+        /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
+         * is finite unless it overflows: one test in the common case, each value tested only if the
+         * sum is not finite (parameters: zhu_yang_2022_check_params). */
+        const zhu_yang_2022_real sum = ((t + q[0]) + (q[1] + (q[2] + q[3]))) + ((qd[0] + qd[1]) + (qd[2] + (qd[3] + alpha_hat[0])));
+        if (ZHU_YANG_2022_UNLIKELY(!(sum - sum == 0)) && !(isfinite(t) && zhu_yang_2022_finite(q, ZHU_YANG_2022_NQ)
+                && zhu_yang_2022_finite(qd, ZHU_YANG_2022_NQ) && zhu_yang_2022_finite(alpha_hat, ZHU_YANG_2022_NALPHA))) {
             zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
             return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
         }
@@ -261,29 +274,25 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real w12 = (1.0/w11);
     const zhu_yang_2022_real w13 = 2*w12;
     const zhu_yang_2022_real w14 = w10*w13;
-    const zhu_yang_2022_real w15 = -w0;
-    const zhu_yang_2022_real w16 = -w3;
-    const zhu_yang_2022_real w17 = q[0] - p->xb1;
-    const zhu_yang_2022_real w18 = q[1] - p->yb1;
-    const zhu_yang_2022_real w19 = q[2] - p->xb2;
-    const zhu_yang_2022_real w20 = q[3] - p->yb2;
-    const zhu_yang_2022_real w21 = qd[0] - qd[2];
-    const zhu_yang_2022_real w22 = qd[1] - qd[3];
-    const zhu_yang_2022_real h0 = (w0*qd[0] + w15*qd[2]) + (w16*qd[3] + w3*qd[1]);
+    const zhu_yang_2022_real w15 = q[0] - p->xb1;
+    const zhu_yang_2022_real w16 = q[1] - p->yb1;
+    const zhu_yang_2022_real w17 = q[2] - p->xb2;
+    const zhu_yang_2022_real w18 = q[3] - p->yb2;
+    const zhu_yang_2022_real w19 = qd[0] - qd[2];
+    const zhu_yang_2022_real w20 = qd[1] - qd[3];
+    const zhu_yang_2022_real h0 = w0*qd[0] + w3*qd[1] - (w0*qd[2] + w3*qd[3]);
     const zhu_yang_2022_real A_0_0 = w0*w14;
     const zhu_yang_2022_real A_0_1 = w14*w3;
-    const zhu_yang_2022_real A_0_2 = w14*w15;
-    const zhu_yang_2022_real A_0_3 = w14*w16;
-    const zhu_yang_2022_real A_1_0 = 2*w17;
-    const zhu_yang_2022_real A_1_1 = 2*w18;
-    const zhu_yang_2022_real A_2_2 = 2*w19;
-    const zhu_yang_2022_real A_2_3 = 2*w20;
-    const zhu_yang_2022_real b_0 = w13*w7*(2*(h0*h0)*(2 + w10 - w12*w9) - w9*(w21*qd[0] + w22*qd[1] - (w21*qd[2] + w22*qd[3])));
-    const zhu_yang_2022_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w17*qd[0] + w18*qd[1])));
-    const zhu_yang_2022_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w19*qd[2] + w20*qd[3])));
+    const zhu_yang_2022_real A_1_0 = 2*w15;
+    const zhu_yang_2022_real A_1_1 = 2*w16;
+    const zhu_yang_2022_real A_2_2 = 2*w17;
+    const zhu_yang_2022_real A_2_3 = 2*w18;
+    const zhu_yang_2022_real b_0 = w13*w7*(2*(h0*h0)*(2 + w10 - w12*w9) - w9*(w19*qd[0] + w20*qd[1] - (w19*qd[2] + w20*qd[3])));
+    const zhu_yang_2022_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w15*qd[0] + w16*qd[1])));
+    const zhu_yang_2022_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w17*qd[2] + w18*qd[3])));
     const zhu_yang_2022_real c_0 = 0;
-    const zhu_yang_2022_real c_1 = -p->l1*((w17*w17) + (w18*w18) - (p->s1*p->s1));
-    const zhu_yang_2022_real c_2 = -p->l2*((w19*w19) + (w20*w20) - (p->s2*p->s2));
+    const zhu_yang_2022_real c_1 = -p->l1*((w15*w15) + (w16*w16) - (p->s1*p->s1));
+    const zhu_yang_2022_real c_2 = -p->l2*((w17*w17) + (w18*w18) - (p->s2*p->s2));
     const zhu_yang_2022_real guard_0 = w11*w6;
     const zhu_yang_2022_real w_0 = p->c_d*qd[0];
     const zhu_yang_2022_real w_1 = p->c_d*qd[1];
@@ -296,77 +305,32 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real minv_0 = (1.0/p->m1);
     const zhu_yang_2022_real minv_2 = (1.0/p->m2);
     const zhu_yang_2022_real ph_0 = 1;
-    if (!(guard_0 > 0)) {
+    if (ZHU_YANG_2022_UNLIKELY(!(guard_0 > 0))) {
         status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
     }
-    if (!(mass_0_0 > 0) || !(mass_2_2 > 0)) {
+    if (ZHU_YANG_2022_UNLIKELY(!(mass_0_0 > 0) || !(mass_2_2 > 0))) {
         status |= ZHU_YANG_2022_STATUS_MASS_NOT_PD;
     }
-    if (status) {
+    if (ZHU_YANG_2022_UNLIKELY(status)) {
         zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
         return status;
     }
-    /* beta = A qd - c, S1 = A Mb^-1 A^T, x = b + A Mb^-1 w, S2 = A A^T, y = beta (sparse) */
-    const zhu_yang_2022_real beta_0 = (A_0_0*qd[0] + A_0_1*qd[1]) + (A_0_2*qd[2] + A_0_3*qd[3]) - c_0;
+    /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
+    const zhu_yang_2022_real beta_0 = A_0_0*(qd[0] - qd[2]) + A_0_1*(qd[1] - qd[3]) - c_0;
     const zhu_yang_2022_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
     const zhu_yang_2022_real beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2;
     const zhu_yang_2022_real G_0_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1);
-    const zhu_yang_2022_real G_0_0_1 = (A_0_2*A_0_2) + (A_0_3*A_0_3);
-    const zhu_yang_2022_real S2_0_0 = G_0_0_0 + G_0_0_1;
+    const zhu_yang_2022_real S2_0_0 = 2*G_0_0_0;
     const zhu_yang_2022_real S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1;
     const zhu_yang_2022_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
-    const zhu_yang_2022_real S2_2_0 = A_0_2*A_2_2 + A_0_3*A_2_3;
+    const zhu_yang_2022_real S2_2_0 = -(A_0_0*A_2_2 + A_0_1*A_2_3);
     const zhu_yang_2022_real S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3);
-    const zhu_yang_2022_real S1_0_0 = G_0_0_0*minv_0 + G_0_0_1*minv_2;
-    const zhu_yang_2022_real S1_1_0 = S2_1_0*minv_0;
-    const zhu_yang_2022_real S1_1_1 = S2_1_1*minv_0;
-    const zhu_yang_2022_real S1_2_0 = S2_2_0*minv_2;
-    const zhu_yang_2022_real S1_2_2 = S2_2_2*minv_2;
-    zhu_yang_2022_real x_0 = b_0 + (minv_0*(A_0_0*w_0 + A_0_1*w_1) + minv_2*(A_0_2*w_2 + A_0_3*w_3));
+    zhu_yang_2022_real x_0 = b_0 + minv_0*(A_0_0*w_0 + A_0_1*w_1) - minv_2*(A_0_0*w_2 + A_0_1*w_3);
     zhu_yang_2022_real x_1 = b_1 + minv_0*(A_1_0*w_0 + A_1_1*w_1);
     zhu_yang_2022_real x_2 = b_2 + minv_2*(A_2_2*w_2 + A_2_3*w_3);
     zhu_yang_2022_real y_0 = beta_0;
     zhu_yang_2022_real y_1 = beta_1;
     zhu_yang_2022_real y_2 = beta_2;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
-    {
-        const zhu_yang_2022_real f1_c0_0 = S1_1_1*S1_2_2;
-        const zhu_yang_2022_real f1_c1_0 = -S1_1_0*S1_2_2;
-        const zhu_yang_2022_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
-        const zhu_yang_2022_real f1_c2_0 = -S1_1_1*S1_2_0;
-        const zhu_yang_2022_real f1_c2_1 = S1_1_0*S1_2_0;
-        const zhu_yang_2022_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
-        const zhu_yang_2022_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
-        if (S1_0_0 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > ZHU_YANG_2022_RANK_TOL*S1_0_0*S1_1_1*S1_2_2) {
-            const zhu_yang_2022_real f1_inv = (1.0/f1_det);
-            const zhu_yang_2022_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
-            const zhu_yang_2022_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
-            const zhu_yang_2022_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
-            x_0 = f1_y0;
-            x_1 = f1_y1;
-            x_2 = f1_y2;
-        } else {
-            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
-            zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
-            unsigned char drop1[ZHU_YANG_2022_NC];
-            Sb[0] = S1_0_0;
-            Sb[3] = S1_1_0;
-            Sb[4] = S1_1_1;
-            Sb[6] = S1_2_0;
-            Sb[8] = S1_2_2;
-            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
-            rb[0] = x_0;
-            rb[1] = x_1;
-            rb[2] = x_2;
-            if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L1, drop1, 1) != 0) {
-                status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
-            }
-            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, rb);
-            x_0 = rb[0];
-            x_1 = rb[1];
-            x_2 = rb[2];
-        }
-    }
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
         const zhu_yang_2022_real f2_c0_0 = S2_1_1*S2_2_2;
@@ -376,7 +340,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         const zhu_yang_2022_real f2_c2_1 = S2_1_0*S2_2_0;
         const zhu_yang_2022_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
         const zhu_yang_2022_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
-        if (S2_0_0 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > ZHU_YANG_2022_RANK_TOL*S2_0_0*S2_1_1*S2_2_2) {
+        if (ZHU_YANG_2022_LIKELY(S2_0_0 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > ZHU_YANG_2022_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > ZHU_YANG_2022_RANK_TOL*S2_0_0*S2_1_1*S2_2_2)) {
             const zhu_yang_2022_real f2_inv = (1.0/f2_det);
             const zhu_yang_2022_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
             const zhu_yang_2022_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
@@ -406,19 +370,65 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             y_2 = rb[2];
         }
     }
-    /* p1 = A^T x, u = A^T y, v = Mb u (sparse) */
-    const zhu_yang_2022_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    /* u = A^T y, v = Mb u (sparse) */
     const zhu_yang_2022_real u_0 = A_0_0*y_0 + A_1_0*y_1;
-    const zhu_yang_2022_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     const zhu_yang_2022_real u_1 = A_0_1*y_0 + A_1_1*y_1;
-    const zhu_yang_2022_real p1_2 = A_0_2*x_0 + A_2_2*x_2;
-    const zhu_yang_2022_real u_2 = A_0_2*y_0 + A_2_2*y_2;
-    const zhu_yang_2022_real p1_3 = A_0_3*x_0 + A_2_3*x_2;
-    const zhu_yang_2022_real u_3 = A_0_3*y_0 + A_2_3*y_2;
+    const zhu_yang_2022_real u_2 = A_2_2*y_2 - A_0_0*y_0;
+    const zhu_yang_2022_real u_3 = A_2_3*y_2 - A_0_1*y_0;
     const zhu_yang_2022_real v_0 = mass_0_0*u_0;
     const zhu_yang_2022_real v_1 = mass_1_1*u_1;
     const zhu_yang_2022_real v_2 = mass_2_2*u_2;
     const zhu_yang_2022_real v_3 = mass_3_3*u_3;
+    /* S1 = A Mb^-1 A^T (sparse) */
+    const zhu_yang_2022_real S1_0_0 = G_0_0_0*(minv_0 + minv_2);
+    const zhu_yang_2022_real S1_1_0 = S2_1_0*minv_0;
+    const zhu_yang_2022_real S1_1_1 = S2_1_1*minv_0;
+    const zhu_yang_2022_real S1_2_0 = S2_2_0*minv_2;
+    const zhu_yang_2022_real S1_2_2 = S2_2_2*minv_2;
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    {
+        const zhu_yang_2022_real f1_c0_0 = S1_1_1*S1_2_2;
+        const zhu_yang_2022_real f1_c1_0 = -S1_1_0*S1_2_2;
+        const zhu_yang_2022_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
+        const zhu_yang_2022_real f1_c2_0 = -S1_1_1*S1_2_0;
+        const zhu_yang_2022_real f1_c2_1 = S1_1_0*S1_2_0;
+        const zhu_yang_2022_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
+        const zhu_yang_2022_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
+        if (ZHU_YANG_2022_LIKELY(S1_0_0 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > ZHU_YANG_2022_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > ZHU_YANG_2022_RANK_TOL*S1_0_0*S1_1_1*S1_2_2)) {
+            const zhu_yang_2022_real f1_inv = (1.0/f1_det);
+            const zhu_yang_2022_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
+            const zhu_yang_2022_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
+            const zhu_yang_2022_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
+            x_0 = f1_y0;
+            x_1 = f1_y1;
+            x_2 = f1_y2;
+        } else {
+            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
+            zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
+            unsigned char drop1[ZHU_YANG_2022_NC];
+            Sb[0] = S1_0_0;
+            Sb[3] = S1_1_0;
+            Sb[4] = S1_1_1;
+            Sb[6] = S1_2_0;
+            Sb[8] = S1_2_2;
+            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
+            rb[0] = x_0;
+            rb[1] = x_1;
+            rb[2] = x_2;
+            if (zhu_yang_2022_factor(ZHU_YANG_2022_NC, Sb, L1, drop1, 1) != 0) {
+                status |= ZHU_YANG_2022_STATUS_RANK_LOSS_AMA;
+            }
+            zhu_yang_2022_solve(ZHU_YANG_2022_NC, L1, drop1, rb);
+            x_0 = rb[0];
+            x_1 = rb[1];
+            x_2 = rb[2];
+        }
+    }
+    /* p1 = A^T x (sparse) */
+    const zhu_yang_2022_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
+    const zhu_yang_2022_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
+    const zhu_yang_2022_real p1_2 = A_2_2*x_2 - A_0_0*x_0;
+    const zhu_yang_2022_real p1_3 = A_2_3*x_2 - A_0_1*x_0;
     {
         const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
         const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
@@ -430,12 +440,6 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         const zhu_yang_2022_real tau_2 = p1_2 - gain * v_2;
         const zhu_yang_2022_real tau_3 = p1_3 - gain * v_3;
         const zhu_yang_2022_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
-        /* x - x is 0 for every finite x: the outputs are checked before they are stored */
-        const zhu_yang_2022_real check = (((tau_0 - tau_0) + (tau_1 - tau_1)) + ((tau_2 - tau_2) + (tau_3 - tau_3))) + (((beta_0 - beta_0) + (beta_1 - beta_1)) + ((beta_2 - beta_2) + (alpha_hat_dot_0 - alpha_hat_dot_0)));
-        if (!(check == 0)) {
-            zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
-            return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
-        }
         tau[0] = tau_0;
         tau[1] = tau_1;
         tau[2] = tau_2;
@@ -444,6 +448,14 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         beta[1] = beta_1;
         beta[2] = beta_2;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+        const zhu_yang_2022_real sum = (tau_0 + tau_1) + (tau_2 + (tau_3 + alpha_hat_dot_0));
+        if (ZHU_YANG_2022_UNLIKELY(!(sum - sum == 0)) && !(zhu_yang_2022_finite(tau, ZHU_YANG_2022_NQ) && zhu_yang_2022_finite(beta, ZHU_YANG_2022_NC)
+                && zhu_yang_2022_finite(alpha_hat_dot, ZHU_YANG_2022_NALPHA))) {
+            zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
+            return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
+        }
     }
     return status;
 }

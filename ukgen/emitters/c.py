@@ -8,6 +8,8 @@ factorisation.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import sympy as sp
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
@@ -90,8 +92,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         ctrl_out=mixed(ck.outputs),
         abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
         abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
-        pre=mixed(plan.pre),
-        post=mixed(plan.post),
+        stages=_stages(plan, mixed),
         fast=fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, [ref("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
@@ -106,17 +107,36 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
         op_count=plan.op_count(),
-        # x - x is 0 for every finite x and NaN otherwise: one comparison tests many values
-        input_check=balanced_sum([f"({x} - {x})" for x in ["t", *[f"{a}[{i}]" for i in range(n) for a in ("q", "qd")],
-                                                          *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]]),
-        output_check=balanced_sum([f"({x} - {x})" for x in [*[f"tau_{j}" for j in range(n)], *betas,
-                                                           *[f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]]]),
+        # plain sums: non-finite if any term is (or on overflow, which the emitted code re-tests)
+        input_sum=balanced_sum(["t", *[f"q[{j}]" for j in range(n)], *[f"qd[{j}]" for j in range(n)],
+                                *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]),
+        output_sum=balanced_sum([f"tau_{j}" for j in range(n)]
+                                + ([f"alpha_hat_dot_{a}" for a in range(plan.nalpha)] if plan.nalpha else ["nb"])),
         **tail_sums(plan, names),
     )
     env = environment()
     return {
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
         f"{plan.name}.c": env.get_template("c/NAME.c.jinja").render(**ctx),
+    }
+
+
+def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]) -> dict[str, dict]:
+    """The sparse products around the two solves, in the order that keeps the fewest values live:
+    everything but S1, solve S2, u and v; then S1, solve S1, p1 (S1 reuses S2's products)."""
+    def kind(lhs: sp.Symbol) -> str:
+        r = parse_ref(lhs)
+        return r[0] if r is not None else ""
+
+    return {
+        "S2": {"before_comment": "beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)",
+               "before": mixed([st for st in plan.pre if kind(st[0]) != "S1"]),
+               "after_comment": "u = A^T y, v = Mb u (sparse)",
+               "after": mixed([st for st in plan.post if kind(st[0]) != "p1"])},
+        "S1": {"before_comment": "S1 = A Mb^-1 A^T (sparse)",
+               "before": mixed([st for st in plan.pre if kind(st[0]) == "S1"]),
+               "after_comment": "p1 = A^T x (sparse)",
+               "after": mixed([st for st in plan.post if kind(st[0]) == "p1"])},
     }
 
 
