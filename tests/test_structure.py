@@ -63,3 +63,39 @@ def test_count_ops_counts_as_printed():
     assert count_ops(-a * b - c * d) == 4
     assert count_ops(a ** 3 + b) == 3
     assert count_ops(-a) == 1
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_kernel_order_is_valid_and_calls_come_first(spec):
+    """Kernel temporaries are defined before use, and every libm call (clobbering all FP
+    registers) comes before any temporary that no call needs."""
+    from ukgen.controller import is_call
+
+    kernel = plan_for(spec).control_kernel
+    defined: set[sp.Symbol] = set()
+    temps = {s for s, _ in kernel.temps}
+    for s, e in kernel.temps + kernel.outputs:
+        assert (e.free_symbols & temps) <= defined, f"{s} uses a temporary defined later"
+        defined.add(s)
+    calls = [i for i, (_, e) in enumerate(kernel.temps) if is_call(e)]
+    needed: set[sp.Symbol] = set()
+    for s, e in reversed(kernel.temps):
+        if is_call(e) or s in needed:
+            needed |= (e.free_symbols & temps) | {s}
+    first_other = min([i for i, (s, _) in enumerate(kernel.temps) if s not in needed], default=len(kernel.temps))
+    assert not calls or max(calls) < first_other
+    # no call is left inside a larger expression
+    for _, e in kernel.temps + kernel.outputs:
+        inner = [a for a in sp.preorder_traversal(e) if is_call(a) and a is not e]
+        assert not inner, inner
+
+
+def test_two_link_arm_calls_are_hoisted():
+    """The two-link arm's sin/cos calls are all at the top of the kernel."""
+    from ukgen.controller import is_call
+
+    kernel = plan_for(ROOT / "specs" / "two_link_arm_circle.yaml").control_kernel
+    kinds = [is_call(e) for _, e in kernel.temps]
+    assert sum(kinds) >= 6
+    last_call = max(i for i, c in enumerate(kinds) if c)
+    assert last_call < sum(kinds) + 3  # only the few argument computations (q1 + q2, w t) between them

@@ -8,7 +8,8 @@ The plan holds straight-line SymPy expressions that the emitters print:
 * *sparse products* over placeholder symbols that name kernel results
   (``A__i__j`` and so on), written only where the structure is non-zero:
   ``beta = A q' - c``, ``S1 = A Mb^-1 A^T`` with ``r = b + A Mb^-1 w``,
-  ``S2 = A A^T``, then ``p1 = A^T x``, ``u = A^T y``, ``v = Mb u``.
+  ``S2 = A A^T``, then ``p1 = A^T x``, ``u = A^T y``, ``v = Mb u`` (for a diagonal
+  ``Mb`` the emitters apply ``m_j`` together with the gain instead).
 
 Between the two, the emitted code factors ``S1`` and ``S2`` (k x k, Cholesky
 with a rank-loss threshold and a damped fallback) and, for a configuration
@@ -136,6 +137,8 @@ class Plan:
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: straight-line solves of S1 (into x) and S2 (into y), None where too large
     fast: dict[str, SolveProgram | None] = field(default_factory=dict)
+    #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
+    mass_rep: list[int] = field(default_factory=list)
 
     @property
     def gains(self) -> list[str]:
@@ -156,23 +159,30 @@ def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
     exprs = [sp.factor_terms(e) for _, e in outputs]
     temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w"), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
-    names = sp.numbered_symbols("h")
+    power_names, call_names = sp.numbered_symbols("h"), sp.numbered_symbols("e")
+
+    def is_power(x: sp.Basic) -> bool:
+        return bool(x.is_Pow and x.exp.is_Integer and 1 < abs(int(x.exp)) <= 4 and not x.base.is_Atom)
 
     def hoist(e: sp.Expr) -> sp.Expr:
-        """Give non-atomic bases of small integer powers a temporary (they are printed as products)."""
-        def is_target(x: sp.Basic) -> bool:
-            return bool(x.is_Pow and x.exp.is_Integer and 1 < abs(int(x.exp)) <= 4 and not x.base.is_Atom)
-
-        def repl(x: sp.Pow) -> sp.Expr:
-            s = next(names)
+        """Give non-atomic bases of small integer powers a temporary (they are printed as products),
+        and every library call one of its own (so that it can be scheduled early, see below)."""
+        def power(x: sp.Pow) -> sp.Expr:
+            s = next(power_names)
             hoisted.append((s, x.base))
             return sp.Pow(s, x.exp, evaluate=False)
 
-        return e.replace(is_target, repl)
+        def call(x: sp.Expr) -> sp.Expr:
+            s = next(call_names)
+            hoisted.append((s, x))
+            return s
+
+        return e.replace(is_power, power).replace(is_call, call)
 
     new_temps: list[tuple[sp.Symbol, sp.Expr]] = []
     for s, e in temps:
-        e2 = hoist(e)
+        # a temporary that is a call already (w = sin(...)) keeps it; its arguments are hoisted
+        e2 = e.func(*[hoist(a) for a in e.args], evaluate=False) if is_call(e) else hoist(e)
         new_temps.extend(hoisted)
         hoisted.clear()
         new_temps.append((s, e2))
@@ -182,7 +192,26 @@ def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
         new_temps.extend(hoisted)
         hoisted.clear()
         new_out.append((s, e2))
-    return Kernel(new_temps, new_out)
+    return Kernel(_calls_first(new_temps), new_out)
+
+
+def is_call(x: sp.Basic) -> bool:
+    """Nodes printed as a call into libm (fabs and sign are inline)."""
+    if x.is_Pow:
+        return not x.exp.is_Integer
+    return isinstance(x, sp.Function) and not isinstance(x, (sp.Abs, sp.sign))
+
+
+def _calls_first(temps: list[tuple[sp.Symbol, sp.Expr]]) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """Library calls, with what their arguments need, before all other temporaries: every
+    floating-point register is clobbered by a call, so values computed before it must be spilled."""
+    need: set[sp.Symbol] = set()
+    deps = {s: e.free_symbols for s, e in temps}
+    for s, e in reversed(temps):
+        if is_call(e) or s in need:
+            need |= {d for d in deps[s] if d in deps}
+            need.add(s)
+    return [st for st in temps if st[0] in need] + [st for st in temps if st[0] not in need]
 
 
 def synthesize(d: Derivation) -> Plan:
@@ -230,6 +259,11 @@ def synthesize(d: Derivation) -> Plan:
     always = {"guard", "ph", "mpd"} | ({"mass"} if mass_mode != "symbolic" else set())
     if mass_mode == "runtime":
         always |= {"w", "A"}  # read by the run-time solves Mb^-1 [A^T, w]
+    if mass_mode == "diag":  # one local per distinct mass: mass__j__j for j = mass_rep[j]
+        first: dict[sp.Expr, int] = {}
+        plan.mass_rep = [first.setdefault(d.M[j, j], j) for j in range(n)]
+        dyn = [(lhs, e) for lhs, e in dyn
+               if (parse_ref(lhs) or ("",))[0] != "mass" or plan.mass_rep[parse_ref(lhs)[1][0]] == parse_ref(lhs)[1][0]]
     needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
               if lhs in used or (parse_ref(lhs) or ("",))[0] in always]
     plan.control_kernel = _cse(needed)
@@ -292,9 +326,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
         post.append((ref("u", j), sp.Add(*[a * ref("y", i) for i, a in cols[j]])))
     for j in range(n):
-        if mode == "diag":
-            post.append((ref("v", j), ref("mass", j, j) * ref("u", j)))
-        else:
+        if mode != "diag":  # a diagonal Mb is applied with the gain: (gain m_j) u_j, see force_terms
             terms = []
             for l in range(n):
                 a, b = max(j, l), min(j, l)

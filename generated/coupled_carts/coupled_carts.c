@@ -172,8 +172,10 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
     }
     {
         const coupled_carts_real w0 = t*p->w;
-        const coupled_carts_real w1 = p->a*p->w*cos(w0);
-        const coupled_carts_real w2 = p->a*sin(w0);
+        const coupled_carts_real e0 = cos(w0);
+        const coupled_carts_real e1 = sin(w0);
+        const coupled_carts_real w1 = p->a*e0*p->w;
+        const coupled_carts_real w2 = p->a*e1;
         A[0] = 1;
         A[3] = 1;
         b[0] = -(p->l*(qd[0] - w1) + w2*(p->w*p->w));
@@ -220,8 +222,11 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         }
     }
     const coupled_carts_real w0 = t*p->w;
-    const coupled_carts_real w1 = p->a*p->w*cos(w0);
-    const coupled_carts_real w2 = p->a*sin(w0);
+    const coupled_carts_real e0 = cos(w0);
+    const coupled_carts_real e1 = sin(w0);
+    const coupled_carts_real e2 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
+    const coupled_carts_real w1 = p->a*e0*p->w;
+    const coupled_carts_real w2 = p->a*e1;
     const coupled_carts_real w3 = p->m1 + p->m2;
     const coupled_carts_real w4 = (1.0/p->m1);
     const coupled_carts_real A_0_0 = 1;
@@ -241,7 +246,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real mpd_0 = w3;
     const coupled_carts_real mpd_1 = p->m1*p->m2;
     const coupled_carts_real ph_0 = 1;
-    const coupled_carts_real ph_1 = sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]));
+    const coupled_carts_real ph_1 = e2;
     if (COUPLED_CARTS_UNLIKELY(!(mpd_0 > 0) || !(mpd_1 > 0))) {
         status |= COUPLED_CARTS_STATUS_MASS_NOT_PD;
     }
@@ -290,7 +295,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             y_1 = rb[1];
         }
     }
-    /* u = A^T y, v = Mb u (sparse) */
+    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
     const coupled_carts_real u_0 = A_0_0*y_0;
     const coupled_carts_real u_1 = A_1_1*y_1;
     const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;

@@ -3,7 +3,7 @@
  * spec sha256 98bbf6f1c65947c0704be5cf89ff8df94e911fa24028e4c755092266d414f00f
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 272 operations
+ * Straight-line expressions after common-subexpression elimination: 268 operations
  * (SymPy count_ops) in the kernel and the sparse products of formation_well_posed_control.
  */
 #include "formation_well_posed.h"
@@ -186,12 +186,16 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         const formation_well_posed_real w5 = (w4*w4);
         const formation_well_posed_real w6 = w3 + w5;
         const formation_well_posed_real w7 = w2 + w6;
-        const formation_well_posed_real w8 = (1.0/w7);
         const formation_well_posed_real w9 = (p->R_max*p->R_max);
-        const formation_well_posed_real w10 = w1 + w9 - (2*w3 + 2*w5);
-        const formation_well_posed_real w11 = w10*w8;
         const formation_well_posed_real w12 = -w9;
         const formation_well_posed_real w13 = -(w12 + w6);
+        const formation_well_posed_real w26 = w13*w7;
+        const formation_well_posed_real w27 = (p->D_star*p->D_star);
+        const formation_well_posed_real e0 = log((w2 + w27)*(-(w12 + w27)));
+        const formation_well_posed_real e1 = log(w26);
+        const formation_well_posed_real w8 = (1.0/w7);
+        const formation_well_posed_real w10 = w1 + w9 - (2*w3 + 2*w5);
+        const formation_well_posed_real w11 = w10*w8;
         const formation_well_posed_real w14 = (1.0/w13);
         const formation_well_posed_real w15 = 2*w14;
         const formation_well_posed_real w16 = w11*w15;
@@ -204,8 +208,6 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         const formation_well_posed_real w23 = (w0*qd[0] + w17*qd[2]) + (w18*qd[3] + w4*qd[1]);
         const formation_well_posed_real w24 = qd[0] - qd[2];
         const formation_well_posed_real w25 = qd[1] - qd[3];
-        const formation_well_posed_real w26 = w13*w7;
-        const formation_well_posed_real w27 = (p->D_star*p->D_star);
         A[0] = w0*w16;
         A[1] = w16*w4;
         A[2] = w16*w17;
@@ -217,7 +219,7 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         b[0] = w15*w8*(2*(w23*w23)*(2 + w11 - w10*w14) - w10*(p->g_band*w23 + (w24*qd[0] + w25*qd[1]) - (w24*qd[2] + w25*qd[3])));
         b[1] = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w19*qd[0] + w20*qd[1])));
         b[2] = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w21*qd[2] + w22*qd[3])));
-        c[0] = -p->g_band*(log(w26) - log((w2 + w27)*(-(w12 + w27))));
+        c[0] = -p->g_band*(e1 - e0);
         c[1] = -p->l1*((w19*w19) + (w20*w20) - (p->s1*p->s1));
         c[2] = -p->l2*((w21*w21) + (w22*w22) - (p->s2*p->s2));
         guard[0] = w26;
@@ -273,12 +275,16 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w5 = (w4*w4);
     const formation_well_posed_real w6 = w3 + w5;
     const formation_well_posed_real w7 = w2 + w6;
-    const formation_well_posed_real w8 = (1.0/w7);
     const formation_well_posed_real w9 = (p->R_max*p->R_max);
-    const formation_well_posed_real w10 = w1 + w9 - (2*w3 + 2*w5);
-    const formation_well_posed_real w11 = w10*w8;
     const formation_well_posed_real w12 = -w9;
     const formation_well_posed_real w13 = -(w12 + w6);
+    const formation_well_posed_real w24 = w13*w7;
+    const formation_well_posed_real w25 = (p->D_star*p->D_star);
+    const formation_well_posed_real e0 = log((w2 + w25)*(-(w12 + w25)));
+    const formation_well_posed_real e1 = log(w24);
+    const formation_well_posed_real w8 = (1.0/w7);
+    const formation_well_posed_real w10 = w1 + w9 - (2*w3 + 2*w5);
+    const formation_well_posed_real w11 = w10*w8;
     const formation_well_posed_real w14 = (1.0/w13);
     const formation_well_posed_real w15 = 2*w14;
     const formation_well_posed_real w16 = w11*w15;
@@ -289,8 +295,6 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w21 = w0*qd[0] + w4*qd[1] - (w0*qd[2] + w4*qd[3]);
     const formation_well_posed_real w22 = qd[0] - qd[2];
     const formation_well_posed_real w23 = qd[1] - qd[3];
-    const formation_well_posed_real w24 = w13*w7;
-    const formation_well_posed_real w25 = (p->D_star*p->D_star);
     const formation_well_posed_real A_0_0 = w0*w16;
     const formation_well_posed_real A_0_1 = w16*w4;
     const formation_well_posed_real A_1_0 = 2*w17;
@@ -300,7 +304,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real b_0 = w15*w8*(2*(w21*w21)*(2 + w11 - w10*w14) - w10*(p->g_band*w21 + (w22*qd[0] + w23*qd[1]) - (w22*qd[2] + w23*qd[3])));
     const formation_well_posed_real b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p->l1*(w17*qd[0] + w18*qd[1])));
     const formation_well_posed_real b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p->l2*(w19*qd[2] + w20*qd[3])));
-    const formation_well_posed_real c_0 = -p->g_band*(log(w24) - log((w2 + w25)*(-(w12 + w25))));
+    const formation_well_posed_real c_0 = -p->g_band*(e1 - e0);
     const formation_well_posed_real c_1 = -p->l1*((w17*w17) + (w18*w18) - (p->s1*p->s1));
     const formation_well_posed_real c_2 = -p->l2*((w19*w19) + (w20*w20) - (p->s2*p->s2));
     const formation_well_posed_real guard_0 = w24;
@@ -309,9 +313,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real w_2 = p->c_d*qd[2];
     const formation_well_posed_real w_3 = p->c_d*qd[3];
     const formation_well_posed_real mass_0_0 = p->m1;
-    const formation_well_posed_real mass_1_1 = p->m1;
     const formation_well_posed_real mass_2_2 = p->m2;
-    const formation_well_posed_real mass_3_3 = p->m2;
     const formation_well_posed_real minv_0 = (1.0/p->m1);
     const formation_well_posed_real minv_2 = (1.0/p->m2);
     const formation_well_posed_real ph_0 = 1;
@@ -380,15 +382,11 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             y_2 = rb[2];
         }
     }
-    /* u = A^T y, v = Mb u (sparse) */
+    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
     const formation_well_posed_real u_0 = A_0_0*y_0 + A_1_0*y_1;
     const formation_well_posed_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const formation_well_posed_real u_2 = A_2_2*y_2 - A_0_0*y_0;
     const formation_well_posed_real u_3 = A_2_3*y_2 - A_0_1*y_0;
-    const formation_well_posed_real v_0 = mass_0_0*u_0;
-    const formation_well_posed_real v_1 = mass_1_1*u_1;
-    const formation_well_posed_real v_2 = mass_2_2*u_2;
-    const formation_well_posed_real v_3 = mass_3_3*u_3;
     /* S1 = A Mb^-1 A^T (sparse) */
     const formation_well_posed_real S1_0_0 = G_0_0_0*(minv_0 + minv_2);
     const formation_well_posed_real S1_1_0 = S2_1_0*minv_0;
@@ -445,10 +443,12 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const formation_well_posed_real gain = p->kappa + robust;
-        const formation_well_posed_real tau_0 = p1_0 - gain * v_0;
-        const formation_well_posed_real tau_1 = p1_1 - gain * v_1;
-        const formation_well_posed_real tau_2 = p1_2 - gain * v_2;
-        const formation_well_posed_real tau_3 = p1_3 - gain * v_3;
+        const formation_well_posed_real gm_0 = gain * mass_0_0;
+        const formation_well_posed_real gm_1 = gain * mass_2_2;
+        const formation_well_posed_real tau_0 = p1_0 - gm_0 * u_0;
+        const formation_well_posed_real tau_1 = p1_1 - gm_0 * u_1;
+        const formation_well_posed_real tau_2 = p1_2 - gm_1 * u_2;
+        const formation_well_posed_real tau_3 = p1_3 - gm_1 * u_3;
         const formation_well_posed_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         tau[0] = tau_0;
         tau[1] = tau_1;

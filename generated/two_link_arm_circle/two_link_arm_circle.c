@@ -173,17 +173,20 @@ int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_a
     {
         const two_link_arm_circle_real w0 = q[0] + q[1];
         const two_link_arm_circle_real w1 = sin(w0);
-        const two_link_arm_circle_real w2 = p->l2*w1;
-        const two_link_arm_circle_real w3 = w2 + p->l1*sin(q[0]);
+        const two_link_arm_circle_real e0 = sin(q[0]);
         const two_link_arm_circle_real w4 = cos(w0);
-        const two_link_arm_circle_real w5 = p->l2*w4;
-        const two_link_arm_circle_real w6 = w5 + p->l1*cos(q[0]);
+        const two_link_arm_circle_real e1 = cos(q[0]);
         const two_link_arm_circle_real w7 = t*p->w;
         const two_link_arm_circle_real w8 = sin(w7);
+        const two_link_arm_circle_real e2 = cos(w7);
+        const two_link_arm_circle_real w2 = p->l2*w1;
+        const two_link_arm_circle_real w3 = w2 + e0*p->l1;
+        const two_link_arm_circle_real w5 = p->l2*w4;
+        const two_link_arm_circle_real w6 = w5 + e1*p->l1;
         const two_link_arm_circle_real w9 = qd[0]*w3 + qd[1]*w2;
         const two_link_arm_circle_real w10 = qd[0]*w6 + qd[1]*w5;
         const two_link_arm_circle_real w11 = (p->w*p->w);
-        const two_link_arm_circle_real w12 = p->rc*cos(w7);
+        const two_link_arm_circle_real w12 = e2*p->rc;
         const two_link_arm_circle_real w13 = qd[0] + qd[1];
         const two_link_arm_circle_real w14 = -p->w*w12;
         const two_link_arm_circle_real w15 = p->rc*w8;
@@ -236,27 +239,31 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     }
     const two_link_arm_circle_real w0 = q[0] + q[1];
     const two_link_arm_circle_real w1 = sin(w0);
-    const two_link_arm_circle_real w2 = p->l2*w1;
-    const two_link_arm_circle_real w3 = w2 + p->l1*sin(q[0]);
-    const two_link_arm_circle_real w4 = p->l1*cos(q[0]);
+    const two_link_arm_circle_real e0 = sin(q[0]);
+    const two_link_arm_circle_real e1 = cos(q[0]);
     const two_link_arm_circle_real w5 = cos(w0);
-    const two_link_arm_circle_real w6 = p->l2*w5;
-    const two_link_arm_circle_real w7 = w4 + w6;
     const two_link_arm_circle_real w8 = t*p->w;
     const two_link_arm_circle_real w9 = sin(w8);
+    const two_link_arm_circle_real e2 = cos(w8);
+    const two_link_arm_circle_real e3 = sin(q[1]);
+    const two_link_arm_circle_real w22 = cos(q[1]);
+    const two_link_arm_circle_real w2 = p->l2*w1;
+    const two_link_arm_circle_real w3 = w2 + e0*p->l1;
+    const two_link_arm_circle_real w4 = e1*p->l1;
+    const two_link_arm_circle_real w6 = p->l2*w5;
+    const two_link_arm_circle_real w7 = w4 + w6;
     const two_link_arm_circle_real w10 = qd[0]*w3 + qd[1]*w2;
     const two_link_arm_circle_real w11 = qd[0]*w7 + qd[1]*w6;
     const two_link_arm_circle_real w12 = (p->w*p->w);
-    const two_link_arm_circle_real w13 = p->rc*cos(w8);
+    const two_link_arm_circle_real w13 = e2*p->rc;
     const two_link_arm_circle_real w14 = qd[0] + qd[1];
     const two_link_arm_circle_real w15 = -p->w*w13;
     const two_link_arm_circle_real w16 = p->rc*w9;
-    const two_link_arm_circle_real w17 = p->l1*sin(q[1]);
+    const two_link_arm_circle_real w17 = e3*p->l1;
     const two_link_arm_circle_real w18 = p->l2*p->m2;
     const two_link_arm_circle_real w19 = qd[1]*w17*w18;
     const two_link_arm_circle_real w20 = (p->l1*p->l1);
     const two_link_arm_circle_real w21 = (p->l2*p->l2);
-    const two_link_arm_circle_real w22 = cos(q[1]);
     const two_link_arm_circle_real w23 = 3*p->l1*w22;
     const two_link_arm_circle_real w24 = p->m1*w20 + p->m2*(w21 + (3*w20 + p->l2*w23));
     const two_link_arm_circle_real w25 = (1.0/3.0)*w24;
@@ -335,7 +342,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             y_1 = rb[1];
         }
     }
-    /* u = A^T y, v = Mb u (sparse) */
+    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
     const two_link_arm_circle_real u_0 = A_0_0*y_0 + A_1_0*y_1;
     const two_link_arm_circle_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const two_link_arm_circle_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;

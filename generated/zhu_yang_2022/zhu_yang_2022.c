@@ -3,7 +3,7 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 257 operations
+ * Straight-line expressions after common-subexpression elimination: 253 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
@@ -299,9 +299,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real w_2 = p->c_d*qd[2];
     const zhu_yang_2022_real w_3 = p->c_d*qd[3];
     const zhu_yang_2022_real mass_0_0 = p->m1;
-    const zhu_yang_2022_real mass_1_1 = p->m1;
     const zhu_yang_2022_real mass_2_2 = p->m2;
-    const zhu_yang_2022_real mass_3_3 = p->m2;
     const zhu_yang_2022_real minv_0 = (1.0/p->m1);
     const zhu_yang_2022_real minv_2 = (1.0/p->m2);
     const zhu_yang_2022_real ph_0 = 1;
@@ -370,15 +368,11 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             y_2 = rb[2];
         }
     }
-    /* u = A^T y, v = Mb u (sparse) */
+    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
     const zhu_yang_2022_real u_0 = A_0_0*y_0 + A_1_0*y_1;
     const zhu_yang_2022_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const zhu_yang_2022_real u_2 = A_2_2*y_2 - A_0_0*y_0;
     const zhu_yang_2022_real u_3 = A_2_3*y_2 - A_0_1*y_0;
-    const zhu_yang_2022_real v_0 = mass_0_0*u_0;
-    const zhu_yang_2022_real v_1 = mass_1_1*u_1;
-    const zhu_yang_2022_real v_2 = mass_2_2*u_2;
-    const zhu_yang_2022_real v_3 = mass_3_3*u_3;
     /* S1 = A Mb^-1 A^T (sparse) */
     const zhu_yang_2022_real S1_0_0 = G_0_0_0*(minv_0 + minv_2);
     const zhu_yang_2022_real S1_1_0 = S2_1_0*minv_0;
@@ -435,10 +429,12 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const zhu_yang_2022_real gain = p->kappa + robust;
-        const zhu_yang_2022_real tau_0 = p1_0 - gain * v_0;
-        const zhu_yang_2022_real tau_1 = p1_1 - gain * v_1;
-        const zhu_yang_2022_real tau_2 = p1_2 - gain * v_2;
-        const zhu_yang_2022_real tau_3 = p1_3 - gain * v_3;
+        const zhu_yang_2022_real gm_0 = gain * mass_0_0;
+        const zhu_yang_2022_real gm_1 = gain * mass_2_2;
+        const zhu_yang_2022_real tau_0 = p1_0 - gm_0 * u_0;
+        const zhu_yang_2022_real tau_1 = p1_1 - gm_0 * u_1;
+        const zhu_yang_2022_real tau_2 = p1_2 - gm_1 * u_2;
+        const zhu_yang_2022_real tau_3 = p1_3 - gm_1 * u_3;
         const zhu_yang_2022_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         tau[0] = tau_0;
         tau[1] = tau_1;

@@ -13,7 +13,8 @@ from typing import Callable
 import sympy as sp
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import environment, fast_paths, header_comment, name_table, print_statements, tail_sums
+from .common import (environment, fast_paths, force_terms, header_comment, mass_checks, name_table, print_statements,
+                     tail_sums)
 from .printers import balanced_sum, make_printer
 
 _MATH = ["sqrt", "fabs"]
@@ -95,13 +96,11 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         stages=_stages(plan, mixed),
         fast=fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
-        masses=_distinct(plan, [ref("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
-                         else [ref("mpd", g) for g in range(plan.nmpd)], names),
+        masses=_distinct(plan, mass_checks(plan), names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         betas=betas,
         rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
-        p1=[names[ref("p1", j)] for j in range(n)],
-        v=[names[ref("v", j)] for j in range(n)],
+        force=force_terms(plan, names),
         pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
@@ -131,7 +130,7 @@ def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[
     return {
         "S2": {"before_comment": "beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)",
                "before": mixed([st for st in plan.pre if kind(st[0]) != "S1"]),
-               "after_comment": "u = A^T y, v = Mb u (sparse)",
+               "after_comment": "u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain)",
                "after": mixed([st for st in plan.post if kind(st[0]) != "p1"])},
         "S1": {"before_comment": "S1 = A Mb^-1 A^T (sparse)",
                "before": mixed([st for st in plan.pre if kind(st[0]) == "S1"]),

@@ -74,6 +74,31 @@ def tail_sums(plan: Plan, names: dict[sp.Symbol, str]) -> dict[str, str]:
     }
 
 
+def mass_checks(plan: Plan) -> list[sp.Symbol]:
+    """What is tested for positive definiteness: each distinct diagonal mass, or the leading
+    principal minors of a symbolic Mb (a run-time Mb is tested by its factorisation)."""
+    if plan.mass_mode == "diag":
+        return [ref("mass", j, j) for j in sorted(set(plan.mass_rep))]
+    return [ref("mpd", g) for g in range(plan.nmpd)]
+
+
+def force_terms(plan: Plan, names: dict[sp.Symbol, str]) -> dict[str, list]:
+    """tau_j = p1_j - gain (Mb u)_j. A diagonal Mb is folded into the gain once per distinct mass,
+    ``gm_g = gain * m_g``, so tau_j = p1_j - gm_g u_j (two products per coordinate become one).
+    Returns ``{'scaled': [(gm, mass)], 'terms': [(p1_j, factor, vector_j)]}``."""
+    if plan.mass_mode != "diag":
+        return {"scaled": [], "terms": [(names[ref("p1", j)], "gain", names[ref("v", j)]) for j in range(plan.n)]}
+    group: dict[int, str] = {}
+    scaled, terms = [], []
+    for j in range(plan.n):
+        r = plan.mass_rep[j]
+        if r not in group:
+            group[r] = f"gm_{len(group)}"
+            scaled.append((group[r], names[ref("mass", r, r)]))
+        terms.append((names[ref("p1", j)], group[r], names[ref("u", j)]))
+    return {"scaled": scaled, "terms": terms}
+
+
 def header_comment(version: str, spec_file: str, spec_sha256: str) -> list[str]:
     """The first lines of every generated file: no timestamps, so output is reproducible."""
     return [

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import environment, fast_paths, header_comment, name_table, print_statements, tail_sums
+from .common import (environment, fast_paths, force_terms, header_comment, mass_checks, name_table, print_statements,
+                     tail_sums)
 from .printers import make_printer
 
 
@@ -54,8 +55,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         abc_temps=print_statements(kk.temps, abc_names, abc_print, fmt),
         abc_out=print_statements(kk.outputs, abc_names, abc_print, fmt),
         guards=[nm("guard", g) for g in range(plan.nguard)],
-        masses=[nm("mass", j, j) for j in range(n)] if plan.mass_mode == "diag"
-        else [nm("mpd", g) for g in range(plan.nmpd)],
+        masses=[names[m] for m in mass_checks(plan)],
         mass_entries=[(i, j, nm("mass", i, j)) for i in range(n) for j in range(i + 1)
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
@@ -63,7 +63,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         entries={S: entries(S) for S in ("S1", "S2")},
         xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
-        p1=[nm("p1", j) for j in range(n)], v=[nm("v", j) for j in range(n)],
+        force=force_terms(plan, names),
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
