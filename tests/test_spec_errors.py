@@ -217,8 +217,8 @@ CASES = [
     ("duplicate-yaml-key", sub(BASE, "  k1: 1\n", "  k1: 1\n  k1: 2\n"), ("k1: 2", 1, 0), None,
      "invalid YAML: .*duplicate key"),
     ("tab-indentation", sub(BASE, "  kappa: 1\n", "\tkappa: 1\n"), ("\tkappa", 1, 0), None, "invalid YAML"),
-    ("empty-document", "", None, None, "expected a mapping"),
-    ("scalar-document", "42\n", None, None, "expected a mapping"),
+    ("empty-document", "", None, None, "the document root: expected a mapping of the spec.s sections"),
+    ("scalar-document", "42\n", None, None, "the document root: expected a mapping .*got the number 42"),
     # -- version and form
     ("wrong-version", sub(BASE, "version: 1", "version: 2"), ("2\n", 1, 0), "version", "unsupported spec version 2"),
     ("version-not-integer", sub(BASE, "version: 1", "version: one"), ("one", 1, 0), "version",

@@ -67,6 +67,10 @@ class Node:
     def mapping(self, required: Iterable[str] = (), optional: Iterable[str] = ()) -> dict[str, "Node"]:
         """The children of a mapping; unknown or missing keys are errors."""
         if not isinstance(self.value, dict):
+            if not self.path:  # the document itself: say what it should hold
+                keys = ", ".join(list(required) + list(optional))
+                raise self.error(f"the document root: expected a mapping of the spec's sections ({keys}), "
+                                 f"got {_kind(self.value)}")
             raise self.error(f"expected a mapping, got {_kind(self.value)}")
         req, opt = list(required), list(optional)
         known = set(req) | set(opt)
