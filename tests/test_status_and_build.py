@@ -199,12 +199,18 @@ def test_symbolic_mass_inverse_checks_definiteness(generated):
     assert npm.control(*args[:4])[3] == 0
 
 
-def test_huge_finite_inputs_are_not_called_nonfinite(paper):
+def test_huge_finite_inputs_are_not_called_nonfinite(paper, generated):
     """The C tests the sum of the state first; a sum that overflows although every value is finite
     must not be reported as a non-finite input (each value is then tested on its own)."""
+    import re
+
+    from test_printers import _evaluate
+
     npm, _, _ = paper
     q, qd = [1.7e308, 5.0, 2.0, 2.0], [1.7e308, 0.0, 0.0, 0.0]
-    assert sum([0.0, *q, *qd, 5.0]) == float("inf")  # the fast test does fire
+    in_sum = re.findall(r"_real sum = (.*);", (generated(PAPER) / "zhu_yang_2022.c").read_text())[0]
+    names = {"t": 0.0, "alpha_hat_0": 5.0} | {f"q_{j}": x for j, x in enumerate(q)} | {f"qd_{j}": x for j, x in enumerate(qd)}
+    assert _evaluate(re.sub(r"(\w+)\[(\d+)\]", r"\1_\2", in_sum), names) == float("inf")  # the fast test fires
     (t, _, _, s), _ = _both(paper, 0.0, q, qd, [5.0])
     assert not s & npm.STATUS_NONFINITE_INPUT and s & npm.STATUS_OUTSIDE_DOMAIN and not t.any()
 

@@ -99,3 +99,96 @@ def test_two_link_arm_calls_are_hoisted():
     assert sum(kinds) >= 6
     last_call = max(i for i, c in enumerate(kinds) if c)
     assert last_call < sum(kinds) + 3  # only the few argument computations (q1 + q2, w t) between them
+
+
+NAMES_LIKE_TEMPORARIES = """\
+version: 1
+name: clash
+parameters: {w0: 2.0, h0: 0.5, e0: 1.5, e1: 0.3, m1: 1.0}
+system:
+  coordinates: [w1, h1]
+  M: {diag: [m1, m1]}
+  C: {diag: [0.1, e1]}
+  G: [e0*w1, h0]
+constraints:
+  - name: follow
+    servo: {h: (w1 + h1 - w0)**2 + sin(e0*w1) - cos(t), gain: 1}
+controller:
+  kappa: 5
+  lambda: 0.05
+  k1: 1
+  k2: 0.5
+  alpha0: [1, 1, 1]
+  phi_hat: [1, sqrt(w1_dot**2 + e1), (sin(w1) + h1_dot)**2]
+simulation:
+  t_final: 1
+  dt: 0.001
+  initial: {q: [0.2, 0.1], qd: [0, 0]}
+"""
+
+
+def test_spec_names_like_temporaries(tmp_path):
+    """Parameters and coordinates named w0, h0, e0, ... (what CSE and hoisting call their
+    temporaries) keep their meaning: C and NumPy agree with the independent reference controller,
+    and the call inside the power base (sin(w1) + h1_dot)**2 is hoisted too."""
+    from reference_controller import ReferenceController
+    from ukgen.build import build
+    from ukgen.casadi_check import relative_error, valid_states
+    from ukgen.controller import is_call
+    from ukgen.runtime import CController, load_numpy_module
+
+    spec = tmp_path / "clash.yaml"
+    spec.write_text(NAMES_LIKE_TEMPORARIES)
+    d = ukgen.derive_file(spec)
+    plan = plan_for(spec)
+    spec_names = {s.name for s in (*d.q, *d.qd, *d.params.values())}
+    for s, e in plan.control_kernel.temps + plan.constraints_kernel.temps:
+        assert s.name not in spec_names
+        assert not [a for a in sp.preorder_traversal(e) if is_call(a) and a is not e]
+    folder, _ = build(spec, tmp_path)
+    npm, cc = load_numpy_module(folder / "clash_numpy.py"), CController(folder / "clash.c")
+    ref = ReferenceController(d)
+    for t, q, qd in valid_states(d, 20, 4):
+        a = [1.0, 0.7, 0.4]
+        tn, bn, an, sn = npm.control(t, q, qd, a)
+        tc, bc, ac, sc = cc.control(t, q, qd, a)
+        tr, br, ar = ref.control(t, q, qd, a)
+        assert sn == sc == 0
+        assert relative_error(tr, tc) < 1e-9 and relative_error(tn, tc) < 1e-12
+        assert relative_error(ar, ac) < 1e-9
+
+
+def test_repeated_leading_minors_are_tested_once(tmp_path):
+    """A symbolic Mb whose diagonal blocks have equal leading minors: each distinct minor is one
+    local and one test (a repeated one used to leave an unused C local, an error under -Werror)."""
+    import subprocess
+
+    from ukgen.build import build
+
+    text = """\
+version: 1
+name: repeated
+parameters: {m: 2.0, k: 0.3, a: 0.5, l: 2.0}
+system:
+  coordinates: [x1, x2, x3]
+  M: [[3*m, k, 0], [k, 3*m, 0], [0, 0, 3*m]]
+  C: {diag: [0.1, 0.1, 0.1]}
+  G: [0, 0, 0]
+constraints:
+  - name: spread
+    servo: {h: (x1 - x2)**2 + x3 - a, gain: l}
+controller: {kappa: 5, lambda: 0.05, k1: 1, k2: 0.5, alpha0: 1}
+simulation:
+  t_final: 1
+  dt: 0.001
+  initial: {q: [0.2, 0.1, 0.3], qd: [0, 0, 0]}
+"""
+    spec = tmp_path / "repeated.yaml"
+    spec.write_text(text)
+    plan = plan_for(spec)
+    minors = [e for lhs, e in plan.control_kernel.outputs if parse_ref(lhs)[0] == "mpd"]
+    assert plan.mass_mode == "symbolic" and len(minors) == plan.nmpd == 2 and len(set(minors)) == 2  # 3m, 9m^2 - k^2
+    folder, _ = build(spec, tmp_path, targets=("c",))
+    res = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-c", str(folder / "repeated.c"),
+                          "-o", str(tmp_path / "x.o")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr

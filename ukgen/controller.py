@@ -153,13 +153,16 @@ class Plan:
         return self.control_kernel.op_count() + sum(count_ops(e) for _, e in stmts)
 
 
-def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
+def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Kernel:
     """SymPy CSE after pulling common factors out of sums (``2*x - 2*y`` -> ``2*(x - y)``, an exact
-    rewrite): fewer products, and CSE then sees the shared differences."""
+    rewrite): fewer products, and CSE then sees the shared differences. Temporaries are named
+    ``w0, h0, e0, ...`` skipping every name in ``taken`` (the spec's own symbols)."""
     exprs = [sp.factor_terms(e) for _, e in outputs]
-    temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w"), order="none")
+    taken = set(taken).union(*[e.free_symbols for e in exprs])
+    temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w", exclude=taken), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
-    power_names, call_names = sp.numbered_symbols("h"), sp.numbered_symbols("e")
+    power_names = sp.numbered_symbols("h", exclude=taken)
+    call_names = sp.numbered_symbols("e", exclude=taken)
 
     def is_power(x: sp.Basic) -> bool:
         return bool(x.is_Pow and x.exp.is_Integer and 1 < abs(int(x.exp)) <= 4 and not x.base.is_Atom)
@@ -177,7 +180,7 @@ def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]]) -> Kernel:
             hoisted.append((s, x))
             return s
 
-        return e.replace(is_power, power).replace(is_call, call)
+        return e.replace(is_call, call).replace(is_power, power)
 
     new_temps: list[tuple[sp.Symbol, sp.Expr]] = []
     for s, e in temps:
@@ -199,6 +202,8 @@ def is_call(x: sp.Basic) -> bool:
     """Nodes printed as a call into libm (fabs and sign are inline)."""
     if x.is_Pow:
         return not x.exp.is_Integer
+    if isinstance(x, (sp.Min, sp.Max)):
+        return True
     return isinstance(x, sp.Function) and not isinstance(x, (sp.Abs, sp.sign))
 
 
@@ -222,6 +227,8 @@ def synthesize(d: Derivation) -> Plan:
     alpha = [sp.Symbol(f"alpha__{a}") for a in range(len(d.phi_hat))]
     A_nz = [(i, j) for i in range(k) for j in range(n) if d.A[i, j] != 0]
     mass_mode, Minv, minors = _mass_mode(d)
+    minors = list(dict.fromkeys(minors))  # equal leading minors (repeated blocks) are tested once
+    spec_symbols = {d.t, *d.q, *d.qd, *d.params.values()}
     guards = [g for _, g in d.domains]
 
     abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), d.A[i, j]) for i, j in A_nz]
@@ -247,7 +254,7 @@ def synthesize(d: Derivation) -> Plan:
                                                   "k2": spec.controller.k2},
         alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
-        control_kernel=Kernel([], []), constraints_kernel=_cse(abc + guard_out),
+        control_kernel=Kernel([], []), constraints_kernel=_cse(abc + guard_out, spec_symbols),
         nguard=len(guards), A_nz=A_nz, nmpd=len(minors),
     )
     _sparse_products(plan, d, Minv)
@@ -266,7 +273,7 @@ def synthesize(d: Derivation) -> Plan:
                if (parse_ref(lhs) or ("",))[0] != "mass" or plan.mass_rep[parse_ref(lhs)[1][0]] == parse_ref(lhs)[1][0]]
     needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
               if lhs in used or (parse_ref(lhs) or ("",))[0] in always]
-    plan.control_kernel = _cse(needed)
+    plan.control_kernel = _cse(needed, spec_symbols)
     return plan
 
 

@@ -20,6 +20,10 @@ VEL_SUFFIX = "_dot"
 #: Names that parameters and coordinates may not take.
 RESERVED = {TIME, "E", "I", "S", "N", "O", "Q", "oo", "zoo", "nan", "kappa", "lambda", "k1", "k2",
             "alpha0", "gamma", "beta"} | set(FUNCTIONS) | set(CONSTANTS)
+#: Names the generated code gives its own symbols (array placeholders like ``A__0__1``, the
+#: straight-line solves' ``f1_det`` ..., the tolerances): a spec name may not look like them.
+GENERATED_PREFIXES = ("f1_", "f2_")
+GENERATED_NAMES = {"RANK_TOL", "ZERO_TOL"}
 CONSTRAINT_KINDS = ("velocity", "servo", "arrival", "band")
 
 
@@ -134,6 +138,9 @@ class _SpecReader:
     def _claim(self, name: str, node: Node, what: str) -> None:
         if name in RESERVED:
             raise node.error(f"{what} name {name!r} is reserved")
+        if "__" in name or name.startswith(GENERATED_PREFIXES) or name in GENERATED_NAMES:
+            raise node.error(f"{what} name {name!r} is reserved for names in the generated code "
+                             f"(no '__', no prefix {', '.join(GENERATED_PREFIXES)})")
         if name.endswith(VEL_SUFFIX):
             raise node.error(f"{what} name {name!r} may not end in {VEL_SUFFIX!r} (velocity names use it)")
         if name in self.taken:

@@ -354,7 +354,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         alpha_hat_dot[0] = alpha_hat_dot_0;
         alpha_hat_dot[1] = alpha_hat_dot_1;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
-         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
+         * (a spec has at least one adaptive parameter). */
         const coupled_carts_real sum = (tau_0 + tau_1) + (alpha_hat_dot_0 + alpha_hat_dot_1);
         if (COUPLED_CARTS_UNLIKELY(!(sum - sum == 0)) && !(coupled_carts_finite(tau, COUPLED_CARTS_NQ) && coupled_carts_finite(beta, COUPLED_CARTS_NC)
                 && coupled_carts_finite(alpha_hat_dot, COUPLED_CARTS_NALPHA))) {

@@ -459,7 +459,8 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         beta[2] = beta_2;
         alpha_hat_dot[0] = alpha_hat_dot_0;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
-         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
+         * (a spec has at least one adaptive parameter). */
         const formation_well_posed_real sum = (tau_0 + tau_1) + (tau_2 + (tau_3 + alpha_hat_dot_0));
         if (FORMATION_WELL_POSED_UNLIKELY(!(sum - sum == 0)) && !(formation_well_posed_finite(tau, FORMATION_WELL_POSED_NQ) && formation_well_posed_finite(beta, FORMATION_WELL_POSED_NC)
                 && formation_well_posed_finite(alpha_hat_dot, FORMATION_WELL_POSED_NALPHA))) {

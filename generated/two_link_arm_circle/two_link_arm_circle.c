@@ -399,7 +399,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         beta[1] = beta_1;
         alpha_hat_dot[0] = alpha_hat_dot_0;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
-         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
+         * (a spec has at least one adaptive parameter). */
         const two_link_arm_circle_real sum = tau_0 + (tau_1 + alpha_hat_dot_0);
         if (TWO_LINK_ARM_CIRCLE_UNLIKELY(!(sum - sum == 0)) && !(two_link_arm_circle_finite(tau, TWO_LINK_ARM_CIRCLE_NQ) && two_link_arm_circle_finite(beta, TWO_LINK_ARM_CIRCLE_NC)
                 && two_link_arm_circle_finite(alpha_hat_dot, TWO_LINK_ARM_CIRCLE_NALPHA))) {

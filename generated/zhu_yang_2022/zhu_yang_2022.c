@@ -445,7 +445,8 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         beta[2] = beta_2;
         alpha_hat_dot[0] = alpha_hat_dot_0;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
-         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite. */
+         * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
+         * (a spec has at least one adaptive parameter). */
         const zhu_yang_2022_real sum = (tau_0 + tau_1) + (tau_2 + (tau_3 + alpha_hat_dot_0));
         if (ZHU_YANG_2022_UNLIKELY(!(sum - sum == 0)) && !(zhu_yang_2022_finite(tau, ZHU_YANG_2022_NQ) && zhu_yang_2022_finite(beta, ZHU_YANG_2022_NC)
                 && zhu_yang_2022_finite(alpha_hat_dot, ZHU_YANG_2022_NALPHA))) {

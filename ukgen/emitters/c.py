@@ -109,8 +109,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         # plain sums: non-finite if any term is (or on overflow, which the emitted code re-tests)
         input_sum=balanced_sum(["t", *[f"q[{j}]" for j in range(n)], *[f"qd[{j}]" for j in range(n)],
                                 *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]),
-        output_sum=balanced_sum([f"tau_{j}" for j in range(n)]
-                                + ([f"alpha_hat_dot_{a}" for a in range(plan.nalpha)] if plan.nalpha else ["nb"])),
+        output_sum=balanced_sum([f"tau_{j}" for j in range(n)] + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]),
         **tail_sums(plan, names),
     )
     env = environment()
