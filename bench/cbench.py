@@ -12,6 +12,7 @@ over rounds is reported. All files are compiled with the same compiler and flags
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -149,6 +150,10 @@ def main_source(impls: list[CImpl]) -> str:
               "        for (j = 0; j < NIMPL; ++j) impls[j].check();",
               "        return 0;",
               "    }",
+              "    if (argc > 2 && strcmp(argv[1], \"count\") == 0) {  /* one timing loop each, for callgrind */",
+              "        for (j = 0; j < NIMPL; ++j) impls[j].time(atol(argv[2]));",
+              "        return 0;",
+              "    }",
               "    for (j = 0; j < NIMPL; ++j) {  /* calibrate: iterations for ~target_ns per measurement */",
               "        long it = 256;",
               "        double ns = impls[j].time(it);",
@@ -232,6 +237,25 @@ def run_timing(exe: Path, rounds: int, target_ms: float) -> dict[str, dict[str, 
     return {k: {"median": statistics.median(v), "min": min(v), "max": max(v), "rounds": len(v), "iters": iters[k],
                 "latency": statistics.median(lat[k]), "latency_min": min(lat[k]), "samples": v, "lat_samples": lat[k]}
             for k, v in samples.items()}
+
+
+def run_instructions(exe: Path, keys: list[str], iters: int = 2048) -> dict[str, float] | None:
+    """Instructions executed per call of each implementation (callgrind, inclusive of the libm calls
+    it makes and of the timing loop's few instructions), or None without valgrind. Unlike a time,
+    this does not depend on the machine's load."""
+    if not (shutil.which("valgrind") and shutil.which("callgrind_annotate")):
+        return None
+    out = exe.parent / "callgrind.out"
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe), "count", str(iters)],
+                   capture_output=True, text=True, check=True)
+    ann = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out)],
+                         capture_output=True, text=True, check=True).stdout
+    res: dict[str, float] = {}
+    for key in keys:
+        m = re.search(r"^\s*([\d,]+) .*\b" + re.escape(key) + r"_time\b", ann, re.M)
+        if m:
+            res[key] = int(m.group(1).replace(",", "")) / iters
+    return res
 
 
 def paired_ratio(times: dict, a: str, b: str, metric: str = "median") -> tuple[float, float, float]:

@@ -315,6 +315,24 @@ def main(argv: list[str] | None = None) -> int:
     if skipped:
         emit("Skipped specs: " + "; ".join(skipped))
         emit()
+    log("counting instructions (callgrind)")
+    icount = cbench.run_instructions(exe, [im.key for im in impls])
+    report["c_instructions"] = icount
+    if icount:
+        rows = []
+        for im in impls:
+            cas = next((x.key for x in impls if x.group == im.group and x.key.endswith("_casadi")), None)
+            n = icount.get(im.key)
+            rows.append([im.group, im.label, f"{n:,.0f}" if n else "-",
+                         f"{n / icount[cas]:.2f}" if n and cas and icount.get(cas) else "-"])
+        emit("Instructions executed per call (valgrind callgrind, one loop over the 64 states; deterministic, "
+             "unlike the times above; includes libm calls and the timing loop's few instructions):")
+        emit()
+        emit(table(["spec", "implementation", "instructions per call", "x CasADi C"], rows))
+        emit()
+    else:
+        emit("Instructions per call: not measured (valgrind's callgrind is not installed).")
+        emit()
     ctab, errs = check_table(impls, checks)
     emit("Agreement (same states, same parameters):")
     emit()
