@@ -287,7 +287,7 @@ def test_disassembly_call_graph_and_frames():
 
 
 def test_op_count_of_c_source():
-    from ukgen.embed_analysis import count_ops
+    from ukgen.embed_opcount import count_ops
 
     src = """
     #include <math.h>

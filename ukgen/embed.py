@@ -27,7 +27,8 @@ runs the image on QEMU and reports
 * that a float image contains no double-precision helpers (``__aeabi_d*``, ``__aeabi_*2d``,
   libgcc ``*df*`` routines); if it does the offenders and their callers are an error.
 
-Building and running live in :mod:`ukgen.embed_build`, the analysis in :mod:`ukgen.embed_analysis`.
+Building and running live in :mod:`ukgen.embed_build`, the analysis in :mod:`ukgen.embed_analysis`
+and :mod:`ukgen.embed_opcount`.
 :func:`ukgen.embed_build.run_on_qemu` builds the same image for a given table of states and returns the
 parsed outputs (used by the tests to compare against the host's double-precision build).
 """
@@ -43,10 +44,8 @@ from pathlib import Path
 from typing import Sequence
 
 from .cli import command
-from .embed_analysis import (
-    CallGraph, OpCount, StackResult, SymbolRow, Totals, _union_length, count_ops, generator_op_count, size_report,
-    stack_analysis,
-)
+from .embed_analysis import CallGraph, StackResult, SymbolRow, Totals, _union_length, size_report, stack_analysis
+from .embed_opcount import OpCount, count_ops, generator_op_count
 from .embed_build import _DOUBLE_HELPER, CFLAGS, Image, build_image, generate_files, require_tools, run_image
 from .embed_support.testprog import ENTRY_POINTS, parse_output
 from .errors import ToolchainError, UkgenError
