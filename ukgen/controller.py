@@ -42,6 +42,9 @@ ZERO_TOL = {"double": "1e-14", "float": "1e-8"}
 RANK_TOL = {"double": "1e-10", "float": "1e-5"}
 DAMPING = {"double": "1e-8", "float": "1e-4"}
 
+#: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
+GAIN = sp.Symbol("gain")
+
 STATUS_FLAGS = [
     ("RANK_LOSS_AMA", 1, "A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force)"),
     ("RANK_LOSS_AAT", 2, "A A^T was rank deficient: solved with damping (p2, p3 are damped)"),
@@ -137,6 +140,8 @@ class Plan:
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: straight-line solves of S1 (into x) and S2 (into y), None where too large
     fast: dict[str, SolveProgram | None] = field(default_factory=dict)
+    #: after the gain (placeholder ``gain``) is known: tau = p1 - gain Mb u, as tau__j
+    tail: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
     mass_rep: list[int] = field(default_factory=list)
 
@@ -145,8 +150,9 @@ class Plan:
         return ["kappa", "lambda", "k1", "k2"]
 
     def op_count(self) -> int:
-        """Operations in the straight-line parts (kernel, sparse products, k x k solves), after CSE."""
-        stmts = self.pre + self.post
+        """Operations in the straight-line parts (kernel, sparse products, k x k solves and
+        tau = p1 - gain Mb u), after CSE."""
+        stmts = self.pre + self.post + self.tail
         for prog in self.fast.values():
             if prog is not None:
                 stmts = stmts + prog.factor + prog.solve
@@ -261,14 +267,12 @@ def synthesize(d: Derivation) -> Plan:
     # Only what the products and checks read goes into the control kernel: a coordinate that no
     # constraint touches needs neither its w_j nor its Mb^-1 entry (and unused C locals are errors).
     used: set[sp.Basic] = set()
-    for _, e in plan.pre + plan.post:
+    for _, e in plan.pre + plan.post + plan.tail:
         used |= e.free_symbols
     always = {"guard", "ph", "mpd"} | ({"mass"} if mass_mode != "symbolic" else set())
     if mass_mode == "runtime":
         always |= {"w", "A"}  # read by the run-time solves Mb^-1 [A^T, w]
     if mass_mode == "diag":  # one local per distinct mass: mass__j__j for j = mass_rep[j]
-        first: dict[sp.Expr, int] = {}
-        plan.mass_rep = [first.setdefault(d.M[j, j], j) for j in range(n)]
         dyn = [(lhs, e) for lhs, e in dyn
                if (parse_ref(lhs) or ("",))[0] != "mass" or plan.mass_rep[parse_ref(lhs)[1][0]] == parse_ref(lhs)[1][0]]
     needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
@@ -329,19 +333,37 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     for i, j in plan.A_nz:
         cols[j].append((i, rows[i][j]))
     post: list[tuple[sp.Symbol, sp.Expr]] = []
-    for j in range(n):
-        post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
-        post.append((ref("u", j), sp.Add(*[a * ref("y", i) for i, a in cols[j]])))
-    for j in range(n):
-        if mode != "diag":  # a diagonal Mb is applied with the gain: (gain m_j) u_j, see force_terms
+    tail: list[tuple[sp.Symbol, sp.Expr]] = []
+    if mode == "diag":
+        # tau = p1 - gain Mb u = A^T x - gain Mb A^T y; with m_j equal within a group g,
+        # tau_j = sum_i A_ij z_ig with z_ig = x_i - (gain m_g) y_i: one product per non-zero of A
+        # instead of two, and neither p1 nor u is kept across a solve.
+        first: dict[sp.Expr, int] = {}
+        plan.mass_rep = [first.setdefault(d.M[j, j], j) for j in range(n)]
+        group = {r: g for g, r in enumerate(sorted(set(plan.mass_rep)))}
+        for r, g in group.items():
+            tail.append((ref("gm", g), GAIN * ref("mass", r, r)))
+        pairs = sorted({(i, group[plan.mass_rep[j]]) for i, j in plan.A_nz})
+        for i, g in pairs:
+            tail.append((ref("z", i, g), ref("x", i) - ref("gm", g) * ref("y", i)))
+        for j in range(n):
+            g = group[plan.mass_rep[j]]
+            tail.append((ref("tau", j), sp.Add(*[a * ref("z", i, g) for i, a in cols[j]])))
+    else:
+        for j in range(n):
+            post.append((ref("p1", j), sp.Add(*[a * ref("x", i) for i, a in cols[j]])))
+            post.append((ref("u", j), sp.Add(*[a * ref("y", i) for i, a in cols[j]])))
+        for j in range(n):
             terms = []
             for l in range(n):
                 a, b = max(j, l), min(j, l)
                 if d.M[a, b] != 0:
                     terms.append(ref("mass", a, b) * ref("u", l))
             post.append((ref("v", j), sp.Add(*terms)))
+            tail.append((ref("tau", j), ref("p1", j) - GAIN * ref("v", j)))
     plan.pre = pre
     plan.post = post
+    plan.tail = tail
     for name, rhs in (("S1", "x"), ("S2", "y")):
         entries = {}
         for lhs, _ in pre:

@@ -3,7 +3,7 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 84 operations
+ * Straight-line expressions after common-subexpression elimination: 88 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
@@ -295,7 +295,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             y_1 = rb[1];
         }
     }
-    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
+    /* u = A^T y, v = Mb u (sparse) */
     const coupled_carts_real u_0 = A_0_0*y_0;
     const coupled_carts_real u_1 = A_1_1*y_1;
     const coupled_carts_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
@@ -343,15 +343,18 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const coupled_carts_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const coupled_carts_real gain = p->kappa + robust;
-        const coupled_carts_real tau_0 = p1_0 - gain * v_0;
-        const coupled_carts_real tau_1 = p1_1 - gain * v_1;
+        /* tau = p1 - gain Mb u (sparse) */
+        const coupled_carts_real tau_0 = p1_0 - gain*v_0;
+        const coupled_carts_real tau_1 = p1_1 - gain*v_1;
         const coupled_carts_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
         const coupled_carts_real alpha_hat_dot_1 = p->k1 * ph_1 * nb - p->k2 * alpha_hat[1];
+        /* The stores alternate between the output arrays: gcc's -O2 vectorizer would otherwise pack
+         * tau's lanes and shuffle scalars into vectors for them (more instructions, not fewer). */
         tau[0] = tau_0;
-        tau[1] = tau_1;
         beta[0] = beta_0;
-        beta[1] = beta_1;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        tau[1] = tau_1;
+        beta[1] = beta_1;
         alpha_hat_dot[1] = alpha_hat_dot_1;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
          * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite

@@ -291,7 +291,9 @@ def control(t, q, qd, alpha_hat, params=None):
 
         robust = numpy.where(nb * phi > p["lambda"], phi / nb, phi * phi / p["lambda"])
         gain = p["kappa"] + robust
-        tau = _stack([p1_0 - gain * v_0, p1_1 - gain * v_1, ], B)
+        tau_0 = p1_0 - gain*v_0
+        tau_1 = p1_1 - gain*v_1
+        tau = _stack([tau_0, tau_1, ], B)
         beta = _stack([beta_0, beta_1], B)
         alpha_hat_dot = _stack([p["k1"] * ph_0 * nb - p["k2"] * alpha_hat[0], p["k1"] * ph_1 * nb - p["k2"] * alpha_hat[1], ], B)
         post = numpy.where(bad1, STATUS_RANK_LOSS_AMA, 0) | numpy.where(bad2, STATUS_RANK_LOSS_AAT, 0)

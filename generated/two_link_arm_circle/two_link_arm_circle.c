@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 219 operations
+ * Straight-line expressions after common-subexpression elimination: 223 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -342,7 +342,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             y_1 = rb[1];
         }
     }
-    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
+    /* u = A^T y, v = Mb u (sparse) */
     const two_link_arm_circle_real u_0 = A_0_0*y_0 + A_1_0*y_1;
     const two_link_arm_circle_real u_1 = A_0_1*y_0 + A_1_1*y_1;
     const two_link_arm_circle_real v_0 = mass_0_0*u_0 + mass_1_0*u_1;
@@ -390,14 +390,17 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const two_link_arm_circle_real gain = p->kappa + robust;
-        const two_link_arm_circle_real tau_0 = p1_0 - gain * v_0;
-        const two_link_arm_circle_real tau_1 = p1_1 - gain * v_1;
+        /* tau = p1 - gain Mb u (sparse) */
+        const two_link_arm_circle_real tau_0 = p1_0 - gain*v_0;
+        const two_link_arm_circle_real tau_1 = p1_1 - gain*v_1;
         const two_link_arm_circle_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        /* The stores alternate between the output arrays: gcc's -O2 vectorizer would otherwise pack
+         * tau's lanes and shuffle scalars into vectors for them (more instructions, not fewer). */
         tau[0] = tau_0;
-        tau[1] = tau_1;
         beta[0] = beta_0;
-        beta[1] = beta_1;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        tau[1] = tau_1;
+        beta[1] = beta_1;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
          * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
          * (a spec has at least one adaptive parameter). */

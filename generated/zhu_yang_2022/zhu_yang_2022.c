@@ -3,7 +3,7 @@
  * spec sha256 ebdecd127499e179e2bb77352949f3493d179c71b67a6971e56e65d41b2a9e3c
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 253 operations
+ * Straight-line expressions after common-subexpression elimination: 251 operations
  * (SymPy count_ops) in the kernel and the sparse products of zhu_yang_2022_control.
  */
 #include "zhu_yang_2022.h"
@@ -368,11 +368,6 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             y_2 = rb[2];
         }
     }
-    /* u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain) */
-    const zhu_yang_2022_real u_0 = A_0_0*y_0 + A_1_0*y_1;
-    const zhu_yang_2022_real u_1 = A_0_1*y_0 + A_1_1*y_1;
-    const zhu_yang_2022_real u_2 = A_2_2*y_2 - A_0_0*y_0;
-    const zhu_yang_2022_real u_3 = A_2_3*y_2 - A_0_1*y_0;
     /* S1 = A Mb^-1 A^T (sparse) */
     const zhu_yang_2022_real S1_0_0 = G_0_0_0*(minv_0 + minv_2);
     const zhu_yang_2022_real S1_1_0 = S2_1_0*minv_0;
@@ -418,32 +413,34 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             x_2 = rb[2];
         }
     }
-    /* p1 = A^T x (sparse) */
-    const zhu_yang_2022_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
-    const zhu_yang_2022_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
-    const zhu_yang_2022_real p1_2 = A_2_2*x_2 - A_0_0*x_0;
-    const zhu_yang_2022_real p1_3 = A_2_3*x_2 - A_0_1*x_0;
     {
         const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
         const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
         const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
         const zhu_yang_2022_real gain = p->kappa + robust;
-        const zhu_yang_2022_real gm_0 = gain * mass_0_0;
-        const zhu_yang_2022_real gm_1 = gain * mass_2_2;
-        const zhu_yang_2022_real tau_0 = p1_0 - gm_0 * u_0;
-        const zhu_yang_2022_real tau_1 = p1_1 - gm_0 * u_1;
-        const zhu_yang_2022_real tau_2 = p1_2 - gm_1 * u_2;
-        const zhu_yang_2022_real tau_3 = p1_3 - gm_1 * u_3;
+        /* tau = p1 - gain Mb u (sparse) */
+        const zhu_yang_2022_real gm_0 = gain*mass_0_0;
+        const zhu_yang_2022_real gm_1 = gain*mass_2_2;
+        const zhu_yang_2022_real z_0_0 = x_0 - gm_0*y_0;
+        const zhu_yang_2022_real z_0_1 = x_0 - gm_1*y_0;
+        const zhu_yang_2022_real z_1_0 = x_1 - gm_0*y_1;
+        const zhu_yang_2022_real z_2_1 = x_2 - gm_1*y_2;
+        const zhu_yang_2022_real tau_0 = A_0_0*z_0_0 + A_1_0*z_1_0;
+        const zhu_yang_2022_real tau_1 = A_0_1*z_0_0 + A_1_1*z_1_0;
+        const zhu_yang_2022_real tau_2 = A_2_2*z_2_1 - A_0_0*z_0_1;
+        const zhu_yang_2022_real tau_3 = A_2_3*z_2_1 - A_0_1*z_0_1;
         const zhu_yang_2022_real alpha_hat_dot_0 = p->k1 * ph_0 * nb - p->k2 * alpha_hat[0];
+        /* The stores alternate between the output arrays: gcc's -O2 vectorizer would otherwise pack
+         * tau's lanes and shuffle scalars into vectors for them (more instructions, not fewer). */
         tau[0] = tau_0;
-        tau[1] = tau_1;
-        tau[2] = tau_2;
-        tau[3] = tau_3;
         beta[0] = beta_0;
-        beta[1] = beta_1;
-        beta[2] = beta_2;
         alpha_hat_dot[0] = alpha_hat_dot_0;
+        tau[1] = tau_1;
+        beta[1] = beta_1;
+        tau[2] = tau_2;
+        beta[2] = beta_2;
+        tau[3] = tau_3;
         /* As for the inputs: one sum, each output tested only if it is not finite. beta needs no
          * term of its own: a non-finite beta makes ||beta||, hence every alpha_hat_dot, non-finite
          * (a spec has at least one adaptive parameter). */

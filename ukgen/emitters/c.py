@@ -13,8 +13,7 @@ from typing import Callable
 import sympy as sp
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import (environment, fast_paths, force_terms, header_comment, mass_checks, name_table, print_statements,
-                     tail_sums)
+from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
 _MATH = ["sqrt", "fabs"]
@@ -32,7 +31,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
                 "const": f"{plan.name.upper()}_{x}"}[kind]
 
     def flat(kind: str, idx: tuple[int, ...]) -> str:
-        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n}
+        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n, "z": n}
         if kind in ("mass", "minv") and plan.mass_mode == "diag":
             return f"{kind}[{idx[0]}]"
         if len(idx) == 2:
@@ -58,7 +57,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     # declared mutable; every other local is const. First occurrence declares, later ones assign.
     stmts_all = ck.outputs + plan.pre + [st for prog in plan.fast.values() if prog for st in prog.factor + prog.solve]
     seen: dict[sp.Symbol, int] = {}
-    for lhs, _ in stmts_all + plan.post:
+    for lhs, _ in stmts_all + plan.post + plan.tail:
         seen[lhs] = seen.get(lhs, 0) + 1
     declared: set[sp.Symbol] = set()
 
@@ -100,7 +99,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         betas=betas,
         rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
-        force=force_terms(plan, names),
+        tail=mixed(plan.tail),
+        stores=_interleaved_stores(n, betas, plan.nalpha),
         pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
@@ -119,9 +119,17 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     }
 
 
+def _interleaved_stores(n: int, betas: list[str], nalpha: int) -> list[str]:
+    """``tau[0] = ...; beta[0] = ...; alpha_hat_dot[0] = ...; tau[1] = ...`` in turn."""
+    columns = [[f"tau[{j}] = tau_{j};" for j in range(n)], [f"beta[{i}] = {b};" for i, b in enumerate(betas)],
+               [f"alpha_hat_dot[{a}] = alpha_hat_dot_{a};" for a in range(nalpha)]]
+    return [col[r] for r in range(max(map(len, columns))) for col in columns if r < len(col)]
+
+
 def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]) -> dict[str, dict]:
     """The sparse products around the two solves, in the order that keeps the fewest values live:
-    everything but S1, solve S2, u and v; then S1, solve S1, p1 (S1 reuses S2's products)."""
+    everything but S1, solve S2, u and v; then S1, solve S1, p1 (S1 reuses S2's products). With a
+    diagonal Mb there is no u, v or p1: tau comes from x and y directly (``Plan.tail``)."""
     def kind(lhs: sp.Symbol) -> str:
         r = parse_ref(lhs)
         return r[0] if r is not None else ""
@@ -129,7 +137,7 @@ def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[
     return {
         "S2": {"before_comment": "beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)",
                "before": mixed([st for st in plan.pre if kind(st[0]) != "S1"]),
-               "after_comment": "u = A^T y, v = Mb u (sparse; a diagonal Mb is applied with the gain)",
+               "after_comment": "u = A^T y, v = Mb u (sparse)",
                "after": mixed([st for st in plan.post if kind(st[0]) != "p1"])},
         "S1": {"before_comment": "S1 = A Mb^-1 A^T (sparse)",
                "before": mixed([st for st in plan.pre if kind(st[0]) == "S1"]),

@@ -8,7 +8,7 @@ from typing import Callable
 import jinja2
 import sympy as sp
 
-from ..controller import Plan, parse_ref, ref
+from ..controller import GAIN, Plan, parse_ref, ref
 from .printers import balanced_sum
 
 #: How each placeholder array is indexed: 'flat' arrays of given row length, or 1-D.
@@ -40,7 +40,8 @@ def name_table(plan: Plan, scalar: Callable[[str, object], str], array: ArrayInd
     names.update({s: s.name for s in temps})
     names.update({sp.Symbol(c): scalar("const", c) for c in ("RANK_TOL", "ZERO_TOL")})
     fast = [st for prog in plan.fast.values() if prog is not None for st in prog.factor + prog.solve]
-    for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post, fast):
+    names[GAIN] = "gain"
+    for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post, plan.tail, fast):
         for lhs, rhs in stmts:
             for s in {lhs} | rhs.free_symbols:
                 r = parse_ref(s)  # type: ignore[arg-type]
@@ -80,23 +81,6 @@ def mass_checks(plan: Plan) -> list[sp.Symbol]:
     if plan.mass_mode == "diag":
         return [ref("mass", j, j) for j in sorted(set(plan.mass_rep))]
     return [ref("mpd", g) for g in range(plan.nmpd)]
-
-
-def force_terms(plan: Plan, names: dict[sp.Symbol, str]) -> dict[str, list]:
-    """tau_j = p1_j - gain (Mb u)_j. A diagonal Mb is folded into the gain once per distinct mass,
-    ``gm_g = gain * m_g``, so tau_j = p1_j - gm_g u_j (two products per coordinate become one).
-    Returns ``{'scaled': [(gm, mass)], 'terms': [(p1_j, factor, vector_j)]}``."""
-    if plan.mass_mode != "diag":
-        return {"scaled": [], "terms": [(names[ref("p1", j)], "gain", names[ref("v", j)]) for j in range(plan.n)]}
-    group: dict[int, str] = {}
-    scaled, terms = [], []
-    for j in range(plan.n):
-        r = plan.mass_rep[j]
-        if r not in group:
-            group[r] = f"gm_{len(group)}"
-            scaled.append((group[r], names[ref("mass", r, r)]))
-        terms.append((names[ref("p1", j)], group[r], names[ref("u", j)]))
-    return {"scaled": scaled, "terms": terms}
 
 
 def header_comment(version: str, spec_file: str, spec_sha256: str) -> list[str]:

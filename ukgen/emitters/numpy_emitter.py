@@ -2,8 +2,7 @@
 from __future__ import annotations
 
 from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import (environment, fast_paths, force_terms, header_comment, mass_checks, name_table, print_statements,
-                     tail_sums)
+from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
 
@@ -63,7 +62,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         entries={S: entries(S) for S in ("S1", "S2")},
         xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
-        force=force_terms(plan, names),
+        tail=print_statements(plan.tail, names, doprint, fmt),
         pre=print_statements(plan.pre, names, doprint, fmt),
         post=print_statements(plan.post, names, doprint, fmt),
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
