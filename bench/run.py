@@ -354,8 +354,8 @@ def main(argv: list[str] | None = None) -> int:
     emit(f"Naive SymPy for {paper_name}: {pinfo['naive_tree_ops']:,} ops as one tree (no CSE), "
          f"{pinfo['ops_sympy_cse']:,} after sympy.cse; built in {pinfo['naive_build_seconds']:.1f} s, "
          f"C file {pinfo['sympy_cse_c_bytes']:,} B with CSE, {pinfo['sympy_nocse_c_bytes']:,} B without.")
-    emit("ukgen ops: `ukgen.build.plan_for(spec).op_count()` (straight-line kernel, sparse products and the "
-         "written-out k x k solves, after CSE; the looped fallback routine is not counted). CasADi ops: SX "
+    emit("ukgen ops: `ukgen.build.plan_for(spec).op_count()` (straight-line kernel, sparse products, the "
+         "written-out k x k solves and tau, after CSE; the looped fallback routine is not counted). CasADi ops: SX "
          "instructions of the controller Function other than input, output and constant "
          "(`n_instructions()` counts those too). Naive SymPy: ukgen's op counter on the sympy.cse output.")
     emit()
