@@ -75,7 +75,13 @@ def _adjugate(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Sym
     temps.append(det)
     # det = prod of the LDL pivots <= prod of the diagonals (Hadamard), and each pivot ratio
     # d_j / S_jj <= 1: det > RANK_TOL * prod S_jj implies every pivot passes the routine's test.
-    test = sp.And(sp.StrictGreaterThan(det, RANK_TOL * sp.Mul(*[M[j, j] for j in range(k)])), *_zero_test(S, k))
+    diag = sp.Mul(*[M[j, j] for j in range(k)])
+    for j in range(k):  # a cofactor that is the product of the other diagonals (zeros between them)
+        others = sp.Mul(*[M[i, i] for i in range(k) if i != j])
+        if k > 2 and (j, j) in cof and sp.expand(M.cofactor(j, j) - others) == 0:
+            diag = M[j, j] * cof[j, j]
+            break
+    test = sp.And(sp.StrictGreaterThan(det, RANK_TOL * diag), *_zero_test(S, k))
     inv = sp.Symbol(f"{prefix}inv")
     sol = [sp.Symbol(f"{prefix}y{i}") for i in range(k)]
     solve: list[tuple[sp.Symbol, sp.Expr]] = [(inv, 1 / det)]

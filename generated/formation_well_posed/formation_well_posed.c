@@ -352,7 +352,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f2_c2_1 = S2_1_0*S2_2_0;
         const formation_well_posed_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
         const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
-        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*S2_1_1*S2_2_2)) {
+        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*f2_c0_0)) {
             const formation_well_posed_real f2_inv = (1.0/f2_det);
             const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
             const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
@@ -397,7 +397,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
         const formation_well_posed_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
         const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
-        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*S1_1_1*S1_2_2)) {
+        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*f1_c0_0)) {
             const formation_well_posed_real f1_inv = (1.0/f1_det);
             const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
             const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));

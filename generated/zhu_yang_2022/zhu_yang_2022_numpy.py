@@ -324,7 +324,7 @@ def control(t, q, qd, alpha_hat, params=None):
         x_0 = f1_y0
         x_1 = f1_y1
         x_2 = f1_y2
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_det, RANK_TOL*S1_0_0*S1_1_1*S1_2_2),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_2_2, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))))), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_det, RANK_TOL*S1_0_0*f1_c0_0),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_2_2, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))))), (B,))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), (2, 0, S1_2_0), (2, 2, S1_2_2), ], B), True)
@@ -348,7 +348,7 @@ def control(t, q, qd, alpha_hat, params=None):
         y_0 = f2_y0
         y_1 = f2_y1
         y_2 = f2_y2
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_det, RANK_TOL*S2_0_0*S2_1_1*S2_2_2),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_2_2, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))))), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_det, RANK_TOL*S2_0_0*f2_c0_0),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_2_2, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))))), (B,))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 0, S2_1_0), (1, 1, S2_1_1), (2, 0, S2_2_0), (2, 2, S2_2_2), ], B), True)
