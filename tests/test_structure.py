@@ -192,3 +192,29 @@ simulation:
     res = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-c", str(folder / "repeated.c"),
                           "-o", str(tmp_path / "x.o")], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
+
+
+def test_angle_sums_use_the_parts():
+    """sin/cos of q1 + q2 (and q1 + q2 + q3) come from sin/cos of the parts by the addition
+    theorems when those are computed anyway: the same values (to rounding), fewer libm calls."""
+    import math
+
+    from ukgen.controller import _angle_sums
+
+    q1, q2, q3, t = sp.symbols("q1 q2 q3 t")
+    exprs = [sp.sin(q1) + sp.cos(q2) * sp.sin(q3), sp.cos(q1 + q2) * t, sp.sin(q1 + q2 + q3), sp.sin(t + q1 ** 2)]
+    out = _angle_sums(exprs)
+    calls = {f.args[0] for e in out for f in e.atoms(sp.sin, sp.cos)}
+    assert calls == {q1, q2, q3, t + q1 ** 2}  # the last one has no computed parts: left alone
+    point = {q1: 0.7, q2: -1.3, q3: 2.9, t: 0.4}
+    for a, b in zip(exprs, out):
+        assert math.isclose(float(a.subs(point)), float(b.subs(point)), rel_tol=1e-14, abs_tol=1e-15)
+
+
+def test_two_link_arm_has_one_sincos_per_angle():
+    """The arm's kernel calls sin/cos of q1, q2 and w t only; q1 + q2 uses the addition theorem."""
+    plan = plan_for(ROOT / "specs" / "two_link_arm_circle.yaml")
+    args = {f.args[0] for _, e in plan.control_kernel.temps + plan.control_kernel.outputs
+            for f in e.atoms(sp.sin, sp.cos)}
+    q1, q2 = plan.q
+    assert q1 + q2 not in args and {q1, q2} <= args and len(args) == 3

@@ -163,7 +163,7 @@ def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Ker
     """SymPy CSE after pulling common factors out of sums (``2*x - 2*y`` -> ``2*(x - y)``, an exact
     rewrite): fewer products, and CSE then sees the shared differences. Temporaries are named
     ``w0, h0, e0, ...`` skipping every name in ``taken`` (the spec's own symbols)."""
-    exprs = [sp.factor_terms(e) for _, e in outputs]
+    exprs = _angle_sums([sp.factor_terms(e) for _, e in outputs])
     taken = set(taken).union(*[e.free_symbols for e in exprs])
     temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w", exclude=taken), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -202,6 +202,32 @@ def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Ker
         hoisted.clear()
         new_out.append((s, e2))
     return Kernel(_calls_first(new_temps), new_out)
+
+
+def _angle_sums(exprs: list[sp.Expr]) -> list[sp.Expr]:
+    """sin(a + b) and cos(a + b) by the addition theorems when sin or cos of a and of b are
+    computed anyway (a robot arm's q1 + q2): a few products instead of a libm sincos call, which
+    costs about as much as the rest of a small controller. Arguments are taken smallest first,
+    so a + b + c can use the rewritten a + b."""
+    trig = (sp.sin, sp.cos)
+    have = {f.args[0] for e in exprs for f in e.atoms(*trig)}
+    rule: dict[sp.Expr, tuple[sp.Expr, sp.Expr]] = {}  # u -> (sin u, cos u) in terms of parts
+    for u in sorted((u for u in have if u.is_Add), key=lambda u: (len(u.args), sp.default_sort_key(u))):
+        for b in u.args:
+            a = u - b
+            if a in have and b in have:
+                sa, ca = rule.get(a, (sp.sin(a), sp.cos(a)))
+                sb, cb = rule.get(b, (sp.sin(b), sp.cos(b)))
+                rule[u] = (sa * cb + ca * sb, ca * cb - sa * sb)
+                break
+    if not rule:
+        return exprs
+
+    def rewrite(f: sp.Expr) -> sp.Expr:
+        sin_u, cos_u = rule[f.args[0]]
+        return sin_u if isinstance(f, sp.sin) else cos_u
+
+    return [e.replace(lambda x: isinstance(x, trig) and x.args[0] in rule, rewrite) for e in exprs]
 
 
 def is_call(x: sp.Basic) -> bool:

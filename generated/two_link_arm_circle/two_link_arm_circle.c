@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 223 operations
+ * Straight-line expressions after common-subexpression elimination: 221 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -237,59 +237,61 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
         }
     }
-    const two_link_arm_circle_real w0 = q[0] + q[1];
-    const two_link_arm_circle_real w1 = sin(w0);
-    const two_link_arm_circle_real e0 = sin(q[0]);
-    const two_link_arm_circle_real e1 = cos(q[0]);
-    const two_link_arm_circle_real w5 = cos(w0);
-    const two_link_arm_circle_real w8 = t*p->w;
-    const two_link_arm_circle_real w9 = sin(w8);
-    const two_link_arm_circle_real e2 = cos(w8);
-    const two_link_arm_circle_real e3 = sin(q[1]);
-    const two_link_arm_circle_real w22 = cos(q[1]);
-    const two_link_arm_circle_real w2 = p->l2*w1;
-    const two_link_arm_circle_real w3 = w2 + e0*p->l1;
-    const two_link_arm_circle_real w4 = e1*p->l1;
-    const two_link_arm_circle_real w6 = p->l2*w5;
-    const two_link_arm_circle_real w7 = w4 + w6;
-    const two_link_arm_circle_real w10 = qd[0]*w3 + qd[1]*w2;
-    const two_link_arm_circle_real w11 = qd[0]*w7 + qd[1]*w6;
-    const two_link_arm_circle_real w12 = (p->w*p->w);
-    const two_link_arm_circle_real w13 = e2*p->rc;
-    const two_link_arm_circle_real w14 = qd[0] + qd[1];
-    const two_link_arm_circle_real w15 = -p->w*w13;
-    const two_link_arm_circle_real w16 = p->rc*w9;
-    const two_link_arm_circle_real w17 = e3*p->l1;
-    const two_link_arm_circle_real w18 = p->l2*p->m2;
-    const two_link_arm_circle_real w19 = qd[1]*w17*w18;
-    const two_link_arm_circle_real w20 = (p->l1*p->l1);
-    const two_link_arm_circle_real w21 = (p->l2*p->l2);
-    const two_link_arm_circle_real w23 = 3*p->l1*w22;
-    const two_link_arm_circle_real w24 = p->m1*w20 + p->m2*(w21 + (3*w20 + p->l2*w23));
-    const two_link_arm_circle_real w25 = (1.0/3.0)*w24;
-    const two_link_arm_circle_real w26 = w23 + 2*p->l2;
-    const two_link_arm_circle_real w27 = p->m2*w21;
-    const two_link_arm_circle_real w28 = 4*p->m1 + 12*p->m2 - 9*p->m2*(w22*w22);
-    const two_link_arm_circle_real w29 = 1/(w20*w28);
-    const two_link_arm_circle_real w30 = 12*w29;
-    const two_link_arm_circle_real A_0_0 = -w3;
-    const two_link_arm_circle_real A_0_1 = -w2;
-    const two_link_arm_circle_real A_1_0 = w7;
-    const two_link_arm_circle_real A_1_1 = w6;
-    const two_link_arm_circle_real b_0 = qd[0]*w11 + p->l2*qd[1]*w14*w5 - (p->gs*(p->rc*p->w*w9 - w10) + w12*w13);
-    const two_link_arm_circle_real b_1 = qd[0]*w10 + p->l2*qd[1]*w1*w14 - (p->gs*(w11 + w15) + w12*w16);
-    const two_link_arm_circle_real c_0 = -(p->gs*(w7 - (w13 + p->xc)) + p->w*w16);
-    const two_link_arm_circle_real c_1 = -(w15 + p->gs*(w3 - (w16 + p->yc)));
-    const two_link_arm_circle_real w_0 = (1.0/2.0)*p->g*p->m2*w6 + (1.0/2.0)*p->g*w4*(p->m1 + 2*p->m2) - (1.0/2.0*qd[0]*w19 + 1.0/2.0*w14*w19);
-    const two_link_arm_circle_real w_1 = (1.0/2.0)*w18*(p->g*w5 + w17*(qd[0]*qd[0]));
-    const two_link_arm_circle_real mass_0_0 = w25;
-    const two_link_arm_circle_real mass_1_0 = (1.0/6.0)*w18*w26;
-    const two_link_arm_circle_real mass_1_1 = (1.0/3.0)*w27;
-    const two_link_arm_circle_real minv_0_0 = w30;
-    const two_link_arm_circle_real minv_1_0 = -6*w26*w29/p->l2;
-    const two_link_arm_circle_real minv_1_1 = w24*w30/(p->m2*w21);
-    const two_link_arm_circle_real mpd_0 = w25;
-    const two_link_arm_circle_real mpd_1 = (1.0/36.0)*w20*w27*w28;
+    const two_link_arm_circle_real w0 = sin(q[0]);
+    const two_link_arm_circle_real w1 = cos(q[0]);
+    const two_link_arm_circle_real w2 = sin(q[1]);
+    const two_link_arm_circle_real w3 = cos(q[1]);
+    const two_link_arm_circle_real w11 = t*p->w;
+    const two_link_arm_circle_real e0 = sin(w11);
+    const two_link_arm_circle_real e1 = cos(w11);
+    const two_link_arm_circle_real w4 = w0*w3 + w1*w2;
+    const two_link_arm_circle_real w5 = p->l2*w4;
+    const two_link_arm_circle_real w6 = w5 + p->l1*w0;
+    const two_link_arm_circle_real w7 = p->l1*w1;
+    const two_link_arm_circle_real w8 = w1*w3 - w0*w2;
+    const two_link_arm_circle_real w9 = p->l2*w8;
+    const two_link_arm_circle_real w10 = w7 + w9;
+    const two_link_arm_circle_real w12 = e0*p->rc;
+    const two_link_arm_circle_real w13 = p->w*w12;
+    const two_link_arm_circle_real w14 = qd[0]*w6 + qd[1]*w5;
+    const two_link_arm_circle_real w15 = qd[0]*w10 + qd[1]*w9;
+    const two_link_arm_circle_real w16 = (p->w*p->w);
+    const two_link_arm_circle_real w17 = e1*p->rc;
+    const two_link_arm_circle_real w18 = qd[0] + qd[1];
+    const two_link_arm_circle_real w19 = -p->w*w17;
+    const two_link_arm_circle_real w20 = (1.0/2.0)*p->g;
+    const two_link_arm_circle_real w21 = p->l1*w2;
+    const two_link_arm_circle_real w22 = p->l2*p->m2;
+    const two_link_arm_circle_real w23 = (1.0/2.0)*w22;
+    const two_link_arm_circle_real w24 = qd[1]*w21*w23;
+    const two_link_arm_circle_real w25 = (p->l1*p->l1);
+    const two_link_arm_circle_real w26 = (p->l2*p->l2);
+    const two_link_arm_circle_real w27 = 3*p->l1*w3;
+    const two_link_arm_circle_real w28 = p->m1*w25 + p->m2*(w26 + (3*w25 + p->l2*w27));
+    const two_link_arm_circle_real w29 = (1.0/3.0)*w28;
+    const two_link_arm_circle_real w30 = w27 + 2*p->l2;
+    const two_link_arm_circle_real w31 = p->m2*w26;
+    const two_link_arm_circle_real w32 = 4*p->m1 + 12*p->m2 - 9*p->m2*(w3*w3);
+    const two_link_arm_circle_real w33 = 1/(w25*w32);
+    const two_link_arm_circle_real w34 = 12*w33;
+    const two_link_arm_circle_real A_0_0 = -w6;
+    const two_link_arm_circle_real A_0_1 = -w5;
+    const two_link_arm_circle_real A_1_0 = w10;
+    const two_link_arm_circle_real A_1_1 = w9;
+    const two_link_arm_circle_real b_0 = qd[0]*w15 + p->l2*qd[1]*w18*w8 - (p->gs*(w13 - w14) + w16*w17);
+    const two_link_arm_circle_real b_1 = qd[0]*w14 + p->l2*qd[1]*w18*w4 - (p->gs*(w15 + w19) + w12*w16);
+    const two_link_arm_circle_real c_0 = -(w13 + p->gs*(w10 - (w17 + p->xc)));
+    const two_link_arm_circle_real c_1 = -(w19 + p->gs*(w6 - (w12 + p->yc)));
+    const two_link_arm_circle_real w_0 = p->m2*w20*w9 + w20*w7*(p->m1 + 2*p->m2) - (qd[0]*w24 + w18*w24);
+    const two_link_arm_circle_real w_1 = w23*(p->g*w8 + w21*(qd[0]*qd[0]));
+    const two_link_arm_circle_real mass_0_0 = w29;
+    const two_link_arm_circle_real mass_1_0 = (1.0/6.0)*w22*w30;
+    const two_link_arm_circle_real mass_1_1 = (1.0/3.0)*w31;
+    const two_link_arm_circle_real minv_0_0 = w34;
+    const two_link_arm_circle_real minv_1_0 = -6*w30*w33/p->l2;
+    const two_link_arm_circle_real minv_1_1 = w28*w34/(p->m2*w26);
+    const two_link_arm_circle_real mpd_0 = w29;
+    const two_link_arm_circle_real mpd_1 = (1.0/36.0)*w25*w31*w32;
     const two_link_arm_circle_real ph_0 = 1;
     if (TWO_LINK_ARM_CIRCLE_UNLIKELY(!(mpd_0 > 0) || !(mpd_1 > 0))) {
         status |= TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD;
