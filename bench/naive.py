@@ -98,11 +98,9 @@ def c_source(nc: NaiveController, func: str, header: str, params_type: str, use_
 
 
 def op_count(exprs) -> int:
-    """Operations as ukgen counts them (``ukgen.controller.count_ops`` if present, else SymPy's count_ops)."""
-    try:
-        from ukgen.controller import count_ops
-    except ImportError:  # older ukgen
-        return int(sum(sp.count_ops(e) for e in exprs))
+    """Operations as ukgen counts them (``ukgen.kernel.count_ops``)."""
+    from ukgen.kernel import count_ops
+
     return int(sum(count_ops(e) for e in exprs))
 
 

@@ -9,7 +9,8 @@ import sympy as sp
 import ukgen
 from conftest import ROOT, SPECS, spec_ids
 from ukgen.build import plan_for
-from ukgen.controller import count_ops, parse_ref, signed_duplicates
+from ukgen.controller import parse_ref, signed_duplicates
+from ukgen.kernel import count_ops
 
 
 def _nz(A: sp.Matrix) -> list[tuple[int, int]]:
@@ -69,7 +70,7 @@ def test_count_ops_counts_as_printed():
 def test_kernel_order_is_valid_and_calls_come_first(spec):
     """Kernel temporaries are defined before use, and every libm call (clobbering all FP
     registers) comes before any temporary that no call needs."""
-    from ukgen.controller import is_call
+    from ukgen.kernel import is_call
 
     kernel = plan_for(spec).control_kernel
     defined: set[sp.Symbol] = set()
@@ -92,7 +93,7 @@ def test_kernel_order_is_valid_and_calls_come_first(spec):
 
 def test_two_link_arm_calls_are_hoisted():
     """The two-link arm's sin/cos calls are all at the top of the kernel."""
-    from ukgen.controller import is_call
+    from ukgen.kernel import is_call
 
     kernel = plan_for(ROOT / "specs" / "two_link_arm_circle.yaml").control_kernel
     kinds = [is_call(e) for _, e in kernel.temps]
@@ -134,7 +135,7 @@ def test_spec_names_like_temporaries(tmp_path):
     from reference_controller import ReferenceController
     from ukgen.build import build
     from ukgen.casadi_check import relative_error, valid_states
-    from ukgen.controller import is_call
+    from ukgen.kernel import is_call
     from ukgen.runtime import CController, load_numpy_module
 
     spec = tmp_path / "clash.yaml"
@@ -199,7 +200,7 @@ def test_angle_sums_use_the_parts():
     theorems when those are computed anyway: the same values (to rounding), fewer libm calls."""
     import math
 
-    from ukgen.controller import _angle_sums
+    from ukgen.kernel import _angle_sums
 
     q1, q2, q3, t = sp.symbols("q1 q2 q3 t")
     exprs = [sp.sin(q1) + sp.cos(q2) * sp.sin(q3), sp.cos(q1 + q2) * t, sp.sin(q1 + q2 + q3), sp.sin(t + q1 ** 2)]

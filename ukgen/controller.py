@@ -2,14 +2,15 @@
 
 The plan holds straight-line SymPy expressions that the emitters print:
 
-* a *kernel* (CSE'd): entries of A, b, c, the nominal mass matrix (or its
-  inverse when ``Mb`` is diagonal), ``w = Cb q' + Gb + fb``, ``phi_hat`` and the
-  domain guards of barrier constraints;
+* a *kernel* (CSE'd, :mod:`ukgen.kernel`): entries of A, b, c, the nominal mass
+  matrix (or its inverse when ``Mb`` is diagonal), ``w = Cb q' + Gb + fb``,
+  ``phi_hat`` and the domain guards of barrier constraints;
 * *sparse products* over placeholder symbols that name kernel results
   (``A__i__j`` and so on), written only where the structure is non-zero:
   ``beta = A q' - c``, ``S1 = A Mb^-1 A^T`` with ``r = b + A Mb^-1 w``,
-  ``S2 = A A^T``, then ``p1 = A^T x``, ``u = A^T y``, ``v = Mb u`` (for a diagonal
-  ``Mb`` the emitters apply ``m_j`` together with the gain instead).
+  ``S2 = A A^T``, then ``p1 = A^T x``, ``u = A^T y``, ``v = Mb u``, and the
+  ``tail`` ``tau = p1 - gain v`` (for a diagonal ``Mb`` directly
+  ``tau_j = sum_i A_ij (x_i - gain m_j y_i)``, without p1, u or v).
 
 Between the two, the emitted code factors ``S1`` and ``S2`` (k x k, Cholesky
 with a rank-loss threshold and a damped fallback) and, for a configuration
@@ -33,6 +34,7 @@ import sympy as sp
 
 from . import __version__
 from .derivation import Derivation
+from .kernel import Kernel, count_ops, cse
 from .linalg import SolveProgram, solve_program
 
 #: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
@@ -55,36 +57,6 @@ STATUS_FLAGS = [
 ]
 
 
-def count_ops(e: sp.Basic) -> int:
-    """Arithmetic operations and function calls in an expression tree, as emitted: a sum or
-    product of m terms is m - 1 operations, a power x**k with 1 < |k| <= 4 is |k| - 1 products
-    (plus a division when k < 0), any other power or function call is one operation. A term
-    ``-x*y`` of a sum costs what ``x*y`` does (the sum is printed as ``P - N``), and a sum of
-    negative terms only is one negation more."""
-    total = 0
-    stack: list[tuple[sp.Basic, bool]] = [(e, False)]
-    while stack:
-        node, in_sum = stack.pop()
-        if node.is_Atom:
-            continue
-        args = node.args
-        if node.is_Add:
-            total += len(args) - 1 + all(a.could_extract_minus_sign() for a in args)
-        elif node.is_Mul:
-            total += len(args) - 1 - (in_sum and args[0] == -1)
-        elif node.is_Pow:
-            ex = node.exp
-            if ex.is_Integer and 1 < abs(int(ex)) <= 4:
-                total += abs(int(ex)) - 1 + (int(ex) < 0)
-            else:
-                total += 1
-            args = (node.base,)
-        else:
-            total += 1
-        stack.extend((a, bool(node.is_Add)) for a in args)
-    return total
-
-
 def ref(kind: str, *idx: int) -> sp.Symbol:
     """A placeholder symbol standing for element ``kind[idx]`` of an emitted array."""
     return sp.Symbol("__".join([kind, *map(str, idx)]))
@@ -97,15 +69,14 @@ def parse_ref(sym: sp.Symbol) -> tuple[str, tuple[int, ...]] | None:
     return parts[0], tuple(int(p) for p in parts[1:])
 
 
-@dataclass
-class Kernel:
-    """CSE'd straight-line code: temporaries then outputs (placeholder symbol, expression)."""
-
-    temps: list[tuple[sp.Symbol, sp.Expr]]
-    outputs: list[tuple[sp.Symbol, sp.Expr]]
-
-    def op_count(self) -> int:
-        return sum(count_ops(e) for _, e in self.temps + self.outputs)
+def matrix_entries(stmts: list[tuple[sp.Symbol, sp.Expr]], kind: str) -> list[tuple[tuple[int, int], sp.Symbol]]:
+    """``((i, l), placeholder)`` of the statements that define entries of matrix ``kind`` (S1, S2)."""
+    out = []
+    for lhs, _ in stmts:
+        r = parse_ref(lhs)
+        if r is not None and r[0] == kind:
+            out.append(((r[1][0], r[1][1]), lhs))
+    return out
 
 
 @dataclass
@@ -159,98 +130,6 @@ class Plan:
         return self.control_kernel.op_count() + sum(count_ops(e) for _, e in stmts)
 
 
-def _cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Kernel:
-    """SymPy CSE after pulling common factors out of sums (``2*x - 2*y`` -> ``2*(x - y)``, an exact
-    rewrite): fewer products, and CSE then sees the shared differences. Temporaries are named
-    ``w0, h0, e0, ...`` skipping every name in ``taken`` (the spec's own symbols)."""
-    exprs = _angle_sums([sp.factor_terms(e) for _, e in outputs])
-    taken = set(taken).union(*[e.free_symbols for e in exprs])
-    temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w", exclude=taken), order="none")
-    hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
-    power_names = sp.numbered_symbols("h", exclude=taken)
-    call_names = sp.numbered_symbols("e", exclude=taken)
-
-    def is_power(x: sp.Basic) -> bool:
-        return bool(x.is_Pow and x.exp.is_Integer and 1 < abs(int(x.exp)) <= 4 and not x.base.is_Atom)
-
-    def hoist(e: sp.Expr) -> sp.Expr:
-        """Give non-atomic bases of small integer powers a temporary (they are printed as products),
-        and every library call one of its own (so that it can be scheduled early, see below)."""
-        def power(x: sp.Pow) -> sp.Expr:
-            s = next(power_names)
-            hoisted.append((s, x.base))
-            return sp.Pow(s, x.exp, evaluate=False)
-
-        def call(x: sp.Expr) -> sp.Expr:
-            s = next(call_names)
-            hoisted.append((s, x))
-            return s
-
-        return e.replace(is_call, call).replace(is_power, power)
-
-    new_temps: list[tuple[sp.Symbol, sp.Expr]] = []
-    for s, e in temps:
-        # a temporary that is a call already (w = sin(...)) keeps it; its arguments are hoisted
-        e2 = e.func(*[hoist(a) for a in e.args], evaluate=False) if is_call(e) else hoist(e)
-        new_temps.extend(hoisted)
-        hoisted.clear()
-        new_temps.append((s, e2))
-    new_out = []
-    for (s, _), e in zip(outputs, reduced):
-        e2 = hoist(e)
-        new_temps.extend(hoisted)
-        hoisted.clear()
-        new_out.append((s, e2))
-    return Kernel(_calls_first(new_temps), new_out)
-
-
-def _angle_sums(exprs: list[sp.Expr]) -> list[sp.Expr]:
-    """sin(a + b) and cos(a + b) by the addition theorems when sin or cos of a and of b are
-    computed anyway (a robot arm's q1 + q2): a few products instead of a libm sincos call, which
-    costs about as much as the rest of a small controller. Arguments are taken smallest first,
-    so a + b + c can use the rewritten a + b."""
-    trig = (sp.sin, sp.cos)
-    have = {f.args[0] for e in exprs for f in e.atoms(*trig)}
-    rule: dict[sp.Expr, tuple[sp.Expr, sp.Expr]] = {}  # u -> (sin u, cos u) in terms of parts
-    for u in sorted((u for u in have if u.is_Add), key=lambda u: (len(u.args), sp.default_sort_key(u))):
-        for b in u.args:
-            a = u - b
-            if a in have and b in have:
-                sa, ca = rule.get(a, (sp.sin(a), sp.cos(a)))
-                sb, cb = rule.get(b, (sp.sin(b), sp.cos(b)))
-                rule[u] = (sa * cb + ca * sb, ca * cb - sa * sb)
-                break
-    if not rule:
-        return exprs
-
-    def rewrite(f: sp.Expr) -> sp.Expr:
-        sin_u, cos_u = rule[f.args[0]]
-        return sin_u if isinstance(f, sp.sin) else cos_u
-
-    return [e.replace(lambda x: isinstance(x, trig) and x.args[0] in rule, rewrite) for e in exprs]
-
-
-def is_call(x: sp.Basic) -> bool:
-    """Nodes printed as a call into libm (fabs and sign are inline)."""
-    if x.is_Pow:
-        return not x.exp.is_Integer
-    if isinstance(x, (sp.Min, sp.Max)):
-        return True
-    return isinstance(x, sp.Function) and not isinstance(x, (sp.Abs, sp.sign))
-
-
-def _calls_first(temps: list[tuple[sp.Symbol, sp.Expr]]) -> list[tuple[sp.Symbol, sp.Expr]]:
-    """Library calls, with what their arguments need, before all other temporaries: every
-    floating-point register is clobbered by a call, so values computed before it must be spilled."""
-    need: set[sp.Symbol] = set()
-    deps = {s: e.free_symbols for s, e in temps}
-    for s, e in reversed(temps):
-        if is_call(e) or s in need:
-            need |= {d for d in deps[s] if d in deps}
-            need.add(s)
-    return [st for st in temps if st[0] in need] + [st for st in temps if st[0] not in need]
-
-
 def synthesize(d: Derivation) -> Plan:
     """Build the controller plan from a derivation."""
     m = d.model
@@ -268,9 +147,13 @@ def synthesize(d: Derivation) -> Plan:
     guard_out = [(ref("guard", g), e) for g, e in enumerate(guards)]
     w = d.C * sp.Matrix(d.qd) + d.G + d.f
     dyn: list[tuple[sp.Symbol, sp.Expr]] = [(ref("w", j), w[j]) for j in range(n)]
+    # diagonal Mb: coordinates with equal masses (a robot's x and y) share one local mass__r__r and
+    # one minv__r, r = mass_rep[j] the first of them
+    first: dict[sp.Expr, int] = {}
+    mass_rep = [first.setdefault(d.M[j, j], j) for j in range(n)] if mass_mode == "diag" else []
     if mass_mode == "diag":
-        dyn += [(ref("mass", j, j), d.M[j, j]) for j in range(n)]
-        dyn += [(ref("minv", j), 1 / d.M[j, j]) for j in range(n)]
+        dyn += [(ref("mass", r, r), d.M[r, r]) for r in first.values()]
+        dyn += [(ref("minv", r), 1 / d.M[r, r]) for r in first.values()]
     else:
         dyn += [(ref("mass", i, j), d.M[i, j]) for i in range(n) for j in range(i + 1) if d.M[i, j] != 0]
     if mass_mode == "symbolic":
@@ -286,8 +169,8 @@ def synthesize(d: Derivation) -> Plan:
                                                   "k2": spec.controller.k2},
         alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
-        control_kernel=Kernel([], []), constraints_kernel=_cse(abc + guard_out, spec_symbols),
-        nguard=len(guards), A_nz=A_nz, nmpd=len(minors),
+        control_kernel=Kernel([], []), constraints_kernel=cse(abc + guard_out, spec_symbols),
+        nguard=len(guards), A_nz=A_nz, nmpd=len(minors), mass_rep=mass_rep,
     )
     _sparse_products(plan, d, Minv)
     # Only what the products and checks read goes into the control kernel: a coordinate that no
@@ -298,12 +181,9 @@ def synthesize(d: Derivation) -> Plan:
     always = {"guard", "ph", "mpd"} | ({"mass"} if mass_mode != "symbolic" else set())
     if mass_mode == "runtime":
         always |= {"w", "A"}  # read by the run-time solves Mb^-1 [A^T, w]
-    if mass_mode == "diag":  # one local per distinct mass: mass__j__j for j = mass_rep[j]
-        dyn = [(lhs, e) for lhs, e in dyn
-               if (parse_ref(lhs) or ("",))[0] != "mass" or plan.mass_rep[parse_ref(lhs)[1][0]] == parse_ref(lhs)[1][0]]
     needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
               if lhs in used or (parse_ref(lhs) or ("",))[0] in always]
-    plan.control_kernel = _cse(needed, spec_symbols)
+    plan.control_kernel = cse(needed, spec_symbols)
     return plan
 
 
@@ -350,7 +230,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         beta = sp.Add(*[a * plan.qd[j] for j, a in rows[i].items()])
         pre.append((ref("beta", i), sp.collect(beta, sorted(beta.free_symbols - set(plan.qd), key=str)) - ref("c", i)))
     if mode == "diag":
-        pre += _diag_products(d, rows, k)
+        pre += _diag_products(plan, rows)
     else:
         pre += _general_products(plan, rows, Minv)
     for i in range(k):
@@ -364,9 +244,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         # tau = p1 - gain Mb u = A^T x - gain Mb A^T y; with m_j equal within a group g,
         # tau_j = sum_i A_ij z_ig with z_ig = x_i - (gain m_g) y_i: one product per non-zero of A
         # instead of two, and neither p1 nor u is kept across a solve.
-        first: dict[sp.Expr, int] = {}
-        plan.mass_rep = [first.setdefault(d.M[j, j], j) for j in range(n)]
-        group = {r: g for g, r in enumerate(sorted(set(plan.mass_rep)))}
+        group = mass_groups(plan)
         for r, g in group.items():
             tail.append((ref("gm", g), GAIN * ref("mass", r, r)))
         pairs = sorted({(i, group[plan.mass_rep[j]]) for i, j in plan.A_nz})
@@ -391,12 +269,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     plan.post = post
     plan.tail = tail
     for name, rhs in (("S1", "x"), ("S2", "y")):
-        entries = {}
-        for lhs, _ in pre:
-            r = parse_ref(lhs)
-            if r is not None and r[0] == name:
-                entries[r[1]] = lhs
-        plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)])
+        plan.fast[name] = solve_program(f"f{name[1]}_", dict(matrix_entries(pre, name)), [ref(rhs, i) for i in range(k)])
 
 
 def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int, int], tuple[int, int]]:
@@ -473,21 +346,22 @@ def _general_products(plan: Plan, rows: list[dict[int, sp.Expr]],
     return pre
 
 
-def _diag_products(d: Derivation, rows: list[dict[int, sp.Expr]], k: int) -> list[tuple[sp.Symbol, sp.Expr]]:
+def mass_groups(plan: Plan) -> dict[int, int]:
+    """Diagonal Mb: representative coordinate -> group number (groups in order of appearance)."""
+    return {r: g for g, r in enumerate(sorted(set(plan.mass_rep)))}
+
+
+def _diag_products(plan: Plan, rows: list[dict[int, sp.Expr]]) -> list[tuple[sp.Symbol, sp.Expr]]:
     """S2 = A A^T, S1 = A Mb^-1 A^T and x = b + A Mb^-1 w for a diagonal Mb.
 
     Coordinates with the same nominal mass (a robot's x and y, say) form a group sharing one
     ``1/m``. Each entry of S2 is a sum of per-group partial sums G_g of products A_ik A_lk, and
     the same partial sums give S1 = sum_g G_g / m_g: the products are formed once for both.
     """
-    group: dict[int, int] = {}
-    rep: list[int] = []  # the coordinate whose Mb^-1 entry stands for its group
-    keys: dict[sp.Expr, int] = {}
-    for j in range(d.model.n):
-        g = keys.setdefault(d.M[j, j], len(keys))
-        if g == len(rep):
-            rep.append(j)
-        group[j] = g
+    k = plan.k
+    groups = mass_groups(plan)
+    group = {j: groups[r] for j, r in enumerate(plan.mass_rep)}
+    rep = sorted(groups)  # rep[g]: the coordinate whose Mb^-1 entry stands for group g
     out: list[tuple[sp.Symbol, sp.Expr]] = []
     s1: list[tuple[sp.Symbol, sp.Expr]] = []
     named: dict[sp.Expr, sp.Expr] = {}  # a partial sum written once, however many groups share it

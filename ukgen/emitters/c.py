@@ -12,7 +12,7 @@ from typing import Callable
 
 import sympy as sp
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, matrix_entries, parse_ref, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
@@ -155,18 +155,9 @@ def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
     return list(first.values())
 
 
-def _entries(plan: Plan, S: str) -> list[tuple[int, int, sp.Symbol]]:
-    out = []
-    for lhs, _ in plan.pre:
-        r = parse_ref(lhs)
-        if r is not None and r[0] == S:
-            out.append((r[1][0], r[1][1], lhs))
-    return out
-
-
 def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
     """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback."""
-    return [(i * plan.k + l, names[s]) for i, l, s in _entries(plan, S)]
+    return [(i * plan.k + l, names[s]) for (i, l), s in matrix_entries(plan.pre, S)]
 
 
 def _literal(v: float, precision: str) -> str:

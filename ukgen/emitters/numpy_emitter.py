@@ -1,7 +1,7 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, matrix_entries, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
@@ -31,14 +31,6 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     doprint = make_printer("numpy", names)
     fmt = "{lhs} = {rhs}"
 
-    def entries(S: str) -> list[tuple[int, int, str]]:
-        out = []
-        for lhs, _ in plan.pre:
-            r = parse_ref(lhs)
-            if r is not None and r[0] == S:
-                out.append((r[1][0], r[1][1], names[lhs]))
-        return out
-
     def nm(kind: str, *idx: int) -> str:
         return names[ref(kind, *idx)]
     ctx = dict(
@@ -59,7 +51,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, nm("w", j)) for j in range(n)]] if plan.mass_mode == "runtime" else [],
-        entries={S: entries(S) for S in ("S1", "S2")},
+        entries={S: [(i, l, names[e]) for (i, l), e in matrix_entries(plan.pre, S)] for S in ("S1", "S2")},
         xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
         tail=print_statements(plan.tail, names, doprint, fmt),
