@@ -79,7 +79,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     lit = "F" if precision == "float" else ""
     suffix = "f" if precision == "float" else ""
     ctx = dict(
-        plan=plan, name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
+        name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
         real_type="float" if precision == "float" else "double", precision=precision,
         comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS,
         nguard=plan.nguard, mass_mode=plan.mass_mode,
@@ -97,7 +97,6 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, mass_checks(plan), names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
-        betas=betas,
         rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
         tail=mixed(plan.tail),
         stores=_interleaved_stores(n, betas, plan.nalpha),
