@@ -35,7 +35,7 @@ import sympy as sp
 from . import __version__
 from .derivation import Derivation
 from .kernel import Kernel, count_ops, cse
-from .linalg import SolveProgram, solve_program
+from .linalg import SolveProgram, fill_reducing_order, solve_program
 
 #: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
 #: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
@@ -111,10 +111,19 @@ class Plan:
     post: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: straight-line solves of S1 (into x) and S2 (into y), None where too large
     fast: dict[str, SolveProgram | None] = field(default_factory=dict)
+    #: elimination order of S1 and S2 (shared by the straight-line solve and the looped routine)
+    order: dict[str, list[int]] = field(default_factory=dict)
     #: after the gain (placeholder ``gain``) is known: tau = p1 - gain Mb u, as tau__j
     tail: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
     mass_rep: list[int] = field(default_factory=list)
+
+    def permuted_entries(self, kind: str) -> list[tuple[tuple[int, int], sp.Symbol]]:
+        """Lower-triangle entries of S1 or S2 at their positions in the elimination order: the
+        looped routine factors the permuted matrix (its right-hand side is permuted alike)."""
+        where = {old: new for new, old in enumerate(self.order[kind])}
+        return [((max(where[i], where[l]), min(where[i], where[l])), s)
+                for (i, l), s in matrix_entries(self.pre, kind)]
 
     @property
     def gains(self) -> list[str]:
@@ -269,7 +278,9 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     plan.post = post
     plan.tail = tail
     for name, rhs in (("S1", "x"), ("S2", "y")):
-        plan.fast[name] = solve_program(f"f{name[1]}_", dict(matrix_entries(pre, name)), [ref(rhs, i) for i in range(k)])
+        entries = dict(matrix_entries(pre, name))
+        plan.order[name] = fill_reducing_order(entries, k)
+        plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)], plan.order[name])
 
 
 def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int, int], tuple[int, int]]:

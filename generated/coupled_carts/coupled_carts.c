@@ -3,7 +3,7 @@
  * spec sha256 850018665e0808d7591456571be49f4d40a7a0b3e721234ecc3fede3a803a053
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 88 operations
+ * Straight-line expressions after common-subexpression elimination: 84 operations
  * (SymPy count_ops) in the kernel and the sparse products of coupled_carts_control.
  */
 #include "coupled_carts.h"
@@ -269,13 +269,15 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     coupled_carts_real y_1 = beta_1;
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const coupled_carts_real f2_c0_0 = S2_1_1;
-        const coupled_carts_real f2_c1_1 = S2_0_0;
-        const coupled_carts_real f2_det = S2_0_0*f2_c0_0;
-        if (COUPLED_CARTS_LIKELY(S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > COUPLED_CARTS_RANK_TOL*S2_0_0*S2_1_1)) {
-            const coupled_carts_real f2_inv = (1.0/f2_det);
-            const coupled_carts_real f2_y0 = f2_c0_0*f2_inv*y_0;
-            const coupled_carts_real f2_y1 = f2_c1_1*f2_inv*y_1;
+        const coupled_carts_real f2_d0 = S2_0_0;
+        const coupled_carts_real f2_r0 = (1.0/f2_d0);
+        const coupled_carts_real f2_d1 = S2_1_1;
+        const coupled_carts_real f2_r1 = (1.0/f2_d1);
+        if (COUPLED_CARTS_LIKELY(S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1))) {
+            const coupled_carts_real f2_z0 = y_0;
+            const coupled_carts_real f2_z1 = y_1;
+            const coupled_carts_real f2_y1 = f2_r1*f2_z1;
+            const coupled_carts_real f2_y0 = f2_r0*f2_z0;
             y_0 = f2_y0;
             y_1 = f2_y1;
         } else {
@@ -306,14 +308,16 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
     /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const coupled_carts_real f1_c0_0 = S1_1_1;
-        const coupled_carts_real f1_c1_0 = -S1_1_0;
-        const coupled_carts_real f1_c1_1 = S1_0_0;
-        const coupled_carts_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
-        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > COUPLED_CARTS_RANK_TOL*S1_0_0*S1_1_1)) {
-            const coupled_carts_real f1_inv = (1.0/f1_det);
-            const coupled_carts_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
-            const coupled_carts_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
+        const coupled_carts_real f1_d0 = S1_0_0;
+        const coupled_carts_real f1_r0 = (1.0/f1_d0);
+        const coupled_carts_real f1_L1_0 = S1_1_0*f1_r0;
+        const coupled_carts_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
+        const coupled_carts_real f1_r1 = (1.0/f1_d1);
+        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > COUPLED_CARTS_RANK_TOL*S1_1_1)) {
+            const coupled_carts_real f1_z0 = x_0;
+            const coupled_carts_real f1_z1 = x_1 - f1_L1_0*f1_z0;
+            const coupled_carts_real f1_y1 = f1_r1*f1_z1;
+            const coupled_carts_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1;
             x_0 = f1_y0;
             x_1 = f1_y1;
         } else {

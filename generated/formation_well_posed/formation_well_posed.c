@@ -3,7 +3,7 @@
  * spec sha256 98bbf6f1c65947c0704be5cf89ff8df94e911fa24028e4c755092266d414f00f
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 266 operations
+ * Straight-line expressions after common-subexpression elimination: 234 operations
  * (SymPy count_ops) in the kernel and the sparse products of formation_well_posed_control.
  */
 #include "formation_well_posed.h"
@@ -345,41 +345,44 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     formation_well_posed_real y_2 = beta_2;
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const formation_well_posed_real f2_c0_0 = S2_1_1*S2_2_2;
-        const formation_well_posed_real f2_c1_0 = -S2_1_0*S2_2_2;
-        const formation_well_posed_real f2_c1_1 = S2_0_0*S2_2_2 - (S2_2_0*S2_2_0);
-        const formation_well_posed_real f2_c2_0 = -S2_1_1*S2_2_0;
-        const formation_well_posed_real f2_c2_1 = S2_1_0*S2_2_0;
-        const formation_well_posed_real f2_c2_2 = S2_0_0*S2_1_1 - (S2_1_0*S2_1_0);
-        const formation_well_posed_real f2_det = S2_0_0*f2_c0_0 + (S2_1_0*f2_c1_0 + S2_2_0*f2_c2_0);
-        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_det > FORMATION_WELL_POSED_RANK_TOL*S2_0_0*f2_c0_0)) {
-            const formation_well_posed_real f2_inv = (1.0/f2_det);
-            const formation_well_posed_real f2_y0 = f2_inv*(f2_c0_0*y_0 + (f2_c1_0*y_1 + f2_c2_0*y_2));
-            const formation_well_posed_real f2_y1 = f2_inv*(f2_c1_0*y_0 + (f2_c1_1*y_1 + f2_c2_1*y_2));
-            const formation_well_posed_real f2_y2 = f2_inv*(f2_c2_0*y_0 + (f2_c2_1*y_1 + f2_c2_2*y_2));
-            y_0 = f2_y0;
-            y_1 = f2_y1;
-            y_2 = f2_y2;
+        const formation_well_posed_real f2_d0 = S2_1_1;
+        const formation_well_posed_real f2_r0 = (1.0/f2_d0);
+        const formation_well_posed_real f2_L2_0 = S2_1_0*f2_r0;
+        const formation_well_posed_real f2_d1 = S2_2_2;
+        const formation_well_posed_real f2_r1 = (1.0/f2_d1);
+        const formation_well_posed_real f2_L2_1 = S2_2_0*f2_r1;
+        const formation_well_posed_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
+        const formation_well_posed_real f2_r2 = (1.0/f2_d2);
+        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_d2 > FORMATION_WELL_POSED_RANK_TOL*S2_0_0)) {
+            const formation_well_posed_real f2_z0 = y_1;
+            const formation_well_posed_real f2_z1 = y_2;
+            const formation_well_posed_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
+            const formation_well_posed_real f2_y2 = f2_r2*f2_z2;
+            const formation_well_posed_real f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2;
+            const formation_well_posed_real f2_y0 = f2_r0*f2_z0 - f2_L2_0*f2_y2;
+            y_1 = f2_y0;
+            y_2 = f2_y1;
+            y_0 = f2_y2;
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L2[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
             unsigned char drop2[FORMATION_WELL_POSED_NC];
-            Sb[0] = S2_0_0;
-            Sb[3] = S2_1_0;
-            Sb[4] = S2_1_1;
-            Sb[6] = S2_2_0;
-            Sb[8] = S2_2_2;
+            Sb[0] = S2_1_1;
+            Sb[4] = S2_2_2;
+            Sb[6] = S2_1_0;
+            Sb[7] = S2_2_0;
+            Sb[8] = S2_0_0;
             formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
-            rb[0] = y_0;
-            rb[1] = y_1;
-            rb[2] = y_2;
+            rb[0] = y_1;
+            rb[1] = y_2;
+            rb[2] = y_0;
             if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L2, drop2, 1) != 0) {
                 status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AAT;
             }
             formation_well_posed_solve(FORMATION_WELL_POSED_NC, L2, drop2, rb);
-            y_0 = rb[0];
-            y_1 = rb[1];
-            y_2 = rb[2];
+            y_1 = rb[0];
+            y_2 = rb[1];
+            y_0 = rb[2];
         }
     }
     /* S1 = A Mb^-1 A^T (sparse) */
@@ -390,41 +393,44 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real S1_2_2 = S2_2_2*minv_2;
     /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const formation_well_posed_real f1_c0_0 = S1_1_1*S1_2_2;
-        const formation_well_posed_real f1_c1_0 = -S1_1_0*S1_2_2;
-        const formation_well_posed_real f1_c1_1 = S1_0_0*S1_2_2 - (S1_2_0*S1_2_0);
-        const formation_well_posed_real f1_c2_0 = -S1_1_1*S1_2_0;
-        const formation_well_posed_real f1_c2_1 = S1_1_0*S1_2_0;
-        const formation_well_posed_real f1_c2_2 = S1_0_0*S1_1_1 - (S1_1_0*S1_1_0);
-        const formation_well_posed_real f1_det = S1_0_0*f1_c0_0 + (S1_1_0*f1_c1_0 + S1_2_0*f1_c2_0);
-        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_det > FORMATION_WELL_POSED_RANK_TOL*S1_0_0*f1_c0_0)) {
-            const formation_well_posed_real f1_inv = (1.0/f1_det);
-            const formation_well_posed_real f1_y0 = f1_inv*(f1_c0_0*x_0 + (f1_c1_0*x_1 + f1_c2_0*x_2));
-            const formation_well_posed_real f1_y1 = f1_inv*(f1_c1_0*x_0 + (f1_c1_1*x_1 + f1_c2_1*x_2));
-            const formation_well_posed_real f1_y2 = f1_inv*(f1_c2_0*x_0 + (f1_c2_1*x_1 + f1_c2_2*x_2));
-            x_0 = f1_y0;
-            x_1 = f1_y1;
-            x_2 = f1_y2;
+        const formation_well_posed_real f1_d0 = S1_1_1;
+        const formation_well_posed_real f1_r0 = (1.0/f1_d0);
+        const formation_well_posed_real f1_L2_0 = S1_1_0*f1_r0;
+        const formation_well_posed_real f1_d1 = S1_2_2;
+        const formation_well_posed_real f1_r1 = (1.0/f1_d1);
+        const formation_well_posed_real f1_L2_1 = S1_2_0*f1_r1;
+        const formation_well_posed_real f1_d2 = S1_0_0 - (S1_1_0*f1_L2_0 + S1_2_0*f1_L2_1);
+        const formation_well_posed_real f1_r2 = (1.0/f1_d2);
+        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_d2 > FORMATION_WELL_POSED_RANK_TOL*S1_0_0)) {
+            const formation_well_posed_real f1_z0 = x_1;
+            const formation_well_posed_real f1_z1 = x_2;
+            const formation_well_posed_real f1_z2 = x_0 - (f1_L2_0*f1_z0 + f1_L2_1*f1_z1);
+            const formation_well_posed_real f1_y2 = f1_r2*f1_z2;
+            const formation_well_posed_real f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2;
+            const formation_well_posed_real f1_y0 = f1_r0*f1_z0 - f1_L2_0*f1_y2;
+            x_1 = f1_y0;
+            x_2 = f1_y1;
+            x_0 = f1_y2;
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L1[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
             unsigned char drop1[FORMATION_WELL_POSED_NC];
-            Sb[0] = S1_0_0;
-            Sb[3] = S1_1_0;
-            Sb[4] = S1_1_1;
-            Sb[6] = S1_2_0;
-            Sb[8] = S1_2_2;
+            Sb[0] = S1_1_1;
+            Sb[4] = S1_2_2;
+            Sb[6] = S1_1_0;
+            Sb[7] = S1_2_0;
+            Sb[8] = S1_0_0;
             formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
-            rb[0] = x_0;
-            rb[1] = x_1;
-            rb[2] = x_2;
+            rb[0] = x_1;
+            rb[1] = x_2;
+            rb[2] = x_0;
             if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L1, drop1, 1) != 0) {
                 status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA;
             }
             formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, rb);
-            x_0 = rb[0];
-            x_1 = rb[1];
-            x_2 = rb[2];
+            x_1 = rb[0];
+            x_2 = rb[1];
+            x_0 = rb[2];
         }
     }
     {

@@ -3,7 +3,7 @@
  * spec sha256 d39a81350ad10d299038f7c06f1603262d2af525929608677d7c3bcdb05210ad
  * Do not edit: regenerate with `ukgen build`.
  *
- * Straight-line expressions after common-subexpression elimination: 221 operations
+ * Straight-line expressions after common-subexpression elimination: 217 operations
  * (SymPy count_ops) in the kernel and the sparse products of two_link_arm_circle_control.
  */
 #include "two_link_arm_circle.h"
@@ -316,14 +316,16 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     two_link_arm_circle_real y_1 = beta_1;
     /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const two_link_arm_circle_real f2_c0_0 = S2_1_1;
-        const two_link_arm_circle_real f2_c1_0 = -S2_1_0;
-        const two_link_arm_circle_real f2_c1_1 = S2_0_0;
-        const two_link_arm_circle_real f2_det = S2_0_0*f2_c0_0 + S2_1_0*f2_c1_0;
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_0_0*S2_1_1)) {
-            const two_link_arm_circle_real f2_inv = (1.0/f2_det);
-            const two_link_arm_circle_real f2_y0 = f2_inv*(f2_c0_0*y_0 + f2_c1_0*y_1);
-            const two_link_arm_circle_real f2_y1 = f2_inv*(f2_c1_0*y_0 + f2_c1_1*y_1);
+        const two_link_arm_circle_real f2_d0 = S2_0_0;
+        const two_link_arm_circle_real f2_r0 = (1.0/f2_d0);
+        const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
+        const two_link_arm_circle_real f2_d1 = S2_1_1 - S2_1_0*f2_L1_0;
+        const two_link_arm_circle_real f2_r1 = (1.0/f2_d1);
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_d1 > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_1_1)) {
+            const two_link_arm_circle_real f2_z0 = y_0;
+            const two_link_arm_circle_real f2_z1 = y_1 - f2_L1_0*f2_z0;
+            const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
+            const two_link_arm_circle_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1;
             y_0 = f2_y0;
             y_1 = f2_y1;
         } else {
@@ -355,14 +357,16 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
     /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
     {
-        const two_link_arm_circle_real f1_c0_0 = S1_1_1;
-        const two_link_arm_circle_real f1_c1_0 = -S1_1_0;
-        const two_link_arm_circle_real f1_c1_1 = S1_0_0;
-        const two_link_arm_circle_real f1_det = S1_0_0*f1_c0_0 + S1_1_0*f1_c1_0;
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_det > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_0_0*S1_1_1)) {
-            const two_link_arm_circle_real f1_inv = (1.0/f1_det);
-            const two_link_arm_circle_real f1_y0 = f1_inv*(f1_c0_0*x_0 + f1_c1_0*x_1);
-            const two_link_arm_circle_real f1_y1 = f1_inv*(f1_c1_0*x_0 + f1_c1_1*x_1);
+        const two_link_arm_circle_real f1_d0 = S1_0_0;
+        const two_link_arm_circle_real f1_r0 = (1.0/f1_d0);
+        const two_link_arm_circle_real f1_L1_0 = S1_1_0*f1_r0;
+        const two_link_arm_circle_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
+        const two_link_arm_circle_real f1_r1 = (1.0/f1_d1);
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_1_1)) {
+            const two_link_arm_circle_real f1_z0 = x_0;
+            const two_link_arm_circle_real f1_z1 = x_1 - f1_L1_0*f1_z0;
+            const two_link_arm_circle_real f1_y1 = f1_r1*f1_z1;
+            const two_link_arm_circle_real f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1;
             x_0 = f1_y0;
             x_1 = f1_y1;
         } else {

@@ -12,7 +12,7 @@ from typing import Callable
 
 import sympy as sp
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, matrix_entries, parse_ref, ref
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
@@ -97,7 +97,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, mass_checks(plan), names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
-        rhs_names={"S1": [names[ref("x", i)] for i in range(k)], "S2": [names[ref("y", i)] for i in range(k)]},
+        rhs_names={S: [names[ref(x, i)] for i in plan.order[S]] for S, x in (("S1", "x"), ("S2", "y"))},
         tail=mixed(plan.tail),
         stores=_interleaved_stores(n, betas, plan.nalpha),
         pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
@@ -155,8 +155,9 @@ def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
 
 
 def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
-    """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback."""
-    return [(i * plan.k + l, names[s]) for (i, l), s in matrix_entries(plan.pre, S)]
+    """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback
+    (in the elimination order)."""
+    return sorted((i * plan.k + l, names[s]) for (i, l), s in plan.permuted_entries(S))
 
 
 def _literal(v: float, precision: str) -> str:

@@ -1,7 +1,7 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, matrix_entries, ref
+from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
@@ -51,8 +51,8 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, nm("w", j)) for j in range(n)]] if plan.mass_mode == "runtime" else [],
-        entries={S: [(i, l, names[e]) for (i, l), e in matrix_entries(plan.pre, S)] for S in ("S1", "S2")},
-        xs=[nm("x", i) for i in range(k)], ys=[nm("y", i) for i in range(k)],
+        entries={S: sorted((i, l, names[e]) for (i, l), e in plan.permuted_entries(S)) for S in ("S1", "S2")},
+        xs=[nm("x", i) for i in plan.order["S1"]], ys=[nm("y", i) for i in plan.order["S2"]],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
         tail=print_statements(plan.tail, names, doprint, fmt),
         pre=print_statements(plan.pre, names, doprint, fmt),
