@@ -342,10 +342,12 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real p1_0 = A_0_0*x_0;
     const coupled_carts_real p1_1 = A_1_1*x_1;
     {
-        const coupled_carts_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
+        const coupled_carts_real nb2 = beta_0 * beta_0 + beta_1 * beta_1;
+        const coupled_carts_real nb = sqrt(nb2);
         const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-        const coupled_carts_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
+         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
+        const coupled_carts_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
         const coupled_carts_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const coupled_carts_real tau_0 = p1_0 - gain*v_0;

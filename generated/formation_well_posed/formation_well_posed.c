@@ -434,10 +434,12 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         }
     }
     {
-        const formation_well_posed_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
+        const formation_well_posed_real nb2 = beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2);
+        const formation_well_posed_real nb = sqrt(nb2);
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-        const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
+         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
+        const formation_well_posed_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
         const formation_well_posed_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const formation_well_posed_real gm_0 = gain*mass_0_0;

@@ -391,10 +391,12 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real p1_0 = A_0_0*x_0 + A_1_0*x_1;
     const two_link_arm_circle_real p1_1 = A_0_1*x_0 + A_1_1*x_1;
     {
-        const two_link_arm_circle_real nb = sqrt(beta_0 * beta_0 + beta_1 * beta_1);
+        const two_link_arm_circle_real nb2 = beta_0 * beta_0 + beta_1 * beta_1;
+        const two_link_arm_circle_real nb = sqrt(nb2);
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-        const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
+         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
+        const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
         const two_link_arm_circle_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const two_link_arm_circle_real tau_0 = p1_0 - gain*v_0;

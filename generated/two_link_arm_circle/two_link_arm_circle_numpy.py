@@ -341,10 +341,11 @@ def control(t, q, qd, alpha_hat, params=None):
         u_1 = A_0_1*y_0 + A_1_1*y_1
         v_0 = mass_0_0*u_0 + mass_1_0*u_1
         v_1 = mass_1_0*u_0 + mass_1_1*u_1
-        nb = numpy.sqrt(beta_0 * beta_0 + beta_1 * beta_1)
+        nb2 = beta_0 * beta_0 + beta_1 * beta_1
+        nb = numpy.sqrt(nb2)
         phi = alpha_hat[0] * ph_0
 
-        robust = numpy.where(nb * phi > p["lambda"], phi / nb, phi * phi / p["lambda"])
+        robust = numpy.where(nb * phi > p["lambda"], (phi / nb2) * nb, phi * phi / p["lambda"])
         gain = p["kappa"] + robust
         tau_0 = p1_0 - gain*v_0
         tau_1 = p1_1 - gain*v_1

@@ -420,10 +420,12 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         }
     }
     {
-        const zhu_yang_2022_real nb = sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2));
+        const zhu_yang_2022_real nb2 = beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2);
+        const zhu_yang_2022_real nb = sqrt(nb2);
         const zhu_yang_2022_real phi = alpha_hat[0] * ph_0;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22) */
-        const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? phi / nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
+         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
+        const zhu_yang_2022_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
         const zhu_yang_2022_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const zhu_yang_2022_real gm_0 = gain*mass_0_0;

@@ -363,10 +363,11 @@ def control(t, q, qd, alpha_hat, params=None):
             y_2 = numpy.where(ok, y_2, fallback[1])
             y_0 = numpy.where(ok, y_0, fallback[2])
             bad2 = ~ok & badf
-        nb = numpy.sqrt(beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2))
+        nb2 = beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2)
+        nb = numpy.sqrt(nb2)
         phi = alpha_hat[0] * ph_0
 
-        robust = numpy.where(nb * phi > p["lambda"], phi / nb, phi * phi / p["lambda"])
+        robust = numpy.where(nb * phi > p["lambda"], (phi / nb2) * nb, phi * phi / p["lambda"])
         gain = p["kappa"] + robust
         gm_0 = gain*mass_0_0
         gm_1 = gain*mass_2_2
