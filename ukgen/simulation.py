@@ -50,7 +50,6 @@ from __future__ import annotations
 import io
 import itertools
 import math
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -63,6 +62,7 @@ import sympy as sp
 from .controller import STATUS_FLAGS
 from .derivation import Derivation, derive
 from .errors import UkgenError
+from .integrators import progress_bar, run_rk4, run_rk45
 from .model import build_model
 from .spec import Spec, parse_spec
 
@@ -337,122 +337,8 @@ class SimulationResult:
 
 
 # ---------------------------------------------------------------------------
-# Integration
+# Running a simulation (the integrators are in ukgen/integrators.py)
 # ---------------------------------------------------------------------------
-def _progress(total: int, enabled: bool | None, desc: str):
-    from tqdm import tqdm
-
-    if enabled is None:  # only on long runs, and only on a terminal
-        enabled = sys.stderr.isatty() and total >= 2000
-    return tqdm(total=total, disable=not enabled, desc=desc, unit="step", leave=False, file=sys.stderr,
-                mininterval=0.5)
-
-
-class _Stop(Exception):
-    def __init__(self, t: float, kind: str, detail: str) -> None:
-        super().__init__(detail)
-        self.t, self.kind, self.detail = t, kind, detail
-
-
-def _bad_state_detail(names: list[str], y: np.ndarray) -> str:
-    bad = [nm for nm, v in zip(names, y) if not math.isfinite(v)]
-    return "non-finite " + ", ".join(bad[:6]) + (" ..." if len(bad) > 6 else "")
-
-
-def _run_rk4(plant: Plant, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str],
-             bar) -> tuple[list, _Stop | None]:
-    rec = []
-    y = y0.copy()
-    t = 0.0
-    tick = max(1, steps // 200)
-
-    def f(tt: float, yy: np.ndarray, tau: np.ndarray, ahd: np.ndarray) -> np.ndarray:
-        out = np.empty_like(yy)
-        out[:n] = yy[n:2 * n]
-        out[n:2 * n] = plant.accel(tt, yy[:n], yy[n:2 * n], tau)
-        out[2 * n:] = ahd
-        return out
-
-    with np.errstate(all="ignore"):
-        for k in range(steps + 1):
-            t = k * dt
-            q, qd, al = y[:n], y[n:2 * n], y[2 * n:]
-            tau, beta, ahd, st = ctrl.control(t, q, qd, al)
-            tau = np.asarray(tau, dtype=float)
-            ahd = np.asarray(ahd, dtype=float)
-            rec.append((t, y.copy(), tau, np.asarray(beta, dtype=float), int(st)))
-            if k == steps:
-                break
-            if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(ahd))):
-                return rec, _Stop(t, "nonfinite_control", "the controller returned a non-finite tau or alpha_hat_dot")
-            k1 = f(t, y, tau, ahd)
-            k2 = f(t + dt / 2, y + dt / 2 * k1, tau, ahd)
-            k3 = f(t + dt / 2, y + dt / 2 * k2, tau, ahd)
-            k4 = f(t + dt, y + dt * k3, tau, ahd)
-            y_new = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            if not np.all(np.isfinite(y_new)):
-                if not np.all(np.isfinite(k1)) and np.all(np.isfinite(y)):
-                    try:
-                        np.linalg.solve(plant.mass(t, q, qd), np.ones(n))
-                        reason = ("nonfinite_state", "non-finite true acceleration (plant forces overflowed)")
-                    except np.linalg.LinAlgError:
-                        reason = ("plant_singular", "the true mass matrix Mb + dM is singular")
-                else:
-                    reason = ("nonfinite_state", _bad_state_detail(names, y_new))
-                return rec, _Stop(t + dt, *reason)
-            y = y_new
-            if k % tick == 0:
-                bar.update(tick)
-    return rec, None
-
-
-def _run_rk45(plant: Plant, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str], bar,
-              rtol: float, atol: float) -> tuple[list, _Stop | None]:
-    from scipy.integrate import RK45
-
-    t_final = steps * dt
-
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        if not np.all(np.isfinite(y)):
-            raise _Stop(t, "nonfinite_state", _bad_state_detail(names, y))
-        tau, _beta, ahd, _st = ctrl.control(t, y[:n], y[n:2 * n], y[2 * n:])
-        out = np.empty_like(y)
-        out[:n] = y[n:2 * n]
-        out[n:2 * n] = plant.accel(t, y[:n], y[n:2 * n], np.asarray(tau, dtype=float))
-        out[2 * n:] = ahd
-        if not np.all(np.isfinite(out)):
-            raise _Stop(t, "nonfinite_state", "non-finite right-hand side (true plant or controller)")
-        return out
-
-    samples: list[tuple[float, np.ndarray]] = [(0.0, y0.copy())]
-    stop: _Stop | None = None
-    k_next = 1
-    with np.errstate(all="ignore"):
-        try:
-            solver = RK45(rhs, 0.0, y0.copy(), t_final, rtol=rtol, atol=atol, max_step=max(10 * dt, t_final / 100))
-            while solver.status == "running" and k_next <= steps:
-                msg = solver.step()
-                if solver.status == "failed":
-                    stop = _Stop(solver.t, "integrator_failed", f"RK45: {msg}")
-                    break
-                dense = solver.dense_output()
-                start = k_next
-                while k_next <= steps and k_next * dt <= solver.t + 1e-12 * max(1.0, t_final):
-                    samples.append((k_next * dt, dense(min(k_next * dt, solver.t))))
-                    k_next += 1
-                bar.update(k_next - start)
-        except _Stop as exc:
-            stop = exc
-    rec = []
-    for t, y in samples:
-        if not np.all(np.isfinite(y)):
-            stop = stop or _Stop(t, "nonfinite_state", _bad_state_detail(names, y))
-            break
-        tau, beta, _ahd, st = ctrl.control(t, y[:n], y[n:2 * n], y[2 * n:])
-        rec.append((t, y, np.asarray(tau, dtype=float), np.asarray(beta, dtype=float), int(st)))
-    return rec, stop
-
-
 def _cond_AAT(ctrl, t: np.ndarray, Q: np.ndarray, QD: np.ndarray) -> np.ndarray:
     """cond(A A^T) = (s_max / s_min)^2 of the generated A along the trajectory."""
     if ctrl.NC == 0 or len(t) == 0:
@@ -522,11 +408,11 @@ def simulate(spec_path: str | Path, controller: str = "numpy", t_final: float | 
     names = list(spec.coordinates) + list(spec.velocities) + [f"alpha_hat_{i}" for i in range(nalpha)]
 
     t0 = time.perf_counter()
-    with _progress(steps, progress, f"simulate {spec.name}") as bar:
+    with progress_bar(steps, progress, f"simulate {spec.name}") as bar:
         if integrator == "rk4":
-            rec, stop = _run_rk4(plant, ctrl, y0, n, h, steps, names, bar)
+            rec, stop = run_rk4(plant, ctrl, y0, n, h, steps, names, bar)
         else:
-            rec, stop = _run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
+            rec, stop = run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
     runtime = time.perf_counter() - t0
 
     t = np.array([r[0] for r in rec])
