@@ -186,7 +186,7 @@ def test_casadi_backend_agrees(spec, generated):
 
 @pytest.mark.parametrize("robots,topology", [(3, "ring"), (5, "chain")])
 def test_large_k_ldl_path(robots, topology, tmp_path):
-    """k > 3 uses the straight-line LDL^T in a fill-reducing order: C == NumPy == pinv reference."""
+    """Larger formations (k > 3, fill-reducing order with real pivots to reduce): C == NumPy == pinv reference."""
     from ukgen.build import build
     from ukgen.scaffold import scaffold_formation
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ukgen.linalg import RANK_TOL, ZERO_TOL, fill_reducing_order, solve_program
+from ukgen.linalg import FAST_RANK_TOL, RANK_TOL, ZERO_TOL, fill_reducing_order, solve_program
 
-TOLS = {RANK_TOL: 1e-10, ZERO_TOL: 1e-14}
+TOLS = {RANK_TOL: 1e-10, FAST_RANK_TOL: 1e-9, ZERO_TOL: 1e-14}  # the double-precision values
 
 
 def _pattern(kind: str, k: int) -> set[tuple[int, int]]:
@@ -84,28 +84,44 @@ def test_arrow_leaves_first():
     assert order[-1] == 0
 
 
+def _random_psd(pattern: set[tuple[int, int]], k: int, rng) -> np.ndarray:
+    """S = B B^T with the pattern: B has a column per off-diagonal entry (shared by its two rows)
+    and a private column per row. Small private entries make the rows nearly dependent wherever
+    the pattern has fewer edges than rows (arrow, chain); a dense pattern is made near-singular
+    through its smallest eigenvalue instead; a row scaled down almost vanishes."""
+    edges = sorted((i, j) for i, j in pattern if i != j)
+    B = np.zeros((k, len(edges) + k))
+    for c, (i, j) in enumerate(edges):
+        B[i, c], B[j, c] = rng.normal(size=2)
+    private = 10.0 ** rng.uniform(-7, -1, k) if rng.random() < 0.5 else np.ones(k)
+    B[:, len(edges):] = np.diag(rng.normal(size=k) * private)
+    B *= 10.0 ** rng.uniform(-3, 3, (k, 1))  # row scales (S is only scale invariant per row)
+    if rng.random() < 0.15:
+        B[rng.integers(k)] *= 10.0 ** rng.uniform(-12, -5)
+    S = B @ B.T
+    if len(edges) == k * (k - 1) // 2 and k > 1 and rng.random() < 0.5:
+        w, V = np.linalg.eigh(S)
+        w[0] = w[-1] * 10.0 ** rng.uniform(-14, -6)
+        S = (V * w) @ V.T
+    return S
+
+
 @pytest.mark.parametrize("kind,k", [("arrow", 3), ("dense", 3), ("chain", 5), ("ring", 5), ("dense", 2), ("dense", 1)])
 def test_test_agrees_with_routine_and_solution_with_numpy(kind, k):
     """Random symmetric positive semi-definite matrices with the pattern, from well to badly
     conditioned: when the straight-line test passes, the looped routine's tests (Cholesky in the
     same order, pivot L_jj^2 > RANK_TOL S_jj, diagonal > ZERO_TOL max diagonal) pass too, and the
-    result equals numpy.linalg.solve. Whenever the routine's tests pass by a margin, so does it."""
+    result equals numpy.linalg.solve. Whenever the routine's tests pass by a margin (10 x
+    FAST_RANK_TOL), so does it. The threshold region is actually reached."""
     pattern = _pattern(kind, k)
     S, rhs, order, prog = _program(pattern, k)
     compiled = _compile(prog)
     P = np.eye(k)[order]
     rng = np.random.default_rng(k * 7 + len(kind))
     seen = {True: 0, False: 0}
-    for trial in range(400):
-        d = rng.uniform(0.5, 2.0, k) * 10.0 ** rng.uniform(-3, 3)
-        Snum = np.diag(d)
-        for i, j in pattern:
-            if i != j:
-                Snum[i, j] = Snum[j, i] = rng.uniform(-1, 1) * np.sqrt(d[i] * d[j])
-        w, V = np.linalg.eigh(Snum)
-        w[0] = max(w[-1] * 10.0 ** rng.uniform(-14, -6), 0.0) if trial % 2 else abs(w[0])  # near-singular half
-        Snum = (V * w) @ V.T
-        Snum = np.where(np.array([[(max(i, j), min(i, j)) in pattern for j in range(k)] for i in range(k)]), Snum, 0)
+    near = 0
+    for _ in range(600):
+        Snum = _random_psd(pattern, k, rng)
         b = rng.normal(size=k)
         ok, x = _run(S, rhs, compiled, Snum, b)
         Sp = P @ Snum @ P.T
@@ -115,12 +131,15 @@ def test_test_agrees_with_routine_and_solution_with_numpy(kind, k):
             piv = np.diag(Lc) ** 2 / diag
         except np.linalg.LinAlgError:
             piv = np.full(k, -1.0)
-        routine_ok = bool(np.all(diag > 1e-14 * diag.max()) and np.all(piv > 1e-10))
+        routine_ok = bool(np.all(diag > TOLS[ZERO_TOL] * diag.max()) and np.all(piv > TOLS[RANK_TOL]))
+        near += bool(1e-12 < piv.min() < 1e-8)
         if ok:
             assert routine_ok
             ref = np.linalg.solve(Snum, b)
             assert np.linalg.norm(x - ref) <= 1e-15 * np.linalg.cond(Snum) * 10 * np.linalg.norm(ref) + 1e-300
-        elif np.all(piv > 1e-9) and np.all(diag > 1e-13 * diag.sum()):
+        elif np.all(piv > 10 * TOLS[FAST_RANK_TOL]) and np.all(diag > 10 * TOLS[ZERO_TOL] * diag.sum()):
             pytest.fail(f"straight-line test rejected a well-posed matrix:\n{Snum}")
         seen[ok] += 1
-    assert seen[True] > 50 and (seen[False] > 20 or k == 1)
+    assert seen[True] > 100 and (seen[False] > 20 or k == 1)
+    if kind in ("arrow", "chain", "dense") and k > 1:
+        assert near >= 10, near

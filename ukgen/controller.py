@@ -43,6 +43,10 @@ from .linalg import SolveProgram, fill_reducing_order, solve_program
 ZERO_TOL = {"double": "1e-14", "float": "1e-8"}
 RANK_TOL = {"double": "1e-10", "float": "1e-5"}
 DAMPING = {"double": "1e-8", "float": "1e-4"}
+#: The straight-line solves accept a pivot only above FAST_RANK_TOL * S_jj (10x and 100x RANK_TOL):
+#: between the two the looped routine runs and decides, so the straight-line code rarely accepts
+#: what the routine would flag (float's rounding of a pivot after an earlier small one is large).
+FAST_RANK_TOL = {"double": "1e-9", "float": "1e-3"}
 
 #: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
 GAIN = sp.Symbol("gain")

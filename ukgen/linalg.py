@@ -7,14 +7,18 @@ at build time (only the real fill-in is computed, no square roots), one
 division per pivot.
 
 Each program carries a cheap rank test (``test``): every diagonal above
-ZERO_TOL times the trace, and every reduced pivot ``d_j > RANK_TOL S_jj``. The
-looped Cholesky routine factors in the same order with the same pivot test
-(its ``L_jj^2`` is ``d_j``) and compares the diagonals with the largest one,
-not the trace. So when the test passes, the routine would have factored the
-matrix without dropping a row or damping, and the straight-line result is the
-routine's up to rounding. Only then is it used; otherwise the emitted code runs
-the routine, whose scale-invariant tests define the semantics (row dropping,
-damping, the status bits).
+ZERO_TOL times the trace, and every reduced pivot ``d_j > FAST_RANK_TOL S_jj``
+(``FAST_RANK_TOL`` is 10 x ``RANK_TOL`` in double, 100 x in float). The looped Cholesky routine factors in the same order with the pivot
+test ``d_j > RANK_TOL S_jj`` (its ``L_jj^2`` is ``d_j``) and compares the
+diagonals with the largest one, not the trace. The straight-line result is used
+only when its test passes; otherwise the emitted code runs the routine, whose
+scale-invariant tests define the semantics (row dropping, damping, the status
+bits). So the straight-line code accepts a system the routine would flag only
+if the two computations of a pivot differ by more than ``(FAST_RANK_TOL -
+RANK_TOL) S_jj``; between the two thresholds the routine runs and decides.
+Rounding errors of that size need nearly dependent rows in float, where an
+earlier small pivot amplifies them; the margin makes such disagreements rare,
+not impossible (a threshold on computed values cannot be exact).
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ import sympy as sp
 #: Beyond this many factor statements the looped routine alone is used (code size).
 MAX_STATEMENTS = 4000
 RANK_TOL = sp.Symbol("RANK_TOL")
+FAST_RANK_TOL = sp.Symbol("FAST_RANK_TOL")
 ZERO_TOL = sp.Symbol("ZERO_TOL")
 
 
@@ -99,7 +104,7 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
         fact.append((pivot[j], dj))
         fact.append((inv[j], 1 / pivot[j]))
         if dj != _entry(S, j, j):  # an unreduced pivot is the diagonal: the zero test covers it
-            tests.append(sp.StrictGreaterThan(pivot[j], RANK_TOL * _entry(S, j, j)))
+            tests.append(sp.StrictGreaterThan(pivot[j], FAST_RANK_TOL * _entry(S, j, j)))
         for i in range(j + 1, k):
             e = _entry(S, i, j) - sp.Add(*[L[i, m] * U[j, m] for m in range(j) if (i, m) in L and (j, m) in L])
             if e != 0:

@@ -21,9 +21,9 @@ VEL_SUFFIX = "_dot"
 RESERVED = {TIME, "E", "I", "S", "N", "O", "Q", "oo", "zoo", "nan", "kappa", "lambda", "k1", "k2",
             "alpha0", "gamma", "beta"} | set(FUNCTIONS) | set(CONSTANTS)
 #: Names the generated code gives its own symbols (array placeholders like ``A__0__1``, the
-#: straight-line solves' ``f1_det`` ..., the tolerances): a spec name may not look like them.
+#: straight-line solves' ``f1_d0``, ``f2_L2_1`` ..., the tolerances): a spec name may not look like them.
 GENERATED_PREFIXES = ("f1_", "f2_")
-GENERATED_NAMES = {"RANK_TOL", "ZERO_TOL"}
+GENERATED_NAMES = {"RANK_TOL", "FAST_RANK_TOL", "ZERO_TOL"}
 CONSTRAINT_KINDS = ("velocity", "servo", "arrival", "band")
 
 

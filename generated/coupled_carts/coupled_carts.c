@@ -313,7 +313,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real f1_L1_0 = S1_1_0*f1_r0;
         const coupled_carts_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
         const coupled_carts_real f1_r1 = (1.0/f1_d1);
-        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > COUPLED_CARTS_RANK_TOL*S1_1_1)) {
+        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > COUPLED_CARTS_FAST_RANK_TOL*S1_1_1)) {
             const coupled_carts_real f1_z0 = x_0;
             const coupled_carts_real f1_z1 = x_1 - f1_L1_0*f1_z0;
             const coupled_carts_real f1_y1 = f1_r1*f1_z1;
@@ -344,10 +344,12 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     {
         const coupled_carts_real nb2 = beta_0 * beta_0 + beta_1 * beta_1;
         const coupled_carts_real nb = sqrt(nb2);
+        const coupled_carts_real inv_nb2 = 1 / nb2;
         const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
-         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
-        const coupled_carts_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
+         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
+        const coupled_carts_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const coupled_carts_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const coupled_carts_real tau_0 = p1_0 - gain*v_0;

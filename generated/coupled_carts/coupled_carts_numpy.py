@@ -24,6 +24,7 @@ STATUS_NONFINITE_OUTPUT = 32  # a computed value was not finite: outputs are zer
 _ERRORS = STATUS_MASS_NOT_PD | STATUS_NONFINITE_INPUT | STATUS_OUTSIDE_DOMAIN | STATUS_NONFINITE_OUTPUT
 ZERO_TOL = 1e-14
 RANK_TOL = 1e-10
+FAST_RANK_TOL = 1e-9
 DAMPING = 1e-8
 
 
@@ -257,7 +258,7 @@ def control(t, q, qd, alpha_hat, params=None):
         f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1
         x_0 = f1_y0
         x_1 = f1_y1
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_d1, RANK_TOL*S1_1_1),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + S1_1_1)),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + S1_1_1)))), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_d1, FAST_RANK_TOL*S1_1_1),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + S1_1_1)),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + S1_1_1)))), (B,))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), True)
@@ -294,7 +295,7 @@ def control(t, q, qd, alpha_hat, params=None):
         nb = numpy.sqrt(nb2)
         phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1
 
-        robust = numpy.where(nb * phi > p["lambda"], (phi / nb2) * nb, phi * phi / p["lambda"])
+        robust = numpy.where(nb * phi > p["lambda"], phi * (nb * (1.0 / nb2)), phi * phi / p["lambda"])
         gain = p["kappa"] + robust
         tau_0 = p1_0 - gain*v_0
         tau_1 = p1_1 - gain*v_1

@@ -353,7 +353,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f2_L2_1 = S2_2_0*f2_r1;
         const formation_well_posed_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
         const formation_well_posed_real f2_r2 = (1.0/f2_d2);
-        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_d2 > FORMATION_WELL_POSED_RANK_TOL*S2_0_0)) {
+        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_d2 > FORMATION_WELL_POSED_FAST_RANK_TOL*S2_0_0)) {
             const formation_well_posed_real f2_z0 = y_1;
             const formation_well_posed_real f2_z1 = y_2;
             const formation_well_posed_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
@@ -401,7 +401,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f1_L2_1 = S1_2_0*f1_r1;
         const formation_well_posed_real f1_d2 = S1_0_0 - (S1_1_0*f1_L2_0 + S1_2_0*f1_L2_1);
         const formation_well_posed_real f1_r2 = (1.0/f1_d2);
-        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_d2 > FORMATION_WELL_POSED_RANK_TOL*S1_0_0)) {
+        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_d2 > FORMATION_WELL_POSED_FAST_RANK_TOL*S1_0_0)) {
             const formation_well_posed_real f1_z0 = x_1;
             const formation_well_posed_real f1_z1 = x_2;
             const formation_well_posed_real f1_z2 = x_0 - (f1_L2_0*f1_z0 + f1_L2_1*f1_z1);
@@ -436,10 +436,12 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     {
         const formation_well_posed_real nb2 = beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2);
         const formation_well_posed_real nb = sqrt(nb2);
+        const formation_well_posed_real inv_nb2 = 1 / nb2;
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
-         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
-        const formation_well_posed_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
+         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
+        const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const formation_well_posed_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const formation_well_posed_real gm_0 = gain*mass_0_0;

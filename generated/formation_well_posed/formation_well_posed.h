@@ -31,9 +31,12 @@ typedef double formation_well_posed_real;
 #define FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT 32  /* a computed value was not finite: outputs are zero */
 
 /* Rank tests of the k x k solves: a row whose diagonal is <= ZERO_TOL * the largest is dropped;
- * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S). */
+ * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S).
+ * The straight-line solves are used only when every pivot is above FAST_RANK_TOL * its diagonal
+ * (otherwise the looped routine runs and applies the tests above). */
 #define FORMATION_WELL_POSED_ZERO_TOL 1e-14
 #define FORMATION_WELL_POSED_RANK_TOL 1e-10
+#define FORMATION_WELL_POSED_FAST_RANK_TOL 1e-9
 #define FORMATION_WELL_POSED_DAMPING 1e-8
 
 typedef struct {

@@ -24,6 +24,7 @@ STATUS_NONFINITE_OUTPUT = 32  # a computed value was not finite: outputs are zer
 _ERRORS = STATUS_MASS_NOT_PD | STATUS_NONFINITE_INPUT | STATUS_OUTSIDE_DOMAIN | STATUS_NONFINITE_OUTPUT
 ZERO_TOL = 1e-14
 RANK_TOL = 1e-10
+FAST_RANK_TOL = 1e-9
 DAMPING = 1e-8
 
 
@@ -345,7 +346,7 @@ def control(t, q, qd, alpha_hat, params=None):
         x_1 = f1_y0
         x_2 = f1_y1
         x_0 = f1_y2
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_d2, RANK_TOL*S1_0_0),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_2_2, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))))), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_d2, FAST_RANK_TOL*S1_0_0),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))),numpy.greater(S1_2_2, ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))))), (B,))
         bad1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_1_0), (2, 1, S1_2_0), (2, 2, S1_0_0), ], B), True)
@@ -372,7 +373,7 @@ def control(t, q, qd, alpha_hat, params=None):
         y_1 = f2_y0
         y_2 = f2_y1
         y_0 = f2_y2
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_d2, RANK_TOL*S2_0_0),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_2_2, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))))), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_d2, FAST_RANK_TOL*S2_0_0),numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))),numpy.greater(S2_2_2, ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))))), (B,))
         bad2 = numpy.zeros(B, dtype=bool)
         if not ok.all():
             Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_1_0), (2, 1, S2_2_0), (2, 2, S2_0_0), ], B), True)
@@ -385,7 +386,7 @@ def control(t, q, qd, alpha_hat, params=None):
         nb = numpy.sqrt(nb2)
         phi = alpha_hat[0] * ph_0
 
-        robust = numpy.where(nb * phi > p["lambda"], (phi / nb2) * nb, phi * phi / p["lambda"])
+        robust = numpy.where(nb * phi > p["lambda"], phi * (nb * (1.0 / nb2)), phi * phi / p["lambda"])
         gain = p["kappa"] + robust
         gm_0 = gain*mass_0_0
         gm_1 = gain*mass_2_2

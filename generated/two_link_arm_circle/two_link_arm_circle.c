@@ -321,7 +321,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
         const two_link_arm_circle_real f2_d1 = S2_1_1 - S2_1_0*f2_L1_0;
         const two_link_arm_circle_real f2_r1 = (1.0/f2_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_d1 > TWO_LINK_ARM_CIRCLE_RANK_TOL*S2_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_d1 > TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL*S2_1_1)) {
             const two_link_arm_circle_real f2_z0 = y_0;
             const two_link_arm_circle_real f2_z1 = y_1 - f2_L1_0*f2_z0;
             const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
@@ -362,7 +362,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real f1_L1_0 = S1_1_0*f1_r0;
         const two_link_arm_circle_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
         const two_link_arm_circle_real f1_r1 = (1.0/f1_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > TWO_LINK_ARM_CIRCLE_RANK_TOL*S1_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL*S1_1_1)) {
             const two_link_arm_circle_real f1_z0 = x_0;
             const two_link_arm_circle_real f1_z1 = x_1 - f1_L1_0*f1_z0;
             const two_link_arm_circle_real f1_y1 = f1_r1*f1_z1;
@@ -393,10 +393,12 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     {
         const two_link_arm_circle_real nb2 = beta_0 * beta_0 + beta_1 * beta_1;
         const two_link_arm_circle_real nb = sqrt(nb2);
+        const two_link_arm_circle_real inv_nb2 = 1 / nb2;
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;
-        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22); phi / ||beta|| is computed
-         * as (phi / ||beta||^2) ||beta||, so the division runs alongside the square root */
-        const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? (phi / nb2) * nb : phi * phi / p->lambda;
+        /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
+         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
+        const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const two_link_arm_circle_real gain = p->kappa + robust;
         /* tau = p1 - gain Mb u (sparse) */
         const two_link_arm_circle_real tau_0 = p1_0 - gain*v_0;

@@ -31,9 +31,12 @@ typedef double two_link_arm_circle_real;
 #define TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT 32  /* a computed value was not finite: outputs are zero */
 
 /* Rank tests of the k x k solves: a row whose diagonal is <= ZERO_TOL * the largest is dropped;
- * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S). */
+ * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S).
+ * The straight-line solves are used only when every pivot is above FAST_RANK_TOL * its diagonal
+ * (otherwise the looped routine runs and applies the tests above). */
 #define TWO_LINK_ARM_CIRCLE_ZERO_TOL 1e-14
 #define TWO_LINK_ARM_CIRCLE_RANK_TOL 1e-10
+#define TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL 1e-9
 #define TWO_LINK_ARM_CIRCLE_DAMPING 1e-8
 
 typedef struct {

@@ -12,7 +12,7 @@ from typing import Callable
 
 import sympy as sp
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
+from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
@@ -53,12 +53,16 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     decl = "const " + real + " {lhs} = {rhs};"
     assign = "{lhs} = {rhs};"
 
-    # Locals assigned more than once (the right-hand sides x, y that the solves overwrite) are
-    # declared mutable; every other local is const. First occurrence declares, later ones assign.
+    # Locals assigned more than once (the right-hand sides x, y that the solves overwrite, in the
+    # straight-line code or by the looped routine's copy-back) are declared mutable; every other
+    # local is const. First occurrence declares, later ones assign.
     stmts_all = ck.outputs + plan.pre + [st for prog in plan.fast.values() if prog for st in prog.factor + prog.solve]
     seen: dict[sp.Symbol, int] = {}
     for lhs, _ in stmts_all + plan.post + plan.tail:
         seen[lhs] = seen.get(lhs, 0) + 1
+    for i in range(k):  # the looped routine always writes its solution back into x and y
+        for rhs in ("x", "y"):
+            seen[ref(rhs, i)] = seen.get(ref(rhs, i), 0) + 1
     declared: set[sp.Symbol] = set()
 
     def mixed(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
@@ -83,7 +87,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         real_type="float" if precision == "float" else "double", precision=precision,
         comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS,
         nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL[precision] + lit, damping=DAMPING[precision] + lit, zero_tol=ZERO_TOL[precision] + lit,
+        rank_tol=RANK_TOL[precision] + lit, fast_rank_tol=FAST_RANK_TOL[precision] + lit, damping=DAMPING[precision] + lit, zero_tol=ZERO_TOL[precision] + lit,
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision) for kname, v in plan.defaults.items()},

@@ -1,7 +1,7 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
-from ..controller import DAMPING, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
+from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
@@ -36,7 +36,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL["double"], damping=DAMPING["double"], zero_tol=ZERO_TOL["double"],
+        rank_tol=RANK_TOL["double"], fast_rank_tol=FAST_RANK_TOL["double"], damping=DAMPING["double"], zero_tol=ZERO_TOL["double"],
         params=plan.param_names, gains=plan.gains,
         defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
         alpha0=[repr(float(v)) for v in plan.alpha0],
