@@ -57,7 +57,7 @@ def test_straight_line_and_routine_decide_alike(which, precision, tmp_path):
     """Near rank loss, the status and tau of the shipped code equal those of a copy that always
     runs the routine. In double the straight-line pivot test is 10x stricter than the routine's,
     in float 100x; float's rounding after an earlier small pivot can still cross that margin, so
-    there a rare disagreement is allowed (without the margin a ring of 4 had 71 in 20 000)."""
+    there a rare disagreement is allowed (without the margin: 36 in 20 000 of these states)."""
     if which == "paper":
         spec = PAPER
     else:

@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
+from ukgen import controller
 from ukgen.linalg import FAST_RANK_TOL, RANK_TOL, ZERO_TOL, fill_reducing_order, solve_program
 
-TOLS = {RANK_TOL: 1e-10, FAST_RANK_TOL: 1e-9, ZERO_TOL: 1e-14}  # the double-precision values
+TOLS = {s: float(v["double"]) for s, v in ((RANK_TOL, controller.RANK_TOL), (FAST_RANK_TOL, controller.FAST_RANK_TOL),
+                                             (ZERO_TOL, controller.ZERO_TOL))}
 
 
 def _pattern(kind: str, k: int) -> set[tuple[int, int]]:

@@ -105,12 +105,12 @@ def test_two_link_arm_calls_are_hoisted():
 NAMES_LIKE_TEMPORARIES = """\
 version: 1
 name: clash
-parameters: {w0: 2.0, h0: 0.5, e0: 1.5, e1: 0.3, m1: 1.0}
+parameters: {w0: 2.0, h0: 0.5, e0: 1.5, e1: 0.3, m1: 1.0, gain: 0.9, nb: 1.1, phi: 0.7, robust: 1.3}
 system:
   coordinates: [w1, h1]
-  M: {diag: [m1, m1]}
-  C: {diag: [0.1, e1]}
-  G: [e0*w1, h0]
+  M: {diag: [m1, m1*robust]}
+  C: {diag: [0.1*gain, e1*nb]}
+  G: [e0*w1, h0*phi]
 constraints:
   - name: follow
     servo: {h: (w1 + h1 - w0)**2 + sin(e0*w1) - cos(t), gain: 1}
@@ -130,7 +130,7 @@ simulation:
 
 def test_spec_names_like_temporaries(tmp_path):
     """Parameters and coordinates named w0, h0, e0, ... (what CSE and hoisting call their
-    temporaries) keep their meaning: C and NumPy agree with the independent reference controller,
+    temporaries) or gain, nb, phi, robust (locals of the emitted tail) keep their meaning: C and NumPy agree with the independent reference controller,
     and the call inside the power base (sin(w1) + h1_dot)**2 is hoisted too."""
     from reference_controller import ReferenceController
     from ukgen.build import build

@@ -49,7 +49,7 @@ DAMPING = {"double": "1e-8", "float": "1e-4"}
 FAST_RANK_TOL = {"double": "1e-9", "float": "1e-3"}
 
 #: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
-GAIN = sp.Symbol("gain")
+GAIN = sp.Symbol("gain__")  # "__": no spec name can be this symbol
 
 STATUS_FLAGS = [
     ("RANK_LOSS_AMA", 1, "A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force)"),

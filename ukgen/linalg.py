@@ -8,17 +8,18 @@ division per pivot.
 
 Each program carries a cheap rank test (``test``): every diagonal above
 ZERO_TOL times the trace, and every reduced pivot ``d_j > FAST_RANK_TOL S_jj``
-(``FAST_RANK_TOL`` is 10 x ``RANK_TOL`` in double, 100 x in float). The looped Cholesky routine factors in the same order with the pivot
-test ``d_j > RANK_TOL S_jj`` (its ``L_jj^2`` is ``d_j``) and compares the
-diagonals with the largest one, not the trace. The straight-line result is used
-only when its test passes; otherwise the emitted code runs the routine, whose
-scale-invariant tests define the semantics (row dropping, damping, the status
-bits). So the straight-line code accepts a system the routine would flag only
-if the two computations of a pivot differ by more than ``(FAST_RANK_TOL -
-RANK_TOL) S_jj``; between the two thresholds the routine runs and decides.
-Rounding errors of that size need nearly dependent rows in float, where an
-earlier small pivot amplifies them; the margin makes such disagreements rare,
-not impossible (a threshold on computed values cannot be exact).
+(10 x ``RANK_TOL`` in double, 100 x in float). The looped Cholesky routine
+factors in the same order with the pivot test ``d_j > RANK_TOL S_jj`` (its
+``L_jj^2`` is ``d_j``) and compares the diagonals with the largest one, not
+the trace. The straight-line result is used only when its test passes;
+otherwise the emitted code runs the routine, whose scale-invariant tests
+define the semantics (row dropping, damping, the status bits). So the
+straight-line code accepts a system the routine would flag only if the two
+computations of a pivot differ by more than ``(FAST_RANK_TOL - RANK_TOL)
+S_jj``; between the two thresholds the routine runs and decides. Rounding
+errors of that size need nearly dependent rows in float, where an earlier
+small pivot amplifies them; the margin makes such disagreements rare, not
+impossible (a threshold on computed values cannot be exact).
 """
 from __future__ import annotations
 
@@ -85,7 +86,8 @@ def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:
     return order
 
 
-def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol], perm: list[int]) -> SolveProgram | None:
+def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol],
+         perm: list[int]) -> SolveProgram | None:
     """LDL^T of P S P^T for the elimination order ``perm``; rhs and solution are permuted alike.
     ``U = L D`` (the entries before the division) is kept, so ``d_j = S_jj - sum L_jm U_jm``."""
     k = len(rhs0)

@@ -140,7 +140,8 @@ class _SpecReader:
             raise node.error(f"{what} name {name!r} is reserved")
         if "__" in name or name.startswith(GENERATED_PREFIXES) or name in GENERATED_NAMES:
             raise node.error(f"{what} name {name!r} is reserved for names in the generated code "
-                             f"(no '__', no prefix {', '.join(GENERATED_PREFIXES)})")
+                             f"(no '__', no prefix {', '.join(GENERATED_PREFIXES)}, "
+                             f"not {', '.join(sorted(GENERATED_NAMES))})")
         if name.endswith(VEL_SUFFIX):
             raise node.error(f"{what} name {name!r} may not end in {VEL_SUFFIX!r} (velocity names use it)")
         if name in self.taken:

@@ -347,7 +347,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real inv_nb2 = 1 / nb2;
         const coupled_carts_real phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
-         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * phi (||beta|| (1 / ||beta||^2)): the division runs alongside the square root, and nothing
          * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
         const coupled_carts_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const coupled_carts_real gain = p->kappa + robust;

@@ -439,7 +439,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real inv_nb2 = 1 / nb2;
         const formation_well_posed_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
-         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * phi (||beta|| (1 / ||beta||^2)): the division runs alongside the square root, and nothing
          * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
         const formation_well_posed_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const formation_well_posed_real gain = p->kappa + robust;

@@ -396,7 +396,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real inv_nb2 = 1 / nb2;
         const two_link_arm_circle_real phi = alpha_hat[0] * ph_0;
         /* gamma * phi^2 with gamma = 1/(||beta|| phi) or 1/lambda (eq. 22). phi / ||beta|| is
-         * phi (||beta|| / ||beta||^2): the division runs alongside the square root, and nothing
+         * phi (||beta|| (1 / ||beta||^2)): the division runs alongside the square root, and nothing
          * overflows before phi / ||beta|| itself would (unless ||beta||^2 is below 1/REAL_MAX) */
         const two_link_arm_circle_real robust = (nb * phi > p->lambda) ? phi * (nb * inv_nb2) : phi * phi / p->lambda;
         const two_link_arm_circle_real gain = p->kappa + robust;
