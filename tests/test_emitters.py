@@ -148,6 +148,53 @@ def test_numpy_batch_equals_loop(spec, generated):
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+def test_numpy_plain_float_path(spec, generated):
+    """A single state runs in plain Python floats (``_control_floats``) when nothing unusual
+    happens: it is taken at valid states and equals the batched code and the C there; at a
+    non-finite input it declines and control() reports what the C does."""
+    d = ukgen.derive_file(spec)
+    folder = generated(spec)
+    npm = load_numpy_module(folder / f"{folder.name}_numpy.py")
+    cc = CController(folder / f"{folder.name}.c")
+    rng = np.random.default_rng(4)
+    taken = 0
+    states = valid_states(d, 100, 5)
+    for t, q, qd in states:
+        a = _alpha(d, rng)
+        fast = npm._control_floats(t, q, qd, a, None)
+        tb, bb, ab, sb = npm.control(t, np.asarray(q)[:, None], np.asarray(qd)[:, None], np.asarray(a)[:, None])
+        tc, bc, ac, sc = cc.control(t, q, qd, a)
+        if fast is None:
+            assert sb[0] != 0 or sc != 0
+            continue
+        taken += 1
+        assert sb[0] == sc == fast[3] == 0
+        for x, y in zip(fast[:3], (tb[:, 0], bb[:, 0], ab[:, 0])):
+            np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13 * max(np.abs(y).max(), 1e-300))
+        assert relative_error(fast[0], tc) <= 1e-12
+    assert taken >= 0.9 * len(states)
+    t, q, qd = states[0]
+    a = _alpha(d, rng)
+    nan_q = np.where(np.arange(len(q)) == 0, np.nan, q)
+    inf_qd = np.where(np.arange(len(q)) == len(q) - 1, np.inf, qd)
+    for bq, bqd in ((nan_q, qd), (q, inf_qd)):
+        assert npm._control_floats(t, bq, bqd, a, None) is None
+        assert npm.control(t, bq, bqd, a)[3] == cc.control(t, bq, bqd, a)[3] == npm.STATUS_NONFINITE_INPUT
+
+
+def test_numpy_plain_float_path_declines_on_division_by_zero(generated):
+    """Paper's spec with |p1 - p2| = r_min exactly: 1/(d - r_min^2) divides by zero, which raises
+    in Python floats; the batched code then reports OUTSIDE_DOMAIN as the C does."""
+    spec = [s for s in SPECS if s.stem == "zhu_yang_2022"][0]
+    folder = generated(spec)
+    npm = load_numpy_module(folder / "zhu_yang_2022_numpy.py")
+    cc = CController(folder / "zhu_yang_2022.c")
+    q, qd = [3.0, 2.0, 4.0, 2.0], [0.1, 0.2, 0.3, 0.4]
+    assert npm._control_floats(0.0, q, qd, [5.0], None) is None
+    assert npm.control(0.0, q, qd, [5.0])[3] == cc.control(0.0, q, qd, [5.0])[3] == npm.STATUS_OUTSIDE_DOMAIN
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
 def test_constraints_function_matches_sympy(spec, generated):
     from ukgen.casadi_check import sympy_abc_function
 

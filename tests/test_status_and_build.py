@@ -177,6 +177,7 @@ def test_nonsmooth_functions(tmp_path):
     folder, _ = build(spec, tmp_path)
     npm = load_numpy_module(folder / "coupled_carts_numpy.py")
     cc = CController(folder / "coupled_carts.c")
+    assert not hasattr(npm, "_control_floats")  # Python's min/max/sign treat NaN differently
     for t, q, qd in valid_states(d, 100, 3):
         a = npm.control(t, q, qd, [1.0, 1.0])
         b = cc.control(t, q, qd, [1.0, 1.0])

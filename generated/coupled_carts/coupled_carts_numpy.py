@@ -6,6 +6,8 @@ Udwadia-Kalaba constraint-following adaptive robust controller for "coupled_cart
 with the same semantics as the generated C. Inputs may carry a batch on the trailing axis:
 q, qd of shape (NQ,) or (NQ, B), alpha_hat (NALPHA,) or (NALPHA, B), t scalar or (B,).
 """
+import math
+
 import numpy
 
 NQ = 2
@@ -187,8 +189,132 @@ def _lower(n, entries, B):
     return S
 
 
+def _control_floats(t, q, qd, alpha_hat, params):
+    """One state in plain Python floats (several times faster than NumPy scalars). Returns None
+    unless the state is the common case: every value finite, no status bit, no arithmetic error.
+    control() then runs the batched code, which decides every other case."""
+    try:
+        t = float(t)
+        q = [float(v) for v in q]
+        qd = [float(v) for v in qd]
+        alpha_hat = [float(v) for v in alpha_hat]
+        p = _params(params)
+        p_m1 = float(p["m1"])
+        p_m2 = float(p["m2"])
+        p_c1 = float(p["c1"])
+        p_c2 = float(p["c2"])
+        p_ks = float(p["ks"])
+        p_a = float(p["a"])
+        p_w = float(p["w"])
+        p_l = float(p["l"])
+        p_g = float(p["g"])
+        kappa, lam, k1, k2 = float(p["kappa"]), float(p["lambda"]), float(p["k1"]), float(p["k2"])
+    except (TypeError, ValueError):
+        return None
+    if len(q) != NQ or len(qd) != NQ or len(alpha_hat) != NALPHA:
+        return None
+    if not math.isfinite(t + sum(q) + sum(qd) + sum(alpha_hat)):
+        return None
+    try:
+        w0 = t*p_w
+        e0 = math.cos(w0)
+        e1 = math.sin(w0)
+        e2 = math.sqrt((qd[1]*qd[1]) + (qd[0]*qd[0]))
+        w1 = p_a*e0*p_w
+        w2 = p_a*e1
+        w3 = p_m1 + p_m2
+        w4 = (1/(p_m1))
+        A_0_0 = 1
+        A_1_1 = 1
+        b_0 = -(p_l*(qd[0] - w1) + w2*(p_w*p_w))
+        b_1 = -p_g*qd[1]
+        c_0 = w1 - p_l*(q[0] - w2)
+        c_1 = -p_g*q[1]
+        w_0 = p_c1*qd[0]
+        w_1 = p_c2*qd[1] + p_ks*q[1]
+        mass_0_0 = w3
+        mass_1_0 = p_m2
+        mass_1_1 = p_m2
+        minv_0_0 = w4
+        minv_1_0 = -w4
+        minv_1_1 = w3*w4/p_m2
+        mpd_0 = w3
+        mpd_1 = p_m1*p_m2
+        ph_0 = 1
+        ph_1 = e2
+        if not mpd_0 > 0:
+            return None
+        if not mpd_1 > 0:
+            return None
+        beta_0 = A_0_0*qd[0] - c_0
+        beta_1 = A_1_1*qd[1] - c_1
+        W_0_0 = A_0_0*minv_0_0
+        W_0_1 = A_0_0*minv_1_0
+        W_1_0 = A_1_1*minv_1_0
+        W_1_1 = A_1_1*minv_1_1
+        S1_0_0 = A_0_0*W_0_0
+        S1_1_0 = A_0_0*W_1_0
+        S1_1_1 = A_1_1*W_1_1
+        x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1)
+        x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1)
+        S2_0_0 = (A_0_0*A_0_0)
+        S2_1_1 = (A_1_1*A_1_1)
+        y_0 = beta_0
+        y_1 = beta_1
+        f1_d0 = S1_0_0
+        f1_r0 = (1/(f1_d0))
+        f1_L1_0 = S1_1_0*f1_r0
+        f1_d1 = S1_1_1 - S1_1_0*f1_L1_0
+        f1_r1 = (1/(f1_d1))
+        if not ((S1_0_0 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (S1_1_1 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (f1_d1 > FAST_RANK_TOL*S1_1_1)):
+            return None
+        f1_z0 = x_0
+        f1_z1 = x_1 - f1_L1_0*f1_z0
+        f1_y1 = f1_r1*f1_z1
+        f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1
+        x_0 = f1_y0
+        x_1 = f1_y1
+        f2_d0 = S2_0_0
+        f2_r0 = (1/(f2_d0))
+        f2_d1 = S2_1_1
+        f2_r1 = (1/(f2_d1))
+        if not ((S2_0_0 > ZERO_TOL*(S2_0_0 + S2_1_1)) and (S2_1_1 > ZERO_TOL*(S2_0_0 + S2_1_1))):
+            return None
+        f2_z0 = y_0
+        f2_z1 = y_1
+        f2_y1 = f2_r1*f2_z1
+        f2_y0 = f2_r0*f2_z0
+        y_0 = f2_y0
+        y_1 = f2_y1
+        p1_0 = A_0_0*x_0
+        u_0 = A_0_0*y_0
+        p1_1 = A_1_1*x_1
+        u_1 = A_1_1*y_1
+        v_0 = mass_0_0*u_0 + mass_1_0*u_1
+        v_1 = mass_1_0*u_0 + mass_1_1*u_1
+        nb2 = beta_0 * beta_0 + beta_1 * beta_1
+        nb = math.sqrt(nb2)
+        phi = alpha_hat[0] * ph_0 + alpha_hat[1] * ph_1
+        robust = phi * (nb * (1.0 / nb2)) if nb * phi > lam else phi * phi / lam
+        gain = kappa + robust
+        tau_0 = p1_0 - gain*v_0
+        tau_1 = p1_1 - gain*v_1
+        tau = [tau_0, tau_1, ]
+        beta = [beta_0, beta_1]
+        alpha_hat_dot = [k1 * ph_0 * nb - k2 * alpha_hat[0], k1 * ph_1 * nb - k2 * alpha_hat[1], ]
+    except (ArithmeticError, ValueError):
+        return None
+    if not math.isfinite(sum(tau) + sum(beta) + sum(alpha_hat_dot)):
+        return None
+    return numpy.array(tau), numpy.array(beta), numpy.array(alpha_hat_dot), 0
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function coupled_carts_control."""
+    if numpy.ndim(q) == 1:
+        out = _control_floats(t, q, qd, alpha_hat, params)
+        if out is not None:
+            return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
     p = _params(params)
     p_m1 = p["m1"]

@@ -6,6 +6,8 @@ Udwadia-Kalaba constraint-following adaptive robust controller for "two_link_arm
 with the same semantics as the generated C. Inputs may carry a batch on the trailing axis:
 q, qd of shape (NQ,) or (NQ, B), alpha_hat (NALPHA,) or (NALPHA, B), t scalar or (B,).
 """
+import math
+
 import numpy
 
 NQ = 2
@@ -205,8 +207,165 @@ def _lower(n, entries, B):
     return S
 
 
+def _control_floats(t, q, qd, alpha_hat, params):
+    """One state in plain Python floats (several times faster than NumPy scalars). Returns None
+    unless the state is the common case: every value finite, no status bit, no arithmetic error.
+    control() then runs the batched code, which decides every other case."""
+    try:
+        t = float(t)
+        q = [float(v) for v in q]
+        qd = [float(v) for v in qd]
+        alpha_hat = [float(v) for v in alpha_hat]
+        p = _params(params)
+        p_m1 = float(p["m1"])
+        p_m2 = float(p["m2"])
+        p_l1 = float(p["l1"])
+        p_l2 = float(p["l2"])
+        p_g = float(p["g"])
+        p_xc = float(p["xc"])
+        p_yc = float(p["yc"])
+        p_rc = float(p["rc"])
+        p_w = float(p["w"])
+        p_gs = float(p["gs"])
+        kappa, lam, k1, k2 = float(p["kappa"]), float(p["lambda"]), float(p["k1"]), float(p["k2"])
+    except (TypeError, ValueError):
+        return None
+    if len(q) != NQ or len(qd) != NQ or len(alpha_hat) != NALPHA:
+        return None
+    if not math.isfinite(t + sum(q) + sum(qd) + sum(alpha_hat)):
+        return None
+    try:
+        w0 = math.sin(q[0])
+        w1 = math.cos(q[0])
+        w2 = math.sin(q[1])
+        w3 = math.cos(q[1])
+        w11 = t*p_w
+        e0 = math.sin(w11)
+        e1 = math.cos(w11)
+        w4 = w0*w3 + w1*w2
+        w5 = p_l2*w4
+        w6 = w5 + p_l1*w0
+        w7 = p_l1*w1
+        w8 = w1*w3 - w0*w2
+        w9 = p_l2*w8
+        w10 = w7 + w9
+        w12 = e0*p_rc
+        w13 = p_w*w12
+        w14 = qd[0]*w6 + qd[1]*w5
+        w15 = qd[0]*w10 + qd[1]*w9
+        w16 = (p_w*p_w)
+        w17 = e1*p_rc
+        w18 = qd[0] + qd[1]
+        w19 = -p_w*w17
+        w20 = (1/2)*p_g
+        w21 = p_l1*w2
+        w22 = p_l2*p_m2
+        w23 = (1/2)*w22
+        w24 = qd[1]*w21*w23
+        w25 = (p_l1*p_l1)
+        w26 = (p_l2*p_l2)
+        w27 = 3*p_l1*w3
+        w28 = p_m1*w25 + p_m2*(w26 + (3*w25 + p_l2*w27))
+        w29 = (1/3)*w28
+        w30 = w27 + 2*p_l2
+        w31 = p_m2*w26
+        w32 = 4*p_m1 + 12*p_m2 - 9*p_m2*(w3*w3)
+        w33 = 1/(w25*w32)
+        w34 = 12*w33
+        A_0_0 = -w6
+        A_0_1 = -w5
+        A_1_0 = w10
+        A_1_1 = w9
+        b_0 = qd[0]*w15 + p_l2*qd[1]*w18*w8 - (p_gs*(w13 - w14) + w16*w17)
+        b_1 = qd[0]*w14 + p_l2*qd[1]*w18*w4 - (p_gs*(w15 + w19) + w12*w16)
+        c_0 = -(w13 + p_gs*(w10 - (w17 + p_xc)))
+        c_1 = -(w19 + p_gs*(w6 - (w12 + p_yc)))
+        w_0 = p_m2*w20*w9 + w20*w7*(p_m1 + 2*p_m2) - (qd[0]*w24 + w18*w24)
+        w_1 = w23*(p_g*w8 + w21*(qd[0]*qd[0]))
+        mass_0_0 = w29
+        mass_1_0 = (1/6)*w22*w30
+        mass_1_1 = (1/3)*w31
+        minv_0_0 = w34
+        minv_1_0 = -6*w30*w33/p_l2
+        minv_1_1 = w28*w34/(p_m2*w26)
+        mpd_0 = w29
+        mpd_1 = (1/36)*w25*w31*w32
+        ph_0 = 1
+        if not mpd_0 > 0:
+            return None
+        if not mpd_1 > 0:
+            return None
+        beta_0 = A_0_0*qd[0] + A_0_1*qd[1] - c_0
+        beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1
+        W_0_0 = A_0_0*minv_0_0 + A_0_1*minv_1_0
+        W_0_1 = A_0_0*minv_1_0 + A_0_1*minv_1_1
+        W_1_0 = A_1_0*minv_0_0 + A_1_1*minv_1_0
+        W_1_1 = A_1_0*minv_1_0 + A_1_1*minv_1_1
+        S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1
+        S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1
+        S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1
+        x_0 = b_0 + (W_0_0*w_0 + W_0_1*w_1)
+        x_1 = b_1 + (W_1_0*w_0 + W_1_1*w_1)
+        S2_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1)
+        S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1
+        S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1)
+        y_0 = beta_0
+        y_1 = beta_1
+        f1_d0 = S1_0_0
+        f1_r0 = (1/(f1_d0))
+        f1_L1_0 = S1_1_0*f1_r0
+        f1_d1 = S1_1_1 - S1_1_0*f1_L1_0
+        f1_r1 = (1/(f1_d1))
+        if not ((S1_0_0 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (S1_1_1 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (f1_d1 > FAST_RANK_TOL*S1_1_1)):
+            return None
+        f1_z0 = x_0
+        f1_z1 = x_1 - f1_L1_0*f1_z0
+        f1_y1 = f1_r1*f1_z1
+        f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1
+        x_0 = f1_y0
+        x_1 = f1_y1
+        f2_d0 = S2_0_0
+        f2_r0 = (1/(f2_d0))
+        f2_L1_0 = S2_1_0*f2_r0
+        f2_d1 = S2_1_1 - S2_1_0*f2_L1_0
+        f2_r1 = (1/(f2_d1))
+        if not ((S2_0_0 > ZERO_TOL*(S2_0_0 + S2_1_1)) and (S2_1_1 > ZERO_TOL*(S2_0_0 + S2_1_1)) and (f2_d1 > FAST_RANK_TOL*S2_1_1)):
+            return None
+        f2_z0 = y_0
+        f2_z1 = y_1 - f2_L1_0*f2_z0
+        f2_y1 = f2_r1*f2_z1
+        f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1
+        y_0 = f2_y0
+        y_1 = f2_y1
+        p1_0 = A_0_0*x_0 + A_1_0*x_1
+        u_0 = A_0_0*y_0 + A_1_0*y_1
+        p1_1 = A_0_1*x_0 + A_1_1*x_1
+        u_1 = A_0_1*y_0 + A_1_1*y_1
+        v_0 = mass_0_0*u_0 + mass_1_0*u_1
+        v_1 = mass_1_0*u_0 + mass_1_1*u_1
+        nb2 = beta_0 * beta_0 + beta_1 * beta_1
+        nb = math.sqrt(nb2)
+        phi = alpha_hat[0] * ph_0
+        robust = phi * (nb * (1.0 / nb2)) if nb * phi > lam else phi * phi / lam
+        gain = kappa + robust
+        tau_0 = p1_0 - gain*v_0
+        tau_1 = p1_1 - gain*v_1
+        tau = [tau_0, tau_1, ]
+        beta = [beta_0, beta_1]
+        alpha_hat_dot = [k1 * ph_0 * nb - k2 * alpha_hat[0], ]
+    except (ArithmeticError, ValueError):
+        return None
+    if not math.isfinite(sum(tau) + sum(beta) + sum(alpha_hat_dot)):
+        return None
+    return numpy.array(tau), numpy.array(beta), numpy.array(alpha_hat_dot), 0
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function two_link_arm_circle_control."""
+    if numpy.ndim(q) == 1:
+        out = _control_floats(t, q, qd, alpha_hat, params)
+        if out is not None:
+            return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
     p = _params(params)
     p_m1 = p["m1"]

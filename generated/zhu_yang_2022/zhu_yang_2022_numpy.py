@@ -6,6 +6,8 @@ Udwadia-Kalaba constraint-following adaptive robust controller for "zhu_yang_202
 with the same semantics as the generated C. Inputs may carry a batch on the trailing axis:
 q, qd of shape (NQ,) or (NQ, B), alpha_hat (NALPHA,) or (NALPHA, B), t scalar or (B,).
 """
+import math
+
 import numpy
 
 NQ = 4
@@ -223,8 +225,176 @@ def _lower(n, entries, B):
     return S
 
 
+def _control_floats(t, q, qd, alpha_hat, params):
+    """One state in plain Python floats (several times faster than NumPy scalars). Returns None
+    unless the state is the common case: every value finite, no status bit, no arithmetic error.
+    control() then runs the batched code, which decides every other case."""
+    try:
+        t = float(t)
+        q = [float(v) for v in q]
+        qd = [float(v) for v in qd]
+        alpha_hat = [float(v) for v in alpha_hat]
+        p = _params(params)
+        p_m1 = float(p["m1"])
+        p_m2 = float(p["m2"])
+        p_c_d = float(p["c_d"])
+        p_r_min = float(p["r_min"])
+        p_R_max = float(p["R_max"])
+        p_xb1 = float(p["xb1"])
+        p_yb1 = float(p["yb1"])
+        p_xb2 = float(p["xb2"])
+        p_yb2 = float(p["yb2"])
+        p_s1 = float(p["s1"])
+        p_s2 = float(p["s2"])
+        p_l1 = float(p["l1"])
+        p_l2 = float(p["l2"])
+        kappa, lam, k1, k2 = float(p["kappa"]), float(p["lambda"]), float(p["k1"]), float(p["k2"])
+    except (TypeError, ValueError):
+        return None
+    if len(q) != NQ or len(qd) != NQ or len(alpha_hat) != NALPHA:
+        return None
+    if not math.isfinite(t + sum(q) + sum(qd) + sum(alpha_hat)):
+        return None
+    try:
+        w0 = q[0] - q[2]
+        w1 = (p_r_min*p_r_min)
+        w2 = (w0*w0)
+        w3 = q[1] - q[3]
+        w4 = (w3*w3)
+        w5 = w2 + w4
+        w6 = w5 - w1
+        w7 = (1/(w6))
+        w8 = (p_R_max*p_R_max)
+        w9 = w1 + w8 - (2*w2 + 2*w4)
+        w10 = w7*w9
+        w11 = w8 - w5
+        w12 = (1/(w11))
+        w13 = 2*w12
+        w14 = w10*w13
+        w15 = q[0] - p_xb1
+        w16 = q[1] - p_yb1
+        w17 = q[2] - p_xb2
+        w18 = q[3] - p_yb2
+        w19 = qd[0] - qd[2]
+        w20 = qd[1] - qd[3]
+        h0 = w0*qd[0] + w3*qd[1] - (w0*qd[2] + w3*qd[3])
+        A_0_0 = w0*w14
+        A_0_1 = w14*w3
+        A_1_0 = 2*w15
+        A_1_1 = 2*w16
+        A_2_2 = 2*w17
+        A_2_3 = 2*w18
+        b_0 = w13*w7*(2*(h0*h0)*(2 + w10 - w12*w9) - w9*(w19*qd[0] + w20*qd[1] - (w19*qd[2] + w20*qd[3])))
+        b_1 = -(2*(qd[0]*qd[0]) + (2*(qd[1]*qd[1]) + 2*p_l1*(w15*qd[0] + w16*qd[1])))
+        b_2 = -(2*(qd[2]*qd[2]) + (2*(qd[3]*qd[3]) + 2*p_l2*(w17*qd[2] + w18*qd[3])))
+        c_0 = 0
+        c_1 = -p_l1*((w15*w15) + (w16*w16) - (p_s1*p_s1))
+        c_2 = -p_l2*((w17*w17) + (w18*w18) - (p_s2*p_s2))
+        guard_0 = w11*w6
+        w_0 = p_c_d*qd[0]
+        w_1 = p_c_d*qd[1]
+        w_2 = p_c_d*qd[2]
+        w_3 = p_c_d*qd[3]
+        mass_0_0 = p_m1
+        mass_2_2 = p_m2
+        minv_0 = (1/(p_m1))
+        minv_2 = (1/(p_m2))
+        ph_0 = 1
+        if not guard_0 > 0:
+            return None
+        if not mass_0_0 > 0:
+            return None
+        if not mass_2_2 > 0:
+            return None
+        beta_0 = A_0_0*(qd[0] - qd[2]) + A_0_1*(qd[1] - qd[3]) - c_0
+        beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1
+        beta_2 = A_2_2*qd[2] + A_2_3*qd[3] - c_2
+        G_0_0_0 = (A_0_0*A_0_0) + (A_0_1*A_0_1)
+        S2_0_0 = 2*G_0_0_0
+        S2_1_0 = A_0_0*A_1_0 + A_0_1*A_1_1
+        S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1)
+        S2_2_0 = -(A_0_0*A_2_2 + A_0_1*A_2_3)
+        S2_2_2 = (A_2_2*A_2_2) + (A_2_3*A_2_3)
+        S1_0_0 = G_0_0_0*(minv_0 + minv_2)
+        S1_1_0 = S2_1_0*minv_0
+        S1_1_1 = S2_1_1*minv_0
+        S1_2_0 = S2_2_0*minv_2
+        S1_2_2 = S2_2_2*minv_2
+        x_0 = b_0 + minv_0*(A_0_0*w_0 + A_0_1*w_1) - minv_2*(A_0_0*w_2 + A_0_1*w_3)
+        x_1 = b_1 + minv_0*(A_1_0*w_0 + A_1_1*w_1)
+        x_2 = b_2 + minv_2*(A_2_2*w_2 + A_2_3*w_3)
+        y_0 = beta_0
+        y_1 = beta_1
+        y_2 = beta_2
+        f1_d0 = S1_1_1
+        f1_r0 = (1/(f1_d0))
+        f1_L2_0 = S1_1_0*f1_r0
+        f1_d1 = S1_2_2
+        f1_r1 = (1/(f1_d1))
+        f1_L2_1 = S1_2_0*f1_r1
+        f1_d2 = S1_0_0 - (S1_1_0*f1_L2_0 + S1_2_0*f1_L2_1)
+        f1_r2 = (1/(f1_d2))
+        if not ((S1_0_0 > ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))) and (S1_1_1 > ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))) and (S1_2_2 > ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2))) and (f1_d2 > FAST_RANK_TOL*S1_0_0)):
+            return None
+        f1_z0 = x_1
+        f1_z1 = x_2
+        f1_z2 = x_0 - (f1_L2_0*f1_z0 + f1_L2_1*f1_z1)
+        f1_y2 = f1_r2*f1_z2
+        f1_y1 = f1_r1*f1_z1 - f1_L2_1*f1_y2
+        f1_y0 = f1_r0*f1_z0 - f1_L2_0*f1_y2
+        x_1 = f1_y0
+        x_2 = f1_y1
+        x_0 = f1_y2
+        f2_d0 = S2_1_1
+        f2_r0 = (1/(f2_d0))
+        f2_L2_0 = S2_1_0*f2_r0
+        f2_d1 = S2_2_2
+        f2_r1 = (1/(f2_d1))
+        f2_L2_1 = S2_2_0*f2_r1
+        f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1)
+        f2_r2 = (1/(f2_d2))
+        if not ((S2_0_0 > ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))) and (S2_1_1 > ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))) and (S2_2_2 > ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2))) and (f2_d2 > FAST_RANK_TOL*S2_0_0)):
+            return None
+        f2_z0 = y_1
+        f2_z1 = y_2
+        f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1)
+        f2_y2 = f2_r2*f2_z2
+        f2_y1 = f2_r1*f2_z1 - f2_L2_1*f2_y2
+        f2_y0 = f2_r0*f2_z0 - f2_L2_0*f2_y2
+        y_1 = f2_y0
+        y_2 = f2_y1
+        y_0 = f2_y2
+        nb2 = beta_0 * beta_0 + (beta_1 * beta_1 + beta_2 * beta_2)
+        nb = math.sqrt(nb2)
+        phi = alpha_hat[0] * ph_0
+        robust = phi * (nb * (1.0 / nb2)) if nb * phi > lam else phi * phi / lam
+        gain = kappa + robust
+        gm_0 = gain*mass_0_0
+        gm_1 = gain*mass_2_2
+        z_0_0 = x_0 - gm_0*y_0
+        z_0_1 = x_0 - gm_1*y_0
+        z_1_0 = x_1 - gm_0*y_1
+        z_2_1 = x_2 - gm_1*y_2
+        tau_0 = A_0_0*z_0_0 + A_1_0*z_1_0
+        tau_1 = A_0_1*z_0_0 + A_1_1*z_1_0
+        tau_2 = A_2_2*z_2_1 - A_0_0*z_0_1
+        tau_3 = A_2_3*z_2_1 - A_0_1*z_0_1
+        tau = [tau_0, tau_1, tau_2, tau_3, ]
+        beta = [beta_0, beta_1, beta_2]
+        alpha_hat_dot = [k1 * ph_0 * nb - k2 * alpha_hat[0], ]
+    except (ArithmeticError, ValueError):
+        return None
+    if not math.isfinite(sum(tau) + sum(beta) + sum(alpha_hat_dot)):
+        return None
+    return numpy.array(tau), numpy.array(beta), numpy.array(alpha_hat_dot), 0
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function zhu_yang_2022_control."""
+    if numpy.ndim(q) == 1:
+        out = _control_floats(t, q, qd, alpha_hat, params)
+        if out is not None:
+            return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
     p = _params(params)
     p_m1 = p["m1"]

@@ -1,6 +1,8 @@
 """NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
 from __future__ import annotations
 
+import sympy as sp
+
 from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
 from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
@@ -33,6 +35,10 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
 
     def nm(kind: str, *idx: int) -> str:
         return names[ref(kind, *idx)]
+    mprint = make_printer("python", names)
+
+    def floats(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
+        return print_statements(stmts, names, mprint, fmt)
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
@@ -59,5 +65,18 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         post=print_statements(plan.post, names, doprint, fmt),
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
         **tail_sums(plan, names),
+        scalar=_floats_path_possible(plan),
     )
+    if ctx["scalar"]:
+        ctx.update(s_ctrl=floats(ck.temps + ck.outputs), s_pre=floats(plan.pre), s_post=floats(plan.post),
+                   s_tail=floats(plan.tail), s_fast=fast_paths(plan, floats, mprint))
     return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
+
+
+def _floats_path_possible(plan: Plan) -> bool:
+    """The one-state plain-float path needs straight-line solves, no run-time Mb factorisation,
+    and no min, max or sign, whose Python versions treat NaN differently from NumPy's."""
+    if plan.mass_mode == "runtime" or any(prog is None for prog in plan.fast.values()):
+        return False
+    stmts = plan.control_kernel.temps + plan.control_kernel.outputs + plan.pre + plan.post + plan.tail
+    return not any(e.has(sp.Min, sp.Max, sp.sign) for _, e in stmts)

@@ -13,6 +13,7 @@ from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import precedence
+from sympy.printing.pycode import PythonCodePrinter
 
 from ..errors import UkgenError
 
@@ -110,8 +111,36 @@ class NumpyPrinter(_NameTable, _BalancedSums, NumPyPrinter):
         raise PrintError(f"cannot express {expr} in NumPy (is an expression not differentiable twice?)")
 
 
+class MathPrinter(_NameTable, _BalancedSums, PythonCodePrinter):
+    """Plain-Python-float printer (``math.sin(...)``) for the NumPy module's one-state fast path.
+    A non-integer power is ``math.pow``, which raises on a negative base where ``**`` would make a
+    complex number; every other invalid operation raises too (the caller then falls back)."""
+
+    def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
+        super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
+        self._names = names
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:  # noqa: N802
+        base, ex = expr.as_base_exp()
+        b = self.parenthesize(base, 50)
+        if ex.is_Integer and 1 <= abs(int(ex)) <= MAX_UNROLLED_POWER:  # as in the C
+            prod = "*".join([b] * abs(int(ex)))
+            return f"({prod})" if ex > 0 else f"(1/({prod}))"
+        if ex.is_Integer:
+            return f"{b}**({int(ex)})"
+        if ex == sp.S.Half:
+            return f"math.sqrt({self._print(base)})"
+        if ex == -sp.S.Half:
+            return f"(1/math.sqrt({self._print(base)}))"
+        return f"math.pow({self._print(base)}, {self._print(sp.Float(ex, 17))})"
+
+    def _print_not_supported(self, expr):
+        raise PrintError(f"cannot express {expr} in Python (is an expression not differentiable twice?)")
+
+
 def make_printer(kind: str, names: Mapping[sp.Symbol, str], precision: str = "double") -> Callable[[sp.Expr], str]:
-    p = CPrinter(names, precision) if kind == "c" else NumpyPrinter(names)
+    """``kind``: 'c', 'numpy' or 'python' (plain floats and ``math``)."""
+    p = CPrinter(names, precision) if kind == "c" else MathPrinter(names) if kind == "python" else NumpyPrinter(names)
 
     def doprint(e: sp.Expr) -> str:
         try:
