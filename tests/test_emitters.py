@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ukgen
-from conftest import SPECS, have, spec_ids
+from conftest import ROOT, SPECS, have, spec_ids
 from reference_controller import ReferenceController
 from ukgen.casadi_check import relative_error, valid_states
 from ukgen.runtime import CController, load_numpy_module
@@ -180,6 +180,52 @@ def test_numpy_plain_float_path(spec, generated):
     for bq, bqd in ((nan_q, qd), (q, inf_qd)):
         assert npm._control_floats(t, bq, bqd, a, None) is None
         assert npm.control(t, bq, bqd, a)[3] == cc.control(t, bq, bqd, a)[3] == npm.STATUS_NONFINITE_INPUT
+
+
+def test_numpy_plain_float_path_powers(tmp_path):
+    """Fractional, symbolic and reciprocal-root powers, asin (whose derivative is a power -1/2) and
+    the constant pi (a literal in the C: M_PI is not C99): the C compiles, also in float with
+    -Wdouble-promotion; the plain-float path prints powers as the C does (pow with the exponent
+    p/q, cbrt, sqrt), so it is bit-identical to the C; the batched NumPy code agrees to rounding."""
+    from ukgen.build import build
+
+    text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
+        "h: x - a*sin(w*t)",
+        "h: '(1 + x**2 + s**2)**(16/9) + 2**x + (1 + s**2)**a + asin(0.2*sin(x)) + (2 + sin(x))**(1/3)"
+        " - a*sin(w*t + pi/4)'")
+    spec = tmp_path / "powers.yaml"
+    spec.write_text(text)
+    d = ukgen.derive_file(spec)
+    folder, _ = build(spec, tmp_path)
+    npm = load_numpy_module(folder / "coupled_carts_numpy.py")
+    cc = CController(folder / "coupled_carts.c")
+    ffolder, _ = build(spec, tmp_path / "f", targets=("c",), precision="float")
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-c",
+                    str(ffolder / "coupled_carts.c"), "-o", str(tmp_path / "f.o")], check=True)
+    taken = identical = 0
+    for t, q, qd in valid_states(d, 300, 8):
+        fast = npm._control_floats(t, q, qd, [1.0, 1.0], None)
+        tc, bc, ac, sc = cc.control(t, q, qd, [1.0, 1.0])
+        tb = npm.control(t, np.asarray(q)[:, None], np.asarray(qd)[:, None], np.ones((2, 1)))[0][:, 0]
+        assert relative_error(tb, tc) <= 1e-12
+        if fast is not None:
+            taken += 1
+            identical += bool(np.array_equal(fast[0], tc) and np.array_equal(fast[1], bc))
+    assert taken >= 270 and identical == taken
+
+
+def test_numpy_parameter_zero_is_a_status_not_an_exception(generated):
+    """m1 = 0 makes 1/m1 a division by zero of two Python floats: control() reports what the C
+    reports (MASS_NOT_PD) instead of raising, on both NumPy paths."""
+    spec = [s for s in SPECS if s.stem == "zhu_yang_2022"][0]
+    folder = generated(spec)
+    npm = load_numpy_module(folder / "zhu_yang_2022_numpy.py")
+    cc = CController(folder / "zhu_yang_2022.c")
+    q, qd = [3.0, 2.0, 4.5, 2.5], [0.1, 0.2, 0.3, 0.4]
+    for params in ({"m1": 0.0}, {"m1": 5e-324}, {"lambda": 0.0}):
+        sc = cc.control(0.0, q, qd, [5.0], params)[3]
+        assert npm.control(0.0, q, qd, [5.0], params)[3] == sc
+        assert npm.control(0.0, np.array(q)[:, None], np.array(qd)[:, None], np.array([[5.0]]), params)[3][0] == sc
 
 
 def test_numpy_plain_float_path_declines_on_division_by_zero(generated):

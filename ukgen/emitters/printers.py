@@ -68,9 +68,21 @@ class CPrinter(_NameTable, _BalancedSums, C99CodePrinter):
         super().__init__({"type_aliases": {real: alias}, "strict": True, "order": "none"})
         self._names = names
         self.precision = precision
+        # M_PI, M_LN2, M_SQRT2 ... are POSIX, not C99: undefined under -std=c99 (and double in a
+        # float build). Constants are printed as literals and log(2), sqrt(2) as calls instead.
+        self.math_macros = {}
 
     def _one(self) -> str:
         return "1.0F" if self.precision == "float" else "1.0"
+
+    def _constant(self, expr: sp.Expr) -> str:
+        return repr(float(expr)) + ("F" if self.precision == "float" else "")
+
+    def _print_Pi(self, expr: sp.Expr) -> str:  # noqa: N802
+        return self._constant(expr)
+
+    def _print_Exp1(self, expr: sp.Expr) -> str:  # noqa: N802
+        return self._constant(expr)
 
     def _print_Pow(self, expr: sp.Pow) -> str:  # noqa: N802
         base, ex = expr.as_base_exp()
@@ -107,14 +119,21 @@ class NumpyPrinter(_NameTable, _BalancedSums, NumPyPrinter):
         super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
         self._names = names
 
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:  # noqa: N802
+        if expr.exp == sp.Rational(1, 3):  # the C's cbrt: the real cube root, also of a negative base
+            return f"numpy.cbrt({self._print(expr.base)})"
+        return super()._print_Pow(expr, rational=rational)
+
     def _print_not_supported(self, expr):
         raise PrintError(f"cannot express {expr} in NumPy (is an expression not differentiable twice?)")
 
 
 class MathPrinter(_NameTable, _BalancedSums, PythonCodePrinter):
     """Plain-Python-float printer (``math.sin(...)``) for the NumPy module's one-state fast path.
-    A non-integer power is ``math.pow``, which raises on a negative base where ``**`` would make a
-    complex number; every other invalid operation raises too (the caller then falls back)."""
+    Powers are printed as the C printer prints them (unrolled small integers, ``sqrt``, ``cbrt``,
+    otherwise ``pow`` with the exponent ``p/q`` rounded once), so results are bit-identical to the
+    C. ``math.pow`` raises on a negative base where ``**`` would make a complex number; every other
+    invalid operation raises too (the caller then falls back to the batched code)."""
 
     def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
         super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
@@ -130,9 +149,9 @@ class MathPrinter(_NameTable, _BalancedSums, PythonCodePrinter):
             return f"{b}**({int(ex)})"
         if ex == sp.S.Half:
             return f"math.sqrt({self._print(base)})"
-        if ex == -sp.S.Half:
-            return f"(1/math.sqrt({self._print(base)}))"
-        return f"math.pow({self._print(base)}, {self._print(sp.Float(ex, 17))})"
+        if ex == sp.Rational(1, 3):
+            return f"math.cbrt({self._print(base)})"
+        return f"math.pow({self._print(base)}, {self._print(ex)})"
 
     def _print_not_supported(self, expr):
         raise PrintError(f"cannot express {expr} in Python (is an expression not differentiable twice?)")
