@@ -183,16 +183,18 @@ def test_numpy_plain_float_path(spec, generated):
 
 
 def test_numpy_plain_float_path_powers(tmp_path):
-    """Fractional, symbolic and reciprocal-root powers, asin (whose derivative is a power -1/2) and
-    the constant pi (a literal in the C: M_PI is not C99): the C compiles, also in float with
-    -Wdouble-promotion; the plain-float path prints powers as the C does (pow with the exponent
-    p/q, cbrt, sqrt), so it is bit-identical to the C; the batched NumPy code agrees to rounding."""
+    """Fractional, symbolic and reciprocal-root powers, asin (whose derivative is a power -1/2),
+    pi, a constant 2**(1/3), a 17-digit coefficient and 1e-20 (whose rational becomes huge
+    integers): the C compiles with -Werror in double and float (no M_PI, no integer constants
+    beyond 2^24, constants as correctly rounded literals); the plain-float path prints powers as
+    the C does (pow with the exponent p/q, cbrt, sqrt), so it is bit-identical to the C; the
+    batched NumPy code agrees to rounding."""
     from ukgen.build import build
 
     text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
         "h: x - a*sin(w*t)",
         "h: '(1 + x**2 + s**2)**(16/9) + 2**x + (1 + s**2)**a + asin(0.2*sin(x)) + (2 + sin(x))**(1/3)"
-        " - a*sin(w*t + pi/4)'")
+        " + 1e-20*s + 2**(1/3)*s + 0.10189544801599963*x - a*sin(w*t + pi/4)'")
     spec = tmp_path / "powers.yaml"
     spec.write_text(text)
     d = ukgen.derive_file(spec)
@@ -200,8 +202,9 @@ def test_numpy_plain_float_path_powers(tmp_path):
     npm = load_numpy_module(folder / "coupled_carts_numpy.py")
     cc = CController(folder / "coupled_carts.c")
     ffolder, _ = build(spec, tmp_path / "f", targets=("c",), precision="float")
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-c",
-                    str(ffolder / "coupled_carts.c"), "-o", str(tmp_path / "f.o")], check=True)
+    for c_file in (folder / "coupled_carts.c", ffolder / "coupled_carts.c"):
+        subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-c",
+                        str(c_file), "-o", str(tmp_path / "x.o")], check=True)
     taken = identical = 0
     for t, q, qd in valid_states(d, 300, 8):
         fast = npm._control_floats(t, q, qd, [1.0, 1.0], None)
@@ -212,6 +215,20 @@ def test_numpy_plain_float_path_powers(tmp_path):
             taken += 1
             identical += bool(np.array_equal(fast[0], tc) and np.array_equal(fast[1], bc))
     assert taken >= 270 and identical == taken
+
+
+def test_complex_constant_is_a_clear_error(tmp_path):
+    """sqrt(-4) parses and differentiates, but no C or NumPy code can hold it: a UkgenError
+    naming the constant, not C that does not compile."""
+    from ukgen.build import build
+    from ukgen.errors import UkgenError
+
+    text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
+        "h: x - a*sin(w*t)", "h: x - a*sin(w*t) + sqrt(-4)*s")
+    spec = tmp_path / "complex.yaml"
+    spec.write_text(text)
+    with pytest.raises(UkgenError, match="not a finite real number"):
+        build(spec, tmp_path)
 
 
 def test_numpy_parameter_zero_is_a_status_not_an_exception(generated):

@@ -142,16 +142,16 @@ def _solve(L, drop, x):
 def constraints(t, q, qd, params=None):
     """A (NC, NQ[, B]), b and c (NC[, B]) of A q' = c and A q'' = b."""
     t, q, qd, _, B, single = _prepare(t, q, qd)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_c1 = numpy.asarray(p["c1"], dtype=float)
-    p_c2 = numpy.asarray(p["c2"], dtype=float)
-    p_ks = numpy.asarray(p["ks"], dtype=float)
-    p_a = numpy.asarray(p["a"], dtype=float)
-    p_w = numpy.asarray(p["w"], dtype=float)
-    p_l = numpy.asarray(p["l"], dtype=float)
-    p_g = numpy.asarray(p["g"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_c1 = p["c1"]
+    p_c2 = p["c2"]
+    p_ks = p["ks"]
+    p_a = p["a"]
+    p_w = p["w"]
+    p_l = p["l"]
+    p_g = p["g"]
     A = numpy.zeros((NC, NQ, B))
     b = numpy.zeros((NC, B))
     c = numpy.zeros((NC, B))
@@ -193,7 +193,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
     """One state in plain Python floats (several times faster than NumPy scalars). Returns None
     unless the state is the common case: every value finite, no status bit, no arithmetic error.
     control() then runs the batched code, which decides every other case."""
-    if any(isinstance(v, (str, bytes)) for v in (q, qd, alpha_hat)):
+    if isinstance(q, (str, bytes)) or isinstance(qd, (str, bytes)) or isinstance(alpha_hat, (str, bytes)):
         return None
     try:
         t = float(t)
@@ -318,16 +318,16 @@ def control(t, q, qd, alpha_hat, params=None):
         if out is not None:
             return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_c1 = numpy.asarray(p["c1"], dtype=float)
-    p_c2 = numpy.asarray(p["c2"], dtype=float)
-    p_ks = numpy.asarray(p["ks"], dtype=float)
-    p_a = numpy.asarray(p["a"], dtype=float)
-    p_w = numpy.asarray(p["w"], dtype=float)
-    p_l = numpy.asarray(p["l"], dtype=float)
-    p_g = numpy.asarray(p["g"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_c1 = p["c1"]
+    p_c2 = p["c2"]
+    p_ks = p["ks"]
+    p_a = p["a"]
+    p_w = p["w"]
+    p_l = p["l"]
+    p_g = p["g"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
     with numpy.errstate(all="ignore"):

@@ -143,17 +143,17 @@ def _solve(L, drop, x):
 def constraints(t, q, qd, params=None):
     """A (NC, NQ[, B]), b and c (NC[, B]) of A q' = c and A q'' = b."""
     t, q, qd, _, B, single = _prepare(t, q, qd)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_l1 = numpy.asarray(p["l1"], dtype=float)
-    p_l2 = numpy.asarray(p["l2"], dtype=float)
-    p_g = numpy.asarray(p["g"], dtype=float)
-    p_xc = numpy.asarray(p["xc"], dtype=float)
-    p_yc = numpy.asarray(p["yc"], dtype=float)
-    p_rc = numpy.asarray(p["rc"], dtype=float)
-    p_w = numpy.asarray(p["w"], dtype=float)
-    p_gs = numpy.asarray(p["gs"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_l1 = p["l1"]
+    p_l2 = p["l2"]
+    p_g = p["g"]
+    p_xc = p["xc"]
+    p_yc = p["yc"]
+    p_rc = p["rc"]
+    p_w = p["w"]
+    p_gs = p["gs"]
     A = numpy.zeros((NC, NQ, B))
     b = numpy.zeros((NC, B))
     c = numpy.zeros((NC, B))
@@ -211,7 +211,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
     """One state in plain Python floats (several times faster than NumPy scalars). Returns None
     unless the state is the common case: every value finite, no status bit, no arithmetic error.
     control() then runs the batched code, which decides every other case."""
-    if any(isinstance(v, (str, bytes)) for v in (q, qd, alpha_hat)):
+    if isinstance(q, (str, bytes)) or isinstance(qd, (str, bytes)) or isinstance(alpha_hat, (str, bytes)):
         return None
     try:
         t = float(t)
@@ -369,17 +369,17 @@ def control(t, q, qd, alpha_hat, params=None):
         if out is not None:
             return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_l1 = numpy.asarray(p["l1"], dtype=float)
-    p_l2 = numpy.asarray(p["l2"], dtype=float)
-    p_g = numpy.asarray(p["g"], dtype=float)
-    p_xc = numpy.asarray(p["xc"], dtype=float)
-    p_yc = numpy.asarray(p["yc"], dtype=float)
-    p_rc = numpy.asarray(p["rc"], dtype=float)
-    p_w = numpy.asarray(p["w"], dtype=float)
-    p_gs = numpy.asarray(p["gs"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_l1 = p["l1"]
+    p_l2 = p["l2"]
+    p_g = p["g"]
+    p_xc = p["xc"]
+    p_yc = p["yc"]
+    p_rc = p["rc"]
+    p_w = p["w"]
+    p_gs = p["gs"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
     with numpy.errstate(all="ignore"):

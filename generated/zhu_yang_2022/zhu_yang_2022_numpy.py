@@ -146,20 +146,20 @@ def _solve(L, drop, x):
 def constraints(t, q, qd, params=None):
     """A (NC, NQ[, B]), b and c (NC[, B]) of A q' = c and A q'' = b."""
     t, q, qd, _, B, single = _prepare(t, q, qd)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_c_d = numpy.asarray(p["c_d"], dtype=float)
-    p_r_min = numpy.asarray(p["r_min"], dtype=float)
-    p_R_max = numpy.asarray(p["R_max"], dtype=float)
-    p_xb1 = numpy.asarray(p["xb1"], dtype=float)
-    p_yb1 = numpy.asarray(p["yb1"], dtype=float)
-    p_xb2 = numpy.asarray(p["xb2"], dtype=float)
-    p_yb2 = numpy.asarray(p["yb2"], dtype=float)
-    p_s1 = numpy.asarray(p["s1"], dtype=float)
-    p_s2 = numpy.asarray(p["s2"], dtype=float)
-    p_l1 = numpy.asarray(p["l1"], dtype=float)
-    p_l2 = numpy.asarray(p["l2"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_c_d = p["c_d"]
+    p_r_min = p["r_min"]
+    p_R_max = p["R_max"]
+    p_xb1 = p["xb1"]
+    p_yb1 = p["yb1"]
+    p_xb2 = p["xb2"]
+    p_yb2 = p["yb2"]
+    p_s1 = p["s1"]
+    p_s2 = p["s2"]
+    p_l1 = p["l1"]
+    p_l2 = p["l2"]
     A = numpy.zeros((NC, NQ, B))
     b = numpy.zeros((NC, B))
     c = numpy.zeros((NC, B))
@@ -229,7 +229,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
     """One state in plain Python floats (several times faster than NumPy scalars). Returns None
     unless the state is the common case: every value finite, no status bit, no arithmetic error.
     control() then runs the batched code, which decides every other case."""
-    if any(isinstance(v, (str, bytes)) for v in (q, qd, alpha_hat)):
+    if isinstance(q, (str, bytes)) or isinstance(qd, (str, bytes)) or isinstance(alpha_hat, (str, bytes)):
         return None
     try:
         t = float(t)
@@ -398,20 +398,20 @@ def control(t, q, qd, alpha_hat, params=None):
         if out is not None:
             return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
-    p = _params(params)
-    p_m1 = numpy.asarray(p["m1"], dtype=float)
-    p_m2 = numpy.asarray(p["m2"], dtype=float)
-    p_c_d = numpy.asarray(p["c_d"], dtype=float)
-    p_r_min = numpy.asarray(p["r_min"], dtype=float)
-    p_R_max = numpy.asarray(p["R_max"], dtype=float)
-    p_xb1 = numpy.asarray(p["xb1"], dtype=float)
-    p_yb1 = numpy.asarray(p["yb1"], dtype=float)
-    p_xb2 = numpy.asarray(p["xb2"], dtype=float)
-    p_yb2 = numpy.asarray(p["yb2"], dtype=float)
-    p_s1 = numpy.asarray(p["s1"], dtype=float)
-    p_s2 = numpy.asarray(p["s2"], dtype=float)
-    p_l1 = numpy.asarray(p["l1"], dtype=float)
-    p_l2 = numpy.asarray(p["l2"], dtype=float)
+    p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    p_m1 = p["m1"]
+    p_m2 = p["m2"]
+    p_c_d = p["c_d"]
+    p_r_min = p["r_min"]
+    p_R_max = p["R_max"]
+    p_xb1 = p["xb1"]
+    p_yb1 = p["yb1"]
+    p_xb2 = p["xb2"]
+    p_yb2 = p["yb2"]
+    p_s1 = p["s1"]
+    p_s2 = p["s2"]
+    p_l1 = p["l1"]
+    p_l2 = p["l2"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
     finite_in &= numpy.isfinite(alpha_hat).all(axis=0)
     with numpy.errstate(all="ignore"):

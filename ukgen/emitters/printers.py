@@ -37,6 +37,24 @@ class _NameTable:
         return self._print_Symbol(expr)
 
 
+class _NumberLiterals:
+    """Numbers that are not plain rationals (``log(2)``, ``2**(1/3)``, ``pi/3``, ``sqrt(2)``) are
+    printed as one correctly rounded literal, identically by every printer: a compiler folds
+    ``cbrt(2)`` correctly rounded while glibc at run time may not, and ``M_LN2`` is not C99. A
+    complex or infinite constant (``sqrt(-4)``, ``log(0)``) is an error, not generated code."""
+
+    def _literal(self, value: float) -> str:
+        return repr(value)
+
+    def _print(self, expr, **kwargs) -> str:
+        if isinstance(expr, sp.Expr) and not expr.is_Rational and expr.is_number:
+            re, im = sp.N(expr, 40).as_real_imag()
+            if im != 0 or not re.is_finite:
+                raise PrintError(f"the constant {expr} is not a finite real number")
+            return self._literal(float(re))
+        return super()._print(expr, **kwargs)
+
+
 class _BalancedSums:
     """Sums printed as balanced trees, identically in C and NumPy (same rounding in both)."""
 
@@ -60,7 +78,7 @@ class _BalancedSums:
         return f"{balanced_sum(pos)} - {balanced_sum(neg, paren=len(neg) > 1)}"
 
 
-class CPrinter(_NameTable, _BalancedSums, C99CodePrinter):
+class CPrinter(_NumberLiterals, _NameTable, _BalancedSums, C99CodePrinter):
     """C99 printer; ``precision='float'`` prints ``sinf``, ``1.0F`` and so on."""
 
     def __init__(self, names: Mapping[sp.Symbol, str], precision: str = "double") -> None:
@@ -75,14 +93,18 @@ class CPrinter(_NameTable, _BalancedSums, C99CodePrinter):
     def _one(self) -> str:
         return "1.0F" if self.precision == "float" else "1.0"
 
-    def _constant(self, expr: sp.Expr) -> str:
-        return repr(float(expr)) + ("F" if self.precision == "float" else "")
+    def _literal(self, value: float) -> str:
+        return repr(value) + ("F" if self.precision == "float" else "")
 
-    def _print_Pi(self, expr: sp.Expr) -> str:  # noqa: N802
-        return self._constant(expr)
+    def _print_Integer(self, expr: sp.Integer) -> str:  # noqa: N802
+        """Beyond 2^24 an integer is not exact in float and soon not a valid C integer constant."""
+        return str(int(expr)) if abs(int(expr)) <= 2**24 else self._literal(float(int(expr)))
 
-    def _print_Exp1(self, expr: sp.Expr) -> str:  # noqa: N802
-        return self._constant(expr)
+    def _print_Rational(self, expr: sp.Rational) -> str:  # noqa: N802
+        """``p.0/q.0`` is the correctly rounded quotient only while p and q are exact."""
+        if max(abs(expr.p), expr.q) <= (2**24 if self.precision == "float" else 2**53):
+            return super()._print_Rational(expr)
+        return self._literal(expr.p / expr.q)
 
     def _print_Pow(self, expr: sp.Pow) -> str:  # noqa: N802
         base, ex = expr.as_base_exp()
@@ -112,7 +134,7 @@ def balanced_sum(terms: list[str], paren: bool = False) -> str:
     return f"({s})" if paren else s
 
 
-class NumpyPrinter(_NameTable, _BalancedSums, NumPyPrinter):
+class NumpyPrinter(_NumberLiterals, _NameTable, _BalancedSums, NumPyPrinter):
     """NumPy printer writing ``numpy.sin(...)``; works elementwise on batches."""
 
     def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
@@ -128,7 +150,7 @@ class NumpyPrinter(_NameTable, _BalancedSums, NumPyPrinter):
         raise PrintError(f"cannot express {expr} in NumPy (is an expression not differentiable twice?)")
 
 
-class MathPrinter(_NameTable, _BalancedSums, PythonCodePrinter):
+class MathPrinter(_NumberLiterals, _NameTable, _BalancedSums, PythonCodePrinter):
     """Plain-Python-float printer (``math.sin(...)``) for the NumPy module's one-state fast path.
     Powers are printed as the C printer prints them (unrolled small integers, ``sqrt``, ``cbrt``,
     otherwise ``pow`` with the exponent ``p/q`` rounded once), so results are bit-identical to the
