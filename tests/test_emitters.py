@@ -218,16 +218,20 @@ def test_numpy_plain_float_path_powers(tmp_path):
 
 
 def test_complex_constant_is_a_clear_error(tmp_path):
-    """sqrt(-4) parses and differentiates, but no C or NumPy code can hold it: a UkgenError
-    naming the constant, not C that does not compile."""
+    """sqrt(-4) parses and differentiates, but no C or NumPy code can hold it: in a constraint a
+    spec error at its line, elsewhere an error naming the spec file and the constant, never C
+    that does not compile."""
     from ukgen.build import build
-    from ukgen.errors import UkgenError
+    from ukgen.errors import SpecError, UkgenError
 
-    text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
-        "h: x - a*sin(w*t)", "h: x - a*sin(w*t) + sqrt(-4)*s")
+    base = (ROOT / "specs" / "coupled_carts.yaml").read_text()
     spec = tmp_path / "complex.yaml"
-    spec.write_text(text)
-    with pytest.raises(UkgenError, match="not a finite real number"):
+    spec.write_text(base.replace("h: x - a*sin(w*t)", "h: x - a*sin(w*t) + sqrt(-4)*s"))
+    with pytest.raises(SpecError, match="complex constant") as exc:
+        build(spec, tmp_path)
+    assert "complex.yaml:" in str(exc.value) and "constraints[0].servo" in str(exc.value)
+    spec.write_text(base.replace("G: [0, ks*s]", "G: [0, ks*s + sqrt(-1)]"))
+    with pytest.raises(UkgenError, match="complex.yaml: the constant I is not a finite real number"):
         build(spec, tmp_path)
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from .cli import command
 from .controller import Plan, synthesize
 from .derivation import derive
+from .emitters.printers import PrintError
 from .errors import UkgenError
 from .model import build_model
 from .spec import load_spec
@@ -36,6 +37,14 @@ def generate_files(spec_path: str | Path, targets: tuple[str, ...] = TARGETS, pr
         raise UkgenError(f"unknown backend {backend!r} ({', '.join(BACKENDS)})")
     plan = plan_for(spec_path)
     out: dict[str, str] = {}
+    try:
+        _emit(plan, targets, precision, out)
+    except PrintError as exc:  # e.g. a complex constant in the dynamics
+        raise UkgenError(f"{spec_path}: {exc}") from None
+    return out
+
+
+def _emit(plan: Plan, targets: tuple[str, ...], precision: str, out: dict[str, str]) -> None:
     for target in targets:
         if target == "c":
             from .emitters.c import emit_c
@@ -47,7 +56,6 @@ def generate_files(spec_path: str | Path, targets: tuple[str, ...] = TARGETS, pr
             out.update(emit_numpy(plan))
         else:
             raise UkgenError(f"unknown target {target!r} ({', '.join(TARGETS)})")
-    return out
 
 
 def spec_name(spec_path: str | Path) -> str:

@@ -200,6 +200,9 @@ def _check_rows(d: Derivation) -> None:
         if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*d.A.row(i), d.b[i], d.c[i]]):
             raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
                             cm.source.loc, cm.source.path)
+        if any(e.has(sp.I) for e in [*d.A.row(i), d.b[i], d.c[i]]):
+            raise SpecError(f"constraint {cm.name!r} has a complex constant (the square root or "
+                            f"logarithm of a negative number?)", cm.source.loc, cm.source.path)
         if not rows[i]:
             raise SpecError(f"constraint {cm.name!r} has an identically zero row of A (it does not depend on q)",
                             cm.source.loc, cm.source.path)
