@@ -35,7 +35,7 @@ import sympy as sp
 from . import __version__
 from .derivation import Derivation
 from .kernel import Kernel, count_ops, cse
-from .linalg import SolveProgram, fill_reducing_order, solve_program
+from .linalg import SolveProgram, fill_reducing_order, permute, solve_program
 
 #: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
 #: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
@@ -125,9 +125,7 @@ class Plan:
     def permuted_entries(self, kind: str) -> list[tuple[tuple[int, int], sp.Symbol]]:
         """Lower-triangle entries of S1 or S2 at their positions in the elimination order: the
         looped routine factors the permuted matrix (its right-hand side is permuted alike)."""
-        where = {old: new for new, old in enumerate(self.order[kind])}
-        return [((max(where[i], where[l]), min(where[i], where[l])), s)
-                for (i, l), s in matrix_entries(self.pre, kind)]
+        return list(permute(dict(matrix_entries(self.pre, kind)), self.order[kind]).items())
 
     @property
     def gains(self) -> list[str]:

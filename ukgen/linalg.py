@@ -86,13 +86,18 @@ def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:
     return order
 
 
+def permute(S: dict[tuple[int, int], sp.Symbol], order: list[int]) -> dict[tuple[int, int], sp.Symbol]:
+    """The lower-triangle entries of ``S`` at their positions in the elimination order."""
+    where = {old: new for new, old in enumerate(order)}
+    return {(max(where[i], where[j]), min(where[i], where[j])): v for (i, j), v in S.items()}
+
+
 def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol],
          perm: list[int]) -> SolveProgram | None:
     """LDL^T of P S P^T for the elimination order ``perm``; rhs and solution are permuted alike.
     ``U = L D`` (the entries before the division) is kept, so ``d_j = S_jj - sum L_jm U_jm``."""
     k = len(rhs0)
-    where = {old: new for new, old in enumerate(perm)}
-    S = {(max(where[i], where[j]), min(where[i], where[j])): v for (i, j), v in S0.items()}
+    S = permute(S0, perm)
     rhs = [rhs0[perm[i]] for i in range(k)]
     pivot = [sp.Symbol(f"{prefix}d{j}") for j in range(k)]
     inv = [sp.Symbol(f"{prefix}r{j}") for j in range(k)]  # 1/d_j: one division per pivot

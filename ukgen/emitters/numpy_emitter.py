@@ -42,7 +42,8 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL["double"], fast_rank_tol=FAST_RANK_TOL["double"], damping=DAMPING["double"], zero_tol=ZERO_TOL["double"],
+        rank_tol=RANK_TOL["double"], fast_rank_tol=FAST_RANK_TOL["double"], damping=DAMPING["double"],
+        zero_tol=ZERO_TOL["double"],
         params=plan.param_names, gains=plan.gains,
         defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
         alpha0=[repr(float(v)) for v in plan.alpha0],
