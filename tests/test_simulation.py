@@ -82,7 +82,8 @@ def test_well_posed_band_never_left(well_posed):
     s = well_posed.summary
     band = s["bands"]["spacing"]
     assert band["inside_all_the_time"] and band["first_exit_t"] is None
-    assert 1.0 < s["distance_min"] <= s["distance_max"] < 4.0
+    assert 1.0 < band["sqrt_d_min"] <= band["sqrt_d_max"] < 4.0
+    assert band["pair"] == "r1_r2" and s["distance_range"]["r1_r2"] == [band["sqrt_d_min"], band["sqrt_d_max"]]
     # the band's target spacing D* = 3.5 is reached
     assert s["distance_final"]["r1_r2"] == pytest.approx(3.5, abs=1e-3)
     assert s["cond_AAT_max"] < 1e4
@@ -228,7 +229,8 @@ def test_cli_writes_files(tmp_path):
     assert len(rows) == 1 + 51
     s = json.loads((out / "summary.json").read_text())
     for key in ("t_end", "completed", "events", "beta_norm_final", "beta_norm_max_after_transient",
-                "distance_min", "distance_max", "arrival_error_final", "without_constraints"):
+                "distance_all_pairs", "bands", "constraint_errors", "arrival_error_final", "without_constraints",
+                "wall_time_integration_s", "wall_time_total_s"):
         assert key in s
     assert s["completed"] and s["events"] == []
 

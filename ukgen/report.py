@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,76 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _at(t: np.ndarray, x: np.ndarray, pick) -> tuple[float | None, float | None]:
+    """(value, time) of ``pick`` (np.nanargmin / np.nanargmax) over the finite samples of ``x``."""
+    if not np.isfinite(x).any():
+        return None, None
+    i = int(pick(np.where(np.isfinite(x), x, np.nan)))
+    return _f(x[i]), _f(t[i])
+
+
+def _band_summary(res: SimulationResult, b) -> dict[str, Any]:
+    """One band constraint: what it limits, the range of d and sqrt(d) and whether it stayed inside."""
+    t, dv = res.t, res.band_d[b.name]
+    with np.errstate(invalid="ignore"):
+        inside = (dv > b.lower ** 2) & (dv < b.upper ** 2)
+    pair = "_".join(b.robots) if b.is_distance else None
+    out: dict[str, Any] = {
+        "active": b.active, "d": b.d_text, "robots": b.robots, "pair": pair,
+        "limited_distance": (f"sqrt(d) = |p_{b.robots[0]} - p_{b.robots[1]}|" if b.is_distance else "sqrt(d)"),
+        "lower": b.lower, "upper": b.upper, "kept_in": "lower < sqrt(d) < upper (lower^2 < d < upper^2)",
+    }
+    d_min, t_min = _at(t, dv, np.nanargmin)
+    d_max, t_max = _at(t, dv, np.nanargmax)
+    root = (lambda v: _f(math.sqrt(v)) if v is not None and v >= 0 else None)
+    out.update(d_min=d_min, d_min_t=t_min, d_max=d_max, d_max_t=t_max, sqrt_d_min=root(d_min),
+               sqrt_d_max=root(d_max), sqrt_d_initial=root(_f(dv[0])) if len(dv) else None,
+               sqrt_d_final=root(_f(dv[-1])) if len(dv) else None,
+               inside_all_the_time=bool(np.all(inside)),
+               first_exit_t=_f(t[np.flatnonzero(~inside)[0]]) if (~inside).any() else None,
+               samples_outside=int(np.count_nonzero(~inside)))
+    r = res.residuals.get(b.name)
+    if r is not None and r.e is not None and len(t):
+        out["barrier_e_initial"], out["barrier_e_final"] = _f(r.e[0]), _f(r.e[-1])
+    return out
+
+
+def _constraint_errors(res: SimulationResult, after: np.ndarray) -> dict[str, dict[str, Any]]:
+    out = {}
+    for name, r in res.residuals.items():
+        v = r.values
+        tail = v[after]
+        out[name] = {
+            "kind": r.kind, "active": r.active, "quantity": r.quantity, "rest_value": r.rest, "gain": r.gain,
+            "initial": _f(v[0]), "final": _f(v[-1]),
+            # None when the error is undefined (a band outside its domain) at some sample after the transient
+            "abs_max_after_transient": (_f(np.max(np.abs(tail))) if tail.size and np.isfinite(tail).all()
+                                        else None),
+            "undefined_samples": int(np.count_nonzero(~np.isfinite(v))),
+        }
+    return out
+
+
+def _distances(res: SimulationResult) -> dict[str, Any]:
+    D = res.distances
+    s: dict[str, Any] = {
+        "distance_initial": dict(zip(res.pair_names, map(_f, D[0]))),
+        "distance_final": dict(zip(res.pair_names, map(_f, D[-1]))),
+        "distance_range": {p: [_f(D[:, i].min()), _f(D[:, i].max())] for i, p in enumerate(res.pair_names)},
+    }
+    imin = np.unravel_index(int(np.argmin(D)), D.shape)
+    imax = np.unravel_index(int(np.argmax(D)), D.shape)
+    s["distance_all_pairs"] = {
+        "pairs": len(res.pair_names),
+        "note": "over every robot pair, banded or not; per band constraint see bands[name]",
+        "min": _f(D[imin]), "min_pair": res.pair_names[imin[1]], "min_t": _f(res.t[imin[0]]),
+        "max": _f(D[imax]), "max_pair": res.pair_names[imax[1]], "max_t": _f(res.t[imax[0]]),
+    }
+    return s
+
+
 def summarize(res: SimulationResult) -> dict[str, Any]:
+    """summary.json's figures (without ``wall_time_total_s``, which :func:`write_outputs` adds)."""
     t = res.t
     t_tr = TRANSIENT_FRACTION * res.t_final
     bn = res.beta_norm
@@ -28,7 +98,9 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
         "sampling": ("zero-order hold: tau and alpha_hat_dot computed at the start of each step, held over one "
                      "RK4 step" if res.integrator == "rk4" else "controller evaluated inside the RK45 right-hand side"),
         "dt": res.dt, "t_final": res.t_final, "t_end": _f(t[-1]) if len(t) else 0.0, "steps": max(len(t) - 1, 0),
-        "completed": bool(res.completed), "stop_reason": res.stop_reason, "runtime_s": round(res.runtime_s, 3),
+        "samples": len(t), "completed": bool(res.completed), "stop_reason": res.stop_reason,
+        # the integration loop of this run only; ukgen simulate adds wall_time_total_s (the whole command)
+        "wall_time_integration_s": round(res.wall_time_integration_s, 3),
         "constraints": res.constraints, "dropped": res.dropped,
         "events": res.events,
         "transient_end": t_tr,
@@ -46,17 +118,22 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
             s["beta_abs_max_after_transient"] = (
                 dict(zip(res.constraints, map(_f, np.nanmax(np.abs(res.beta[after & defined]), axis=0))))
                 if (after & defined).any() else None)
-            if defined.any():
+            if defined.any():  # over the samples where beta is defined
                 imax = int(np.nanargmax(bn))
                 s["beta_norm_max"] = _f(bn[imax])
                 s["beta_norm_max_t"] = _f(t[imax])
             s["beta_undefined_samples"] = int(np.count_nonzero(~defined))
             s["beta_undefined_first_t"] = _f(t[np.flatnonzero(~defined)[0]]) if (~defined).any() else None
+            # cond is inf where A A^T is exactly singular and NaN where the controller is outside its domain:
+            # the max is over the finite values, the singular samples are counted apart
             valid = np.isfinite(res.cond_AAT)
+            singular = np.isinf(res.cond_AAT)
             s["cond_AAT_max"] = _f(np.max(res.cond_AAT[valid])) if valid.any() else None
             s["cond_AAT_max_t"] = _f(t[valid][np.argmax(res.cond_AAT[valid])]) if valid.any() else None
             s["cond_AAT_final"] = _f(res.cond_AAT[-1])
-        s["status_nonzero_steps"] = int(np.count_nonzero(res.status))
+            s["cond_AAT_singular_samples"] = int(np.count_nonzero(singular))
+            s["cond_AAT_singular_first_t"] = _f(t[np.flatnonzero(singular)[0]]) if singular.any() else None
+        s["status_nonzero_samples"] = int(np.count_nonzero(res.status))
     else:
         s.update(beta_final={}, beta_norm_initial=None, beta_norm_final=None, beta_norm_max_after_transient=None)
     if len(t):
@@ -66,29 +143,19 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
         s["alpha_hat_min"] = [_f(x) for x in res.alpha_hat.min(axis=0)]
         s["q_final"] = dict(zip(res.coordinates, map(_f, res.q[-1])))
         s["qd_final"] = dict(zip(res.coordinates, map(_f, res.qd[-1])))
-        s["tau_abs_max"] = _f(np.abs(res.tau).max())
+        s["tau_abs_max"] = _f(np.abs(res.tau).max())  # the largest |tau_j| of any component
+        tn = np.linalg.norm(res.tau, axis=1)
+        s["tau_norm_max"], s["tau_norm_max_t"] = _at(t, tn, np.nanargmax)  # Euclidean ||tau||
     if res.distances is not None and res.distances.size:
-        s["distance_min"] = _f(res.distances.min())
-        s["distance_max"] = _f(res.distances.max())
-        s["distance_initial"] = dict(zip(res.pair_names, map(_f, res.distances[0])))
-        s["distance_final"] = dict(zip(res.pair_names, map(_f, res.distances[-1])))
-        s["distance_range"] = {p: [_f(res.distances[:, i].min()), _f(res.distances[:, i].max())]
-                               for i, p in enumerate(res.pair_names)}
-    s["bands"] = {}
-    for b in res.bands:
-        dv = res.band_d[b.name]
-        inside = (dv > b.lower ** 2) & (dv < b.upper ** 2)
-        s["bands"][b.name] = {
-            "active": b.active, "lower": b.lower, "upper": b.upper,
-            "sqrt_d_min": _f(np.sqrt(max(np.nanmin(dv), 0.0))) if len(dv) else None,
-            "sqrt_d_max": _f(np.sqrt(np.nanmax(dv))) if len(dv) else None,
-            "inside_all_the_time": bool(np.all(inside)),
-            "first_exit_t": _f(t[np.flatnonzero(~inside)[0]]) if (~inside).any() else None,
-        }
-    if res.errors and len(t):
-        s["constraint_error_initial"] = {k: _f(v[0]) for k, v in res.errors.items()}
-        s["constraint_error_final"] = {k: _f(v[-1]) for k, v in res.errors.items()}
-    s["arrival_error_final"] = {}
+        s.update(_distances(res))
+    s["bands"] = {b.name: _band_summary(res, b) for b in res.bands}
+    if res.residuals and len(t):
+        errs = _constraint_errors(res, after)
+        s["constraint_errors"] = errs
+        # flat views of the same quantity (each constraint's error from its rest value, see constraint_errors)
+        s["constraint_error_initial"] = {k: v["initial"] for k, v in errs.items()}
+        s["constraint_error_final"] = {k: v["final"] for k, v in errs.items()}
+    s["arrival_error_final"] = {}  # |p - target| - radius at t_end: the distance to the circle, < 0 inside
     s["arrival_reached"] = {}
     s["arrival_tol"] = res.arrival_tol
     if res.dim and len(t):
@@ -118,8 +185,11 @@ def write_csv(res: SimulationResult, path: str | Path) -> None:
 
 
 def write_outputs(res: SimulationResult, out_dir: str | Path, compare: SimulationResult | None = None,
-                  plots: bool = True) -> dict[str, Path]:
-    """trajectory.csv, summary.json and PNG plots into ``out_dir``; ``compare`` is the run without constraints."""
+                  plots: bool = True, started: float | None = None) -> dict[str, Path]:
+    """trajectory.csv, the PNG plots and summary.json into ``out_dir``; ``compare`` is the run without
+    constraints. ``started`` (a ``time.perf_counter()`` value: when the command began) adds
+    ``wall_time_total_s``, measured after the CSVs and plots, just before summary.json is written
+    (also stored in ``res.summary``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
@@ -128,15 +198,66 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
     if compare is not None:
         cs = compare.summary
         summary["without_constraints"] = {
-            k: cs.get(k) for k in ("t_end", "completed", "distance_min", "distance_max", "distance_final",
-                                   "bands", "events", "q_final")
+            k: cs.get(k) for k in ("t_end", "completed", "distance_all_pairs", "distance_final", "distance_range",
+                                   "bands", "events", "q_final", "wall_time_integration_s")
         }
         write_csv(compare, out / "trajectory_without_constraints.csv")
         files["trajectory_without_constraints"] = out / "trajectory_without_constraints.csv"
-    files["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     if plots:
         files.update(plot_all(res, out, compare))
+    if started is not None:
+        total = round(time.perf_counter() - started, 3)
+        summary["wall_time_total_s"] = res.summary["wall_time_total_s"] = total
+        summary["wall_time_total_covers"] = res.summary["wall_time_total_covers"] = WALL_TIME_TOTAL_COVERS
+    files["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return files
+
+
+WALL_TIME_TOTAL_COVERS = ("the ukgen simulate command from its start (after Python start-up and imports) to "
+                          "writing summary.json: code generation, the run, the run without constraints, the "
+                          "CSVs and the plots")
+
+
+def _g(x: Any) -> str:
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+def summary_lines(s: dict[str, Any], spec: str) -> list[str]:
+    """The printed summary of a run (``ukgen simulate``), from its summary.json dict."""
+    wall = (f"wall time {s['wall_time_total_s']:.1f} s whole command, " if "wall_time_total_s" in s else "wall time ")
+    L = [f"{spec}: {s['name']}: t_end {s['t_end']:g} s of {s['t_final']:g} s "
+         f"({'completed' if s['completed'] else 'STOPPED: ' + str(s['stop_reason'])}), "
+         f"{s['controller']} controller, {s['integrator']}, dt {s['dt']:g}",
+         f"  {wall}{s['wall_time_integration_s']:.1f} s integration loop"]
+    if s["constraints"]:
+        L.append(f"  ||beta||: initial {_g(s.get('beta_norm_initial'))}, final {_g(s.get('beta_norm_final'))}, "
+                 f"max after t = {s['transient_end']:g} s: {_g(s.get('beta_norm_max_after_transient'))}")
+        if s.get("beta_undefined_first_t") is not None:
+            L.append(f"  beta undefined (controller outside its domain, outputs zero) from t = "
+                     f"{s['beta_undefined_first_t']:g} s; largest defined ||beta|| {_g(s.get('beta_norm_max'))} "
+                     f"at t = {s.get('beta_norm_max_t'):.6g} s")
+    for name, b in s.get("bands", {}).items():
+        what = b["limited_distance"] if b["pair"] else f"sqrt(d), d = {b['d']}"
+        where = ("inside all the time" if b["inside_all_the_time"]
+                 else f"LEFT the band at t = {b['first_exit_t']:.6g} s")
+        L.append(f"  band {name}{'' if b['active'] else ' (dropped)'}: {what} from {_g(b['sqrt_d_min'])} to "
+                 f"{_g(b['sqrt_d_max'])}, limits ({b['lower']:g}, {b['upper']:g}): {where}")
+    dp = s.get("distance_all_pairs")
+    if dp and (dp["pairs"] > 1 or not s.get("bands")):
+        L.append(f"  distance over all {dp['pairs']} robot pair(s), banded or not: min {_g(dp['min'])} "
+                 f"({dp['min_pair']}, t = {dp['min_t']:.4g} s), max {_g(dp['max'])} ({dp['max_pair']}, "
+                 f"t = {dp['max_t']:.4g} s)")
+    arrivals = s.get("arrival_error_final", {})
+    for name, e in s.get("constraint_errors", {}).items():
+        line = (f"  {e['kind']} {name}{'' if e['active'] else ' (dropped)'}: final error {_g(e['final'])} "
+                f"({e['quantity']})")
+        if name in arrivals:
+            line += (f"; |p - target| - radius = {_g(arrivals[name])} "
+                     f"({'reached' if s['arrival_reached'][name] else 'NOT reached'}, tolerance {s['arrival_tol']:g})")
+        L.append(line)
+    for ev in s["events"]:
+        L.append(f"  event t={ev['t']:.6g}: {ev['kind']}: {ev['detail']} (x{ev['count']}, last t={ev['t_last']:.6g})")
+    return L
 
 
 # ---------------------------------------------------------------------------
@@ -178,7 +299,9 @@ def _decimate(res: SimulationResult, max_points: int = 4000) -> SimulationResult
         res, t=res.t[idx], q=res.q[idx], qd=res.qd[idx], tau=res.tau[idx], beta=res.beta[idx],
         alpha_hat=res.alpha_hat[idx], status=res.status[idx], cond_AAT=res.cond_AAT[idx],
         distances=None if res.distances is None else res.distances[idx],
-        band_d={k: v[idx] for k, v in res.band_d.items()}, errors={k: v[idx] for k, v in res.errors.items()})
+        band_d={k: v[idx] for k, v in res.band_d.items()}, errors={k: v[idx] for k, v in res.errors.items()},
+        residuals={k: dataclasses.replace(r, values=r.values[idx], e=None if r.e is None else r.e[idx])
+                   for k, r in res.residuals.items()})
 
 
 def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None = None) -> dict[str, Path]:
@@ -283,16 +406,15 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
                     f"x target, circle: arrival radius" + (f"\n{cut_note.strip()}" if cut_note else ""), fontsize=9)
         a.legend(fontsize=8)
         files["plot_paths"] = _save(fig, out / "paths.png")
-    if res.errors:
+    if res.residuals:
         fig, ax = _figure(1, 1, (8, 3.8))
         with np.errstate(divide="ignore", invalid="ignore"):
-            for name, e in res.errors.items():
-                ax[0, 0].semilogy(t[:cut], np.maximum(np.abs(e[:cut]), 1e-16), label=f"|e| {name}")
+            for name, r in res.residuals.items():
+                ax[0, 0].semilogy(t[:cut], np.maximum(np.abs(r.values[:cut]), 1e-16), label=f"{name}: {r.quantity}")
         ax[0, 0].set_xlabel("t [s]")
-        ax[0, 0].set_ylabel("|e(q, t)| (log)")
-        note = " (band: barrier ln[(R^2-d)(d-r^2)])" if res.bands else ""
-        ax[0, 0].set_title(f"constraint error functions e{note}: {tag}", fontsize=9)
-        ax[0, 0].legend(fontsize=8)
+        ax[0, 0].set_ylabel("|error from rest value| (log)")
+        ax[0, 0].set_title(f"constraint errors from their rest values: {tag}", fontsize=9)
+        ax[0, 0].legend(fontsize=7)
         files["plot_errors"] = _save(fig, out / "errors.png")
     fig, ax = _figure(2, 1, (8, 6))
     for j, c in enumerate(res.coordinates):

@@ -38,6 +38,15 @@ Metrics (``summary.json``):
   arrival constraint drives the squared distance to ``radius^2``, i.e. the robot onto
   the circle, so the error tends to 0; negative means inside the disc). An arrival
   counts as reached when the error is ``<= arrival_tol`` (default 1e-2);
+* ``bands[name]``: per band constraint, the robots its ``d`` involves (and whether ``d`` is
+  exactly their squared distance), the range of ``d`` and of ``sqrt(d)`` (the distance the band
+  keeps in ``(lower, upper)``) and whether it stayed inside; ``distance_all_pairs`` is the
+  min / max over every robot pair (banded or not), with the pair and the time;
+* ``constraint_errors[name]``: each constraint's error from its rest value (``h``;
+  ``|p - target|^2 - radius^2``; a band's barrier minus its target; ``e - e(0)`` for gain 0;
+  ``beta`` for velocity rows), see :mod:`ukgen.report_quantities`;
+* ``wall_time_integration_s``: this run's integration loop; ``ukgen simulate`` adds
+  ``wall_time_total_s``, the whole command (see :func:`ukgen.report.write_outputs`);
 * events: controller status bits (rank loss of ``A Mb^-1 A^T`` / ``A A^T``, mass not
   positive definite, non-finite input/output, state outside a band's domain),
   ``cond(A A^T) > cond_limit`` (default 1e8; ``A`` from the generated ``constraints()``),
@@ -48,7 +57,6 @@ Metrics (``summary.json``):
 from __future__ import annotations
 
 import io
-import itertools
 import math
 import tempfile
 import time
@@ -64,6 +72,7 @@ from .derivation import Derivation, derive
 from .errors import UkgenError
 from .integrators import progress_bar, run_rk4, run_rk45
 from .model import build_model
+from .report_quantities import Residual, band_geometry, constraint_residuals, pair_distances
 from .spec import Spec, parse_spec
 
 CONTROLLERS = ("numpy", "c")
@@ -213,6 +222,9 @@ class Band:
     upper: float
     d: Callable[..., Any]
     active: bool
+    d_text: str = ""  # the spec's d at nominal parameter values
+    robots: list[str] = field(default_factory=list)  # the robots d involves
+    is_distance: bool = False  # d is exactly |p_i - p_j|^2 of the two robots
 
 
 @dataclass
@@ -237,27 +249,15 @@ def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], li
     for cs in spec.constraints:
         if cs.kind == "band":
             expr = d.lower(cs.fields["d"].expr).subs(subs)
+            robots, is_distance = band_geometry(d, expr)
             bands.append(Band(cs.name, value(cs.fields["lower"]), value(cs.fields["upper"]),
-                              sp.lambdify(args, expr, "numpy"), cs.name in active))
+                              sp.lambdify(args, expr, "numpy"), cs.name in active, sp.sstr(expr), robots,
+                              is_distance))
         elif cs.kind == "arrival":
             target = sp.Matrix([d.lower(f.expr).subs(subs) for f in cs.fields["target"]])
             arrivals.append(Arrival(cs.name, int(cs.fields["robot"]), value(cs.fields["radius"]),
                                     sp.lambdify([d.t], target, "numpy"), cs.name in active))
     return bands, arrivals
-
-
-def _error_functions(d: Derivation, t: np.ndarray, Q: np.ndarray) -> dict[str, np.ndarray]:
-    """e = F(u(q, t)) of every error-function constraint of the spec (velocity rows have none)."""
-    subs = {d.params[k]: v for k, v in d.model.parameters.items()}
-    out: dict[str, np.ndarray] = {}
-    for cm in d.model.constraints:
-        if cm.is_raw:
-            continue
-        e = d.lower(cm.error_function()).subs(subs)
-        fn = sp.lambdify([d.t, *d.q], e, "numpy")
-        with np.errstate(all="ignore"):
-            out[cm.name] = np.broadcast_to(np.asarray(fn(t, *Q.T), dtype=float), t.shape).copy()
-    return out
 
 
 # ---------------------------------------------------------------------------
@@ -317,7 +317,7 @@ class SimulationResult:
     completed: bool
     stop_reason: str | None
     events: list[dict[str, Any]]
-    runtime_s: float
+    runtime_s: float  # the integration loop only (see wall_time_integration_s)
     robots: list[str] = field(default_factory=list)
     dim: int | None = None
     pair_names: list[str] = field(default_factory=list)
@@ -328,7 +328,9 @@ class SimulationResult:
     targets_final: dict[str, list[float]] = field(default_factory=dict)
     arrival_tol: float = DEFAULT_ARRIVAL_TOL
     cond_limit: float = DEFAULT_COND_LIMIT
-    errors: dict[str, np.ndarray] = field(default_factory=dict)  # e(q, t) of every spec constraint
+    errors: dict[str, np.ndarray] = field(default_factory=dict)  # e(q, t) of every error-function constraint
+    residuals: dict[str, Residual] = field(default_factory=dict)  # every spec constraint's error from rest
+    wall_time_integration_s: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -452,15 +454,14 @@ def simulate(spec_path: str | Path, controller: str = "numpy", t_final: float | 
         events=events.as_list(), runtime_s=runtime, bands=bands, band_d=band_d, arrivals=arrivals,
         arrival_tol=arrival_tol, cond_limit=cond_limit,
     )
-    res.errors = _error_functions(d, t, Q)
+    res.wall_time_integration_s = runtime
+    res.residuals = constraint_residuals(d, t, Q, QD, set(active))
+    res.errors = {k: r.e for k, r in res.residuals.items() if r.e is not None}
     if spec.robots is not None:
         dim = spec.dim or 2
         res.robots = [r.name for r in spec.robots]
         res.dim = dim
-        pairs = list(itertools.combinations(range(len(spec.robots)), 2))
-        res.pair_names = [f"{spec.robots[i].name}_{spec.robots[j].name}" for i, j in pairs]
-        res.distances = np.array([[np.linalg.norm(Q[s, i * dim:(i + 1) * dim] - Q[s, j * dim:(j + 1) * dim])
-                                   for i, j in pairs] for s in range(len(t))]).reshape(len(t), len(pairs))
+        res.pair_names, res.distances = pair_distances(Q, res.robots, dim)
         for a in arrivals:
             res.targets_final[a.name] = [float(x) for x in np.asarray(a.target(t[-1] if len(t) else 0.0),
                                                                       dtype=float).ravel()]

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from .cli import command
-from .report import write_outputs
+from .report import summary_lines, write_outputs
 from .simulation import CONTROLLERS, INTEGRATORS, simulate
 
 
@@ -37,6 +38,7 @@ def _fmt(x) -> str:
 
 @command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
 def _run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
     res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
                    integrator=args.integrator, drop=args.drop)
     compare = None
@@ -45,24 +47,9 @@ def _run(args: argparse.Namespace) -> int:
         compare = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
                            integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
     out = Path(args.out) if args.out else Path("out") / res.name
-    files = write_outputs(res, out, compare, plots=not args.no_plots)
+    files = write_outputs(res, out, compare, plots=not args.no_plots, started=started)
     s = res.summary
-    print(f"{args.spec}: {res.name}: t_end {s['t_end']:g} s of {res.t_final:g} s "
-          f"({'completed' if res.completed else 'STOPPED: ' + str(res.stop_reason)}), "
-          f"{res.controller} controller, {res.integrator}, dt {res.dt:g}, {s['runtime_s']:.1f} s wall")
-    if res.constraints:
-        print(f"  ||beta||: initial {_fmt(s.get('beta_norm_initial'))}, final {_fmt(s.get('beta_norm_final'))}, "
-              f"max after t = {s['transient_end']:g} s: {_fmt(s.get('beta_norm_max_after_transient'))}")
-        if s.get("beta_undefined_first_t") is not None:
-            print(f"  beta undefined (controller outside its domain, outputs zero) from t = "
-                  f"{s['beta_undefined_first_t']:g} s; largest defined ||beta|| {_fmt(s.get('beta_norm_max'))} "
-                  f"at t = {s.get('beta_norm_max_t'):.6g} s")
-    if "distance_min" in s:
-        print(f"  inter-robot distance: min {_fmt(s['distance_min'])}, max {_fmt(s['distance_max'])}")
-    for name, err in s.get("arrival_error_final", {}).items():
-        print(f"  arrival {name}: final error {_fmt(err)} ({'reached' if s['arrival_reached'][name] else 'NOT reached'})")
-    for ev in s["events"]:
-        print(f"  event t={ev['t']:.6g}: {ev['kind']}: {ev['detail']} (x{ev['count']}, last t={ev['t_last']:.6g})")
+    print("\n".join(summary_lines(s, args.spec)))
     print(f"  wrote {', '.join(str(p) for p in files.values())}")
     if args.strict and (s["events"] or not res.completed):
         print(f"ukgen: simulate --strict: {len(s['events'])} event(s)"
