@@ -228,7 +228,7 @@ def summary_lines(s: dict[str, Any], spec: str) -> list[str]:
     L = [f"{spec}: {s['name']}: t_end {s['t_end']:g} s of {s['t_final']:g} s "
          f"({'completed' if s['completed'] else 'STOPPED: ' + str(s['stop_reason'])}), "
          f"{s['controller']} controller, {s['integrator']}, dt {s['dt']:g}",
-         f"  {wall}{s['wall_time_integration_s']:.1f} s integration loop"]
+         f"  {wall}{s['wall_time_integration_s']:.3g} s integration loop"]
     if s["constraints"]:
         L.append(f"  ||beta||: initial {_g(s.get('beta_norm_initial'))}, final {_g(s.get('beta_norm_final'))}, "
                  f"max after t = {s['transient_end']:g} s: {_g(s.get('beta_norm_max_after_transient'))}")
