@@ -13,7 +13,7 @@ from typing import Callable
 import sympy as sp
 
 from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
-from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
 _MATH = ["sqrt", "fabs"]
@@ -23,6 +23,7 @@ _CONTROL_ARRAYS = {"Z"}
 
 def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     """Return ``{'NAME.h': text, 'NAME.c': text}``."""
+    check_identifiers([plan.name, *plan.param_names, *plan.gains])
     n, k = plan.n, plan.k
     runtime_mass = plan.mass_mode == "runtime"
 

@@ -14,7 +14,7 @@ from ..casadi_check import CasadiBackend, casadi_model
 from ..controller import STATUS_FLAGS
 from ..expr import lower
 from ..model import Model
-from .common import environment, header_comment
+from .common import check_identifiers, environment, header_comment
 
 
 def casadi_controller(model: Model) -> ca.Function:
@@ -52,6 +52,7 @@ def casadi_controller(model: Model) -> ca.Function:
 
 def emit_casadi(model: Model, precision: str = "double") -> dict[str, str]:
     """Return ``{'NAME_casadi.h': ..., 'NAME_casadi.c': ...}``."""
+    check_identifiers([model.name, *model.parameters])
     fn = casadi_controller(model)
     real = "float" if precision == "float" else "double"
     cg = ca.CodeGenerator(f"{model.name}_casadi_impl.c", {"with_header": False, "casadi_real": real,

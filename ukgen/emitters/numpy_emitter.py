@@ -4,12 +4,13 @@ from __future__ import annotations
 import sympy as sp
 
 from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
-from .common import environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
 
 def emit_numpy(plan: Plan) -> dict[str, str]:
     """Return ``{'NAME_numpy.py': text}``."""
+    check_identifiers([plan.name, *plan.param_names, *plan.gains])
 
     def scalar(kind: str, x: object) -> str:
         return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p_{x}", "alpha": f"alpha_hat[{x}]",
