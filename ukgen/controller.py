@@ -256,9 +256,11 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
         # tau_j = sum_i A_ij z_ig with z_ig = x_i - (gain m_g) y_i: one product per non-zero of A
         # instead of two, and neither p1 nor u is kept across a solve.
         group = mass_groups(plan)
-        for r, g in group.items():
-            tail.append((ref("gm", g), GAIN * ref("mass", r, r)))
         pairs = sorted({(i, group[plan.mass_rep[j]]) for i, j in plan.A_nz})
+        used = {g for _, g in pairs}  # a group no row touches has no gm (an unused local in C)
+        for r, g in group.items():
+            if g in used:
+                tail.append((ref("gm", g), GAIN * ref("mass", r, r)))
         for i, g in pairs:
             tail.append((ref("z", i, g), ref("x", i) - ref("gm", g) * ref("y", i)))
         for j in range(n):
