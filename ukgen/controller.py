@@ -35,29 +35,20 @@ import sympy as sp
 from . import __version__
 from .derivation import Derivation
 from .kernel import Kernel, count_ops, cse
+from .conditioning import COND_TOL, DAMPING, RANK_TOL, row_scales  # noqa: F401 (tolerances, per precision)
 from .linalg import SolveProgram, fill_reducing_order, permute, solve_program
-
-#: Rank tests of the k x k Cholesky factorisations, per precision (all scale invariant per row):
-#: a row whose diagonal S_jj is <= ZERO_TOL * max(diag S) is dropped (as a pseudo-inverse drops a
-#: zero row), a pivot <= RANK_TOL * S_jj (nearly dependent rows) switches to S + DAMPING * diag(S).
-ZERO_TOL = {"double": "1e-14", "float": "1e-8"}
-RANK_TOL = {"double": "1e-10", "float": "1e-5"}
-DAMPING = {"double": "1e-8", "float": "1e-4"}
-#: The straight-line solves accept a pivot only above FAST_RANK_TOL * S_jj (10x and 100x RANK_TOL):
-#: between the two the looped routine runs and decides, so the straight-line code rarely accepts
-#: what the routine would flag (float's rounding of a pivot after an earlier small one is large).
-FAST_RANK_TOL = {"double": "1e-9", "float": "1e-3"}
 
 #: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
 GAIN = sp.Symbol("gain__")  # "__": no spec name can be this symbol
 
 STATUS_FLAGS = [
-    ("RANK_LOSS_AMA", 1, "A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force)"),
-    ("RANK_LOSS_AAT", 2, "A A^T was rank deficient: solved with damping (p2, p3 are damped)"),
+    ("RANK_LOSS_AMA", 1, "the constraint rows were (nearly) dependent or vanishing: A Mb^-1 A^T was regularised (p1 is a damped least-squares force)"),
+    ("RANK_LOSS_AAT", 2, "the constraint rows were (nearly) dependent or vanishing: A A^T was regularised (p2, p3 are damped)"),
     ("MASS_NOT_PD", 4, "the nominal mass matrix was not positive definite: outputs are zero"),
     ("NONFINITE_INPUT", 8, "an input (t, q, qd, alpha_hat or a parameter) was NaN or infinite: outputs are zero"),
     ("OUTSIDE_DOMAIN", 16, "the state is outside a band (a barrier is undefined there): outputs are zero"),
     ("NONFINITE_OUTPUT", 32, "a computed value was not finite: outputs are zero"),
+    ("ILL_CONDITIONED", 256, "the equilibrated k x k systems were ill conditioned: the promised accuracy of tau is not guaranteed (outputs valid)"),
 ]
 
 
@@ -121,6 +112,14 @@ class Plan:
     tail: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
     mass_rep: list[int] = field(default_factory=list)
+    #: typical norm of each row of A (a power of two): the floor of its equilibration scale
+    row_scale: list[float] = field(default_factory=list)
+
+    def den_entries(self, kind: str) -> list[tuple[sp.Symbol, float]]:
+        """Per position of ``kind``'s elimination order: (the S2 diagonal entry of that row,
+        ROW_SCALE^2); the equilibration of both solves is ``max(S2_ii, ROW_SCALE_i^2)``."""
+        diag = dict(matrix_entries(self.pre, "S2"))
+        return [(diag[(i, i)], self.row_scale[i] ** 2) for i in self.order[kind]]
 
     def permuted_entries(self, kind: str) -> list[tuple[tuple[int, int], sp.Symbol]]:
         """Lower-triangle entries of S1 or S2 at their positions in the elimination order: the
@@ -181,7 +180,7 @@ def synthesize(d: Derivation) -> Plan:
         alpha0=list(spec.controller.alpha0), n=n, k=k, nalpha=len(alpha), mass_mode=mass_mode,
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
         control_kernel=Kernel([], []), constraints_kernel=cse(abc + guard_out, spec_symbols),
-        nguard=len(guards), A_nz=A_nz, nmpd=len(minors), mass_rep=mass_rep,
+        nguard=len(guards), A_nz=A_nz, nmpd=len(minors), mass_rep=mass_rep, row_scale=row_scales(d),
     )
     _sparse_products(plan, d, Minv)
     # Only what the products and checks read goes into the control kernel: a coordinate that no
@@ -284,7 +283,9 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     for name, rhs in (("S1", "x"), ("S2", "y")):
         entries = dict(matrix_entries(pre, name))
         plan.order[name] = fill_reducing_order(entries, k)
-        plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)], plan.order[name])
+        floor = [r ** 2 for r in plan.row_scale] if name == "S2" else None
+        plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)], plan.order[name],
+                                        floor)
 
 
 def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int, int], tuple[int, int]]:

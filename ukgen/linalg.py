@@ -6,20 +6,16 @@ solve is written out entry by entry and zeros propagate symbolically:
 at build time (only the real fill-in is computed, no square roots), one
 division per pivot.
 
-Each program carries a cheap rank test (``test``): every diagonal above
-ZERO_TOL times the trace, and every reduced pivot ``d_j > FAST_RANK_TOL S_jj``
-(10 x ``RANK_TOL`` in double, 100 x in float). The looped Cholesky routine
-factors in the same order with the pivot test ``d_j > RANK_TOL S_jj`` (its
-``L_jj^2`` is ``d_j``) and compares the diagonals with the largest one, not
-the trace. The straight-line result is used only when its test passes;
-otherwise the emitted code runs the routine, whose scale-invariant tests
-define the semantics (row dropping, damping, the status bits). So the
-straight-line code accepts a system the routine would flag only if the two
-computations of a pivot differ by more than ``(FAST_RANK_TOL - RANK_TOL)
-S_jj``; between the two thresholds the routine runs and decides. Rounding
-errors of that size need nearly dependent rows in float, where an earlier
-small pivot amplifies them; the margin makes such disagreements rare, not
-impossible (a threshold on computed values cannot be exact).
+Each program carries a cheap test (``test``) that the system is well conditioned
+in the sense of :mod:`ukgen.conditioning`: every pivot of the row-equilibrated
+matrix above ``COND_TOL``. For ``S2 = A A^T`` the equilibration divides row ``j``
+by ``sqrt(max(S_jj, ROW_SCALE_j^2))``, so the test of pivot ``d_j`` is
+``d_j > COND_TOL S_jj`` and ``d_j > COND_TOL ROW_SCALE_j^2`` (the second alone for
+an unreduced pivot, ``d_j = S_jj``); for ``S1`` (whose rank is decided by ``S2``)
+it is ``d_j > COND_TOL S_jj`` for the reduced pivots. Where the test fails the
+emitted code runs the looped routine, which computes the same pivots, decides
+the regularisation and sets the status bits; the straight-line result is used
+only when no bit would be set, so the two can differ only in rounding.
 """
 from __future__ import annotations
 
@@ -29,9 +25,7 @@ import sympy as sp
 
 #: Beyond this many factor statements the looped routine alone is used (code size).
 MAX_STATEMENTS = 4000
-RANK_TOL = sp.Symbol("RANK_TOL")
-FAST_RANK_TOL = sp.Symbol("FAST_RANK_TOL")
-ZERO_TOL = sp.Symbol("ZERO_TOL")
+COND_TOL = sp.Symbol("COND_TOL")
 
 
 @dataclass
@@ -45,22 +39,21 @@ class SolveProgram:
 
 
 def solve_program(prefix: str, S: dict[tuple[int, int], sp.Symbol], rhs: list[sp.Symbol],
-                  order: list[int]) -> SolveProgram | None:
+                  order: list[int], floor: list[float] | None = None) -> SolveProgram | None:
     """``S[(i, l)]`` for ``i >= l`` names the structurally non-zero lower entries; ``rhs`` the
     right-hand side, overwritten by the solution; ``order`` the elimination order (the looped
-    routine uses the same one). None when the program would be too large."""
-    return _ldl(prefix, S, rhs, order)
+    routine uses the same one); ``floor[i]`` (``ROW_SCALE_i^2``, for ``S2``) the smallest square
+    of row i's equilibration scale. None when the program would be too large."""
+    return _ldl(prefix, S, rhs, order, floor)
 
 
 def _entry(S: dict[tuple[int, int], sp.Symbol], i: int, j: int) -> sp.Expr:
     return S.get((max(i, j), min(i, j)), sp.S.Zero)
 
 
-def _zero_test(S: dict[tuple[int, int], sp.Symbol], k: int) -> list[sp.Basic]:
-    """Every diagonal above ZERO_TOL times the trace (the routine compares with the largest
-    diagonal, which is at most the trace: this is the stricter test)."""
-    trace = sp.Add(*[_entry(S, j, j) for j in range(k)])
-    return [sp.StrictGreaterThan(_entry(S, j, j), ZERO_TOL * trace) for j in range(k)]
+def _exact(v: float) -> sp.Expr:
+    """A power of two (or any float) as an exact SymPy number: an integer where it is one."""
+    return sp.Integer(int(v)) if float(v).is_integer() else sp.Rational(v)
 
 
 def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:
@@ -93,12 +86,13 @@ def permute(S: dict[tuple[int, int], sp.Symbol], order: list[int]) -> dict[tuple
 
 
 def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol],
-         perm: list[int]) -> SolveProgram | None:
+         perm: list[int], floor0: list[float] | None) -> SolveProgram | None:
     """LDL^T of P S P^T for the elimination order ``perm``; rhs and solution are permuted alike.
     ``U = L D`` (the entries before the division) is kept, so ``d_j = S_jj - sum L_jm U_jm``."""
     k = len(rhs0)
     S = permute(S0, perm)
     rhs = [rhs0[perm[i]] for i in range(k)]
+    floor = None if floor0 is None else [_exact(floor0[perm[i]]) for i in range(k)]
     pivot = [sp.Symbol(f"{prefix}d{j}") for j in range(k)]
     inv = [sp.Symbol(f"{prefix}r{j}") for j in range(k)]  # 1/d_j: one division per pivot
     L: dict[tuple[int, int], sp.Symbol] = {}
@@ -110,8 +104,10 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
         dj = _entry(S, j, j) - sp.Add(*[L[j, m] * U[j, m] for m in range(j) if (j, m) in L])
         fact.append((pivot[j], dj))
         fact.append((inv[j], 1 / pivot[j]))
-        if dj != _entry(S, j, j):  # an unreduced pivot is the diagonal: the zero test covers it
-            tests.append(sp.StrictGreaterThan(pivot[j], FAST_RANK_TOL * _entry(S, j, j)))
+        if dj != _entry(S, j, j):  # a reduced pivot, relative to its diagonal
+            tests.append(sp.StrictGreaterThan(pivot[j], COND_TOL * _entry(S, j, j)))
+        if floor is not None:  # and to the row's typical size (S2): a vanishing row
+            tests.append(sp.StrictGreaterThan(pivot[j], COND_TOL * floor[j]))
         for i in range(j + 1, k):
             e = _entry(S, i, j) - sp.Add(*[L[i, m] * U[j, m] for m in range(j) if (i, m) in L and (j, m) in L])
             if e != 0:
@@ -127,7 +123,7 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
                 U[i, j] = e
         if len(fact) > MAX_STATEMENTS:
             return None
-    test = sp.And(*tests, *_zero_test(S, k))
+    test = sp.And(*tests)
     solve: list[tuple[sp.Symbol, sp.Expr]] = []
     z = [sp.Symbol(f"{prefix}z{i}") for i in range(k)]
     for i in range(k):

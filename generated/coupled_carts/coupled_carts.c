@@ -45,77 +45,89 @@ void coupled_carts_default_alpha(coupled_carts_real alpha_hat[COUPLED_CARTS_NALP
     alpha_hat[1] = 1.0;
 }
 
-/* Cholesky factor L (lower, row-major n x n) of the symmetric matrix S (lower triangle read), with
- * scale-invariant rank tests. Row j is dropped (its unknown forced to 0, as a pseudo-inverse does
- * for a zero row) when S_jj <= ZERO_TOL * max(diag S); a pivot <= RANK_TOL * S_jj means row j is
- * (nearly) a combination of earlier rows, and then S + DAMPING * diag(S) is factored instead
- * (pivots clamped to DAMPING * S_jj). Returns 0 for a plain factorisation, 1 if a row was dropped or
- * damping was used (only with allow_damping), -1 otherwise. */
-static int coupled_carts_factor(int n, const coupled_carts_real S[], coupled_carts_real L[], unsigned char drop[], int allow_damping)
+
+/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
+ * the elimination order). Returns the smallest pivot before its square root (relative to its
+ * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
+ * leaving L unusable, when mu is 0: the caller then factors again with damping). */
+static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_real S[], const coupled_carts_real sc[], coupled_carts_real mu, int rel, coupled_carts_real L[])
 {
+    coupled_carts_real rho = 1;
+    int i, j, l;
+    for (j = 0; j < n; ++j) {
+        const coupled_carts_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        coupled_carts_real d = sjj;
+        for (l = 0; l < j; ++l) {
+            d -= L[j * n + l] * L[j * n + l];
+        }
+        {
+            const coupled_carts_real piv = rel ? d / sjj : d;
+            if (!(piv >= rho)) {
+                rho = piv;  /* a NaN pivot too */
+            }
+        }
+        if (!(d > 0)) {
+            d = (mu > 0) ? mu : 1;
+        }
+        d = sqrt(d);
+        L[j * n + j] = d;
+        for (i = j + 1; i < n; ++i) {
+            coupled_carts_real s = S[i * n + j] * sc[i] * sc[j];
+            for (l = 0; l < j; ++l) {
+                s -= L[i * n + l] * L[j * n + l];
+            }
+            L[i * n + j] = s / d;
+        }
+    }
+    return (rho > 0) ? rho : 0;
+}
+
+/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
+ * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
+ * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
+ * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
+ * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
+static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupled_carts_real den[], coupled_carts_real *mu, int flag, coupled_carts_real L[], coupled_carts_real x[])
+{
+    coupled_carts_real sc[COUPLED_CARTS_NC];
     coupled_carts_real scale = 0;
-    coupled_carts_real mu = 0;
-    int i, j, l, attempt, flag = 0;
+    int i, l, status = 0;
     for (i = 0; i < n; ++i) {
-        if (S[i * n + i] > scale) {
-            scale = S[i * n + i];
+        sc[i] = 1 / sqrt(den[i]);
+        if (S[i * n + i] * sc[i] * sc[i] > scale) {
+            scale = S[i * n + i] * sc[i] * sc[i];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
+    if (*mu < 0) {
+        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, 0, 0, L);
+        *mu = (rho < COUPLED_CARTS_RANK_TOL) ? COUPLED_CARTS_DAMPING * (1 - rho / COUPLED_CARTS_RANK_TOL) : 0;
+        if (!(rho > COUPLED_CARTS_COND_TOL)) {
+            status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
+        }
+        if (*mu > 0) {
+            (void)coupled_carts_kfactor(n, S, sc, *mu, 0, L);
+            status |= flag;
+        }
+    } else {
+        coupled_carts_real m = *mu * scale;
+        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, m, 1, L);
+        if (!(rho > COUPLED_CARTS_RANK_TOL)) {
+            /* numerically singular although A A^T is not: Mb's conditioning */
+            m = (COUPLED_CARTS_DAMPING * scale > m) ? COUPLED_CARTS_DAMPING * scale : m;
+            (void)coupled_carts_kfactor(n, S, sc, m, 1, L);
+        }
+        if (!(rho > COUPLED_CARTS_COND_TOL)) {
+            status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
+        }
+        if (m > 0) {
+            status |= flag;
+        }
+    }
     for (i = 0; i < n; ++i) {
-        drop[i] = (unsigned char)!(S[i * n + i] > COUPLED_CARTS_ZERO_TOL * scale);
-        if (drop[i]) {
-            flag = 1;
-        }
-    }
-    if (flag && !allow_damping) {
-        return -1;
-    }
-    for (attempt = 0; attempt < 2; ++attempt) {
-        int ok = 1;
-        for (j = 0; j < n && ok; ++j) {
-            coupled_carts_real sjj = drop[j] ? 1 : S[j * n + j];
-            coupled_carts_real d = sjj + mu * sjj;
-            for (l = 0; l < j; ++l) {
-                d -= L[j * n + l] * L[j * n + l];
-            }
-            if (!(d > COUPLED_CARTS_RANK_TOL * sjj)) {
-                if (attempt == 0) {
-                    ok = 0;
-                    break;
-                }
-                d = mu * sjj;
-            }
-            d = sqrt(d);
-            L[j * n + j] = d;
-            for (i = j + 1; i < n; ++i) {
-                coupled_carts_real s = (drop[i] || drop[j]) ? 0 : S[i * n + j];
-                for (l = 0; l < j; ++l) {
-                    s -= L[i * n + l] * L[j * n + l];
-                }
-                L[i * n + j] = s / d;
-            }
-        }
-        if (ok) {
-            break;
-        }
-        if (!allow_damping) {
-            return -1;
-        }
-        flag = 1;
-        mu = COUPLED_CARTS_DAMPING;
-    }
-    return flag;
-}
-
-/* Solve (L L^T) x = rhs in place; unknowns of dropped rows are 0. */
-static void coupled_carts_solve(int n, const coupled_carts_real L[], const unsigned char drop[], coupled_carts_real x[])
-{
-    int i, l;
-    for (i = 0; i < n; ++i) {
-        coupled_carts_real s = drop[i] ? 0 : x[i];
+        coupled_carts_real s = x[i] * sc[i];
         for (l = 0; l < i; ++l) {
             s -= L[i * n + l] * x[l];
         }
@@ -128,6 +140,10 @@ static void coupled_carts_solve(int n, const coupled_carts_real L[], const unsig
         }
         x[i] = s / L[i * n + i];
     }
+    for (i = 0; i < n; ++i) {
+        x[i] *= sc[i];
+    }
+    return status;
 }
 
 static int coupled_carts_finite(const coupled_carts_real v[], int n)
@@ -254,6 +270,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return status;
     }
+    coupled_carts_real mu = -1;  /* the regularisation, decided by the A A^T solve (see the header) */
     /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
     const coupled_carts_real beta_0 = A_0_0*qd[0] - c_0;
     const coupled_carts_real beta_1 = A_1_1*qd[1] - c_1;
@@ -267,32 +284,33 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S2_1_1 = (A_1_1*A_1_1);
     coupled_carts_real y_0 = beta_0;
     coupled_carts_real y_1 = beta_1;
-    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const coupled_carts_real f2_d0 = S2_0_0;
         const coupled_carts_real f2_r0 = (1.0/f2_d0);
         const coupled_carts_real f2_d1 = S2_1_1;
         const coupled_carts_real f2_r1 = (1.0/f2_d1);
-        if (COUPLED_CARTS_LIKELY(S2_0_0 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > COUPLED_CARTS_ZERO_TOL*(S2_0_0 + S2_1_1))) {
+        if (COUPLED_CARTS_LIKELY(f2_d0 > COUPLED_CARTS_COND_TOL && f2_d1 > COUPLED_CARTS_COND_TOL)) {
             const coupled_carts_real f2_z0 = y_0;
             const coupled_carts_real f2_z1 = y_1;
             const coupled_carts_real f2_y1 = f2_r1*f2_z1;
             const coupled_carts_real f2_y0 = f2_r0*f2_z0;
             y_0 = f2_y0;
             y_1 = f2_y1;
+            mu = 0;
         } else {
             coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
             coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-            unsigned char drop2[COUPLED_CARTS_NC];
+            coupled_carts_real db[COUPLED_CARTS_NC];
+            coupled_carts_real rb[COUPLED_CARTS_NC];
             Sb[0] = S2_0_0;
             Sb[3] = S2_1_1;
-            coupled_carts_real rb[COUPLED_CARTS_NC];
+            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
             rb[0] = y_0;
             rb[1] = y_1;
-            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L2, drop2, 1) != 0) {
-                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AAT;
-            }
-            coupled_carts_solve(COUPLED_CARTS_NC, L2, drop2, rb);
+            mu = -1;
+            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AAT, L2, rb);
             y_0 = rb[0];
             y_1 = rb[1];
         }
@@ -306,14 +324,14 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real S1_0_0 = A_0_0*W_0_0;
     const coupled_carts_real S1_1_0 = A_0_0*W_1_0;
     const coupled_carts_real S1_1_1 = A_1_1*W_1_1;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const coupled_carts_real f1_d0 = S1_0_0;
         const coupled_carts_real f1_r0 = (1.0/f1_d0);
         const coupled_carts_real f1_L1_0 = S1_1_0*f1_r0;
         const coupled_carts_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
         const coupled_carts_real f1_r1 = (1.0/f1_d1);
-        if (COUPLED_CARTS_LIKELY(S1_0_0 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > COUPLED_CARTS_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > COUPLED_CARTS_FAST_RANK_TOL*S1_1_1)) {
+        if (COUPLED_CARTS_LIKELY(!(mu > 0) && f1_d1 > COUPLED_CARTS_COND_TOL*S1_1_1)) {
             const coupled_carts_real f1_z0 = x_0;
             const coupled_carts_real f1_z1 = x_1 - f1_L1_0*f1_z0;
             const coupled_carts_real f1_y1 = f1_r1*f1_z1;
@@ -323,17 +341,16 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         } else {
             coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
             coupled_carts_real L1[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-            unsigned char drop1[COUPLED_CARTS_NC];
+            coupled_carts_real db[COUPLED_CARTS_NC];
+            coupled_carts_real rb[COUPLED_CARTS_NC];
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            coupled_carts_real rb[COUPLED_CARTS_NC];
+            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
             rb[0] = x_0;
             rb[1] = x_1;
-            if (coupled_carts_factor(COUPLED_CARTS_NC, Sb, L1, drop1, 1) != 0) {
-                status |= COUPLED_CARTS_STATUS_RANK_LOSS_AMA;
-            }
-            coupled_carts_solve(COUPLED_CARTS_NC, L1, drop1, rb);
+            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AMA, L1, rb);
             x_0 = rb[0];
             x_1 = rb[1];
         }

@@ -17,17 +17,19 @@ COORDINATES = ("x", "s", )
 CONSTRAINTS = ("follow", "settle", )
 PARAMETERS = ("m1", "m2", "c1", "c2", "ks", "a", "w", "l", "g", "kappa", "lambda", "k1", "k2", )
 
-STATUS_RANK_LOSS_AMA = 1  # A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force)
-STATUS_RANK_LOSS_AAT = 2  # A A^T was rank deficient: solved with damping (p2, p3 are damped)
+STATUS_RANK_LOSS_AMA = 1  # the constraint rows were (nearly) dependent or vanishing: A Mb^-1 A^T was regularised (p1 is a damped least-squares force)
+STATUS_RANK_LOSS_AAT = 2  # the constraint rows were (nearly) dependent or vanishing: A A^T was regularised (p2, p3 are damped)
 STATUS_MASS_NOT_PD = 4  # the nominal mass matrix was not positive definite: outputs are zero
 STATUS_NONFINITE_INPUT = 8  # an input (t, q, qd, alpha_hat or a parameter) was NaN or infinite: outputs are zero
 STATUS_OUTSIDE_DOMAIN = 16  # the state is outside a band (a barrier is undefined there): outputs are zero
 STATUS_NONFINITE_OUTPUT = 32  # a computed value was not finite: outputs are zero
+STATUS_ILL_CONDITIONED = 256  # the equilibrated k x k systems were ill conditioned: the promised accuracy of tau is not guaranteed (outputs valid)
 _ERRORS = STATUS_MASS_NOT_PD | STATUS_NONFINITE_INPUT | STATUS_OUTSIDE_DOMAIN | STATUS_NONFINITE_OUTPUT
-ZERO_TOL = 1e-14
 RANK_TOL = 1e-10
-FAST_RANK_TOL = 1e-9
-DAMPING = 1e-8
+DAMPING = 1e-10
+COND_TOL = 1e-7
+#: typical norm of each constraint row (the floor of its equilibration scale)
+ROW_SCALE = (1.0, 1.0, )
 
 
 def default_params():
@@ -89,54 +91,59 @@ def _prepare(t, q, qd, alpha_hat=None):
     return t, q, qd, alpha_hat, B, single
 
 
-def _factor(S, allow_damping):
-    """Batched Cholesky of the lower triangle of S (n, n, B) with the C's rank tests.
-
-    Returns (L, drop, flag): drop (n, B) marks rows whose unknown is forced to 0, flag (B,) is
-    True where a row was dropped or damping was used (or, without damping, where it failed).
-    """
-    n, _, B = S.shape
-    diag = numpy.array([S[i, i] for i in range(n)])
-    scale = numpy.max(diag, axis=0)
-    scale = numpy.where(scale > 0, scale, 1.0)
-    drop = ~(diag > ZERO_TOL * scale)
-    keep = ~drop
-    Sx = numpy.where(keep[:, None, :] & keep[None, :, :], S, 0.0)
-    for i in range(n):
-        Sx[i, i] = numpy.where(drop[i], 1.0, S[i, i])
-    L, ok = _cholesky(Sx, 0.0)
-    flag = drop.any(axis=0) | ~ok
-    if allow_damping and (~ok).any():
-        L2, _ = _cholesky(Sx, DAMPING)
-        L = numpy.where(ok, L, L2)
-    return L, drop, flag
-
-
-def _cholesky(S, mu):
-    n, _, B = S.shape
-    L = numpy.zeros_like(S)
-    ok = numpy.ones(B, dtype=bool)
-    for j in range(n):
-        sjj = S[j, j]
-        d = sjj + mu * sjj - numpy.sum(L[j, :j] * L[j, :j], axis=0)
-        good = d > RANK_TOL * sjj
-        ok &= good
-        d = numpy.sqrt(numpy.where(good, d, mu * sjj if mu else 1.0))
-        L[j, j] = d
-        if j + 1 < n:
-            L[j + 1:, j] = (S[j + 1:, j] - numpy.einsum("ilb,lb->ib", L[j + 1:, :j], L[j, :j])) / d
-    return L, ok
-
-
-def _solve(L, drop, x):
-    """Solve (L L^T) y = x for x of shape (n, B); unknowns of dropped rows are 0."""
+def _solve(L, x):
+    """Solve (L L^T) y = x for x of shape (n, B)."""
     n = L.shape[0]
-    y = numpy.where(drop, 0.0, x)
+    y = numpy.array(x, dtype=float)
     for i in range(n):
         y[i] = (y[i] - numpy.sum(L[i, :i] * y[:i], axis=0)) / L[i, i]
     for i in range(n - 1, -1, -1):
         y[i] = (y[i] - numpy.sum(L[i + 1:, i] * y[i + 1:], axis=0)) / L[i, i]
     return y
+
+
+def _kfactor(S, sc, mu, rel):
+    """Cholesky factor of the equilibrated sc_i S_ij sc_j + mu [i == j], as the C's: (L, rho) with
+    rho the smallest pivot (relative to its diagonal when rel), 0 if one is not positive."""
+    n, _, B = S.shape
+    Se = S * sc[:, None, :] * sc[None, :, :]
+    L = numpy.zeros_like(S)
+    rho = numpy.ones(B)
+    for j in range(n):
+        sjj = Se[j, j] + mu
+        d = sjj - numpy.sum(L[j, :j] * L[j, :j], axis=0)
+        piv = d / sjj if rel else d
+        rho = numpy.where(piv >= rho, rho, piv)
+        d = numpy.sqrt(numpy.where(d > 0, d, numpy.where(mu > 0, mu, 1.0)))
+        L[j, j] = d
+        if j + 1 < n:
+            L[j + 1:, j] = (Se[j + 1:, j] - numpy.einsum("ilb,lb->ib", L[j + 1:, :j], L[j, :j])) / d
+    return L, numpy.where(rho > 0, rho, 0.0)
+
+
+def _ksolve(S, den, mu, rhs):
+    """The looped routine of the C (NAME_ksolve): S (n, n, B) lower triangle in the elimination order,
+    den (n, B) the squared equilibration scales, rhs (n, B). mu None: the A A^T solve, which decides
+    the regularisation; else the A Mb^-1 A^T solve with that mu. Returns (x, mu, regularised, ill)."""
+    sc = 1.0 / numpy.sqrt(den)
+    de = numpy.array([S[i, i] for i in range(S.shape[0])]) * sc * sc
+    scale = numpy.max(numpy.where(de > 0, de, 0.0), axis=0)
+    scale = numpy.where(scale > 0, scale, 1.0)
+    if mu is None:
+        L, rho = _kfactor(S, sc, 0.0, False)
+        mu = numpy.where(rho < RANK_TOL, DAMPING * (1 - rho / RANK_TOL), 0.0)
+        reg = mu > 0
+        if reg.any():
+            L = numpy.where(reg, _kfactor(S, sc, mu, False)[0], L)
+    else:
+        m = mu * scale
+        L, rho = _kfactor(S, sc, m, True)
+        bad = ~(rho > RANK_TOL)
+        if bad.any():
+            m = numpy.where(bad, numpy.maximum(m, DAMPING * scale), m)
+            L = numpy.where(bad, _kfactor(S, sc, m, True)[0], L)
+        reg = m > 0
+    return _solve(L, rhs * sc) * sc, mu, reg, ~(rho > COND_TOL)
 
 
 def constraints(t, q, qd, params=None):
@@ -268,7 +275,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
         f1_L1_0 = S1_1_0*f1_r0
         f1_d1 = S1_1_1 - S1_1_0*f1_L1_0
         f1_r1 = (1/(f1_d1))
-        if not ((S1_0_0 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (S1_1_1 > ZERO_TOL*(S1_0_0 + S1_1_1)) and (f1_d1 > FAST_RANK_TOL*S1_1_1)):
+        if not ((f1_d1 > COND_TOL*S1_1_1)):
             return None
         f1_z0 = x_0
         f1_z1 = x_1 - f1_L1_0*f1_z0
@@ -280,7 +287,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
         f2_r0 = (1/(f2_d0))
         f2_d1 = S2_1_1
         f2_r1 = (1/(f2_d1))
-        if not ((S2_0_0 > ZERO_TOL*(S2_0_0 + S2_1_1)) and (S2_1_1 > ZERO_TOL*(S2_0_0 + S2_1_1))):
+        if not ((f2_d0 > COND_TOL) and (f2_d1 > COND_TOL)):
             return None
         f2_z0 = y_0
         f2_z1 = y_1
@@ -374,6 +381,27 @@ def control(t, q, qd, alpha_hat, params=None):
         S2_1_1 = A_1_1**2
         y_0 = beta_0
         y_1 = beta_1
+        mu = None  # the regularisation, decided by the A A^T solve
+        rhs = _stack([y_0, y_1], B)
+        f2_d0 = S2_0_0
+        f2_r0 = f2_d0**(-1.0)
+        f2_d1 = S2_1_1
+        f2_r1 = f2_d1**(-1.0)
+        f2_z0 = y_0
+        f2_z1 = y_1
+        f2_y1 = f2_r1*f2_z1
+        f2_y0 = f2_r0*f2_z0
+        y_0 = f2_y0
+        y_1 = f2_y1
+        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f2_d0, COND_TOL),numpy.greater(f2_d1, COND_TOL))), (B,))
+        reg2 = ill2 = numpy.zeros(B, dtype=bool)
+        mu = numpy.zeros(B)
+        if not ok.all():
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 1.0, S2_0_0, 1.0), numpy.where(S2_1_1 > 1.0, S2_1_1, 1.0), ], B), None, rhs)
+            y_0 = numpy.where(ok, y_0, routine[0])
+            y_1 = numpy.where(ok, y_1, routine[1])
+            mu = numpy.where(ok, 0.0, mu_r)
+            reg2, ill2 = ~ok & reg_r, ~ok & ill_r
         rhs = _stack([x_0, x_1], B)
         f1_d0 = S1_0_0
         f1_r0 = f1_d0**(-1.0)
@@ -386,33 +414,13 @@ def control(t, q, qd, alpha_hat, params=None):
         f1_y0 = f1_r0*f1_z0 - f1_L1_0*f1_y1
         x_0 = f1_y0
         x_1 = f1_y1
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(f1_d1, FAST_RANK_TOL*S1_1_1),numpy.greater(S1_0_0, ZERO_TOL*(S1_0_0 + S1_1_1)),numpy.greater(S1_1_1, ZERO_TOL*(S1_0_0 + S1_1_1)))), (B,))
-        bad1 = numpy.zeros(B, dtype=bool)
+        ok = numpy.broadcast_to(numpy.greater(f1_d1, COND_TOL*S1_1_1), (B,)) & ~(mu > 0)
+        reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), True)
-            fallback = _solve(Lf, dropf, rhs)
-            x_0 = numpy.where(ok, x_0, fallback[0])
-            x_1 = numpy.where(ok, x_1, fallback[1])
-            bad1 = ~ok & badf
-        rhs = _stack([y_0, y_1], B)
-        f2_d0 = S2_0_0
-        f2_r0 = f2_d0**(-1.0)
-        f2_d1 = S2_1_1
-        f2_r1 = f2_d1**(-1.0)
-        f2_z0 = y_0
-        f2_z1 = y_1
-        f2_y1 = f2_r1*f2_z1
-        f2_y0 = f2_r0*f2_z0
-        y_0 = f2_y0
-        y_1 = f2_y1
-        ok = numpy.broadcast_to(numpy.logical_and.reduce((numpy.greater(S2_0_0, ZERO_TOL*(S2_0_0 + S2_1_1)),numpy.greater(S2_1_1, ZERO_TOL*(S2_0_0 + S2_1_1)))), (B,))
-        bad2 = numpy.zeros(B, dtype=bool)
-        if not ok.all():
-            Lf, dropf, badf = _factor(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), True)
-            fallback = _solve(Lf, dropf, rhs)
-            y_0 = numpy.where(ok, y_0, fallback[0])
-            y_1 = numpy.where(ok, y_1, fallback[1])
-            bad2 = ~ok & badf
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 1.0, S2_0_0, 1.0), numpy.where(S2_1_1 > 1.0, S2_1_1, 1.0), ], B), mu, rhs)
+            x_0 = numpy.where(ok, x_0, routine[0])
+            x_1 = numpy.where(ok, x_1, routine[1])
+            reg1, ill1 = ~ok & reg_r, ~ok & ill_r
         p1_0 = A_0_0*x_0
         u_0 = A_0_0*y_0
         p1_1 = A_1_1*x_1
@@ -430,7 +438,8 @@ def control(t, q, qd, alpha_hat, params=None):
         tau = _stack([tau_0, tau_1, ], B)
         beta = _stack([beta_0, beta_1], B)
         alpha_hat_dot = _stack([p["k1"] * ph_0 * nb - p["k2"] * alpha_hat[0], p["k1"] * ph_1 * nb - p["k2"] * alpha_hat[1], ], B)
-        post = numpy.where(bad1, STATUS_RANK_LOSS_AMA, 0) | numpy.where(bad2, STATUS_RANK_LOSS_AAT, 0)
+        post = numpy.where(reg1, STATUS_RANK_LOSS_AMA, 0) | numpy.where(reg2, STATUS_RANK_LOSS_AAT, 0)
+        post |= numpy.where(ill1 | ill2, STATUS_ILL_CONDITIONED, 0)
         finite_out = numpy.isfinite(tau).all(axis=0) & numpy.isfinite(beta).all(axis=0)
         finite_out &= numpy.isfinite(alpha_hat_dot).all(axis=0)
         post |= numpy.where(finite_out, 0, STATUS_NONFINITE_OUTPUT)

@@ -51,77 +51,89 @@ void formation_well_posed_default_alpha(formation_well_posed_real alpha_hat[FORM
     alpha_hat[0] = 5.0;
 }
 
-/* Cholesky factor L (lower, row-major n x n) of the symmetric matrix S (lower triangle read), with
- * scale-invariant rank tests. Row j is dropped (its unknown forced to 0, as a pseudo-inverse does
- * for a zero row) when S_jj <= ZERO_TOL * max(diag S); a pivot <= RANK_TOL * S_jj means row j is
- * (nearly) a combination of earlier rows, and then S + DAMPING * diag(S) is factored instead
- * (pivots clamped to DAMPING * S_jj). Returns 0 for a plain factorisation, 1 if a row was dropped or
- * damping was used (only with allow_damping), -1 otherwise. */
-static int formation_well_posed_factor(int n, const formation_well_posed_real S[], formation_well_posed_real L[], unsigned char drop[], int allow_damping)
+
+/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
+ * the elimination order). Returns the smallest pivot before its square root (relative to its
+ * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
+ * leaving L unusable, when mu is 0: the caller then factors again with damping). */
+static formation_well_posed_real formation_well_posed_kfactor(int n, const formation_well_posed_real S[], const formation_well_posed_real sc[], formation_well_posed_real mu, int rel, formation_well_posed_real L[])
 {
+    formation_well_posed_real rho = 1;
+    int i, j, l;
+    for (j = 0; j < n; ++j) {
+        const formation_well_posed_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        formation_well_posed_real d = sjj;
+        for (l = 0; l < j; ++l) {
+            d -= L[j * n + l] * L[j * n + l];
+        }
+        {
+            const formation_well_posed_real piv = rel ? d / sjj : d;
+            if (!(piv >= rho)) {
+                rho = piv;  /* a NaN pivot too */
+            }
+        }
+        if (!(d > 0)) {
+            d = (mu > 0) ? mu : 1;
+        }
+        d = sqrt(d);
+        L[j * n + j] = d;
+        for (i = j + 1; i < n; ++i) {
+            formation_well_posed_real s = S[i * n + j] * sc[i] * sc[j];
+            for (l = 0; l < j; ++l) {
+                s -= L[i * n + l] * L[j * n + l];
+            }
+            L[i * n + j] = s / d;
+        }
+    }
+    return (rho > 0) ? rho : 0;
+}
+
+/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
+ * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
+ * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
+ * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
+ * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
+static int formation_well_posed_ksolve(int n, const formation_well_posed_real S[], const formation_well_posed_real den[], formation_well_posed_real *mu, int flag, formation_well_posed_real L[], formation_well_posed_real x[])
+{
+    formation_well_posed_real sc[FORMATION_WELL_POSED_NC];
     formation_well_posed_real scale = 0;
-    formation_well_posed_real mu = 0;
-    int i, j, l, attempt, flag = 0;
+    int i, l, status = 0;
     for (i = 0; i < n; ++i) {
-        if (S[i * n + i] > scale) {
-            scale = S[i * n + i];
+        sc[i] = 1 / sqrt(den[i]);
+        if (S[i * n + i] * sc[i] * sc[i] > scale) {
+            scale = S[i * n + i] * sc[i] * sc[i];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
+    if (*mu < 0) {
+        const formation_well_posed_real rho = formation_well_posed_kfactor(n, S, sc, 0, 0, L);
+        *mu = (rho < FORMATION_WELL_POSED_RANK_TOL) ? FORMATION_WELL_POSED_DAMPING * (1 - rho / FORMATION_WELL_POSED_RANK_TOL) : 0;
+        if (!(rho > FORMATION_WELL_POSED_COND_TOL)) {
+            status |= FORMATION_WELL_POSED_STATUS_ILL_CONDITIONED;
+        }
+        if (*mu > 0) {
+            (void)formation_well_posed_kfactor(n, S, sc, *mu, 0, L);
+            status |= flag;
+        }
+    } else {
+        formation_well_posed_real m = *mu * scale;
+        const formation_well_posed_real rho = formation_well_posed_kfactor(n, S, sc, m, 1, L);
+        if (!(rho > FORMATION_WELL_POSED_RANK_TOL)) {
+            /* numerically singular although A A^T is not: Mb's conditioning */
+            m = (FORMATION_WELL_POSED_DAMPING * scale > m) ? FORMATION_WELL_POSED_DAMPING * scale : m;
+            (void)formation_well_posed_kfactor(n, S, sc, m, 1, L);
+        }
+        if (!(rho > FORMATION_WELL_POSED_COND_TOL)) {
+            status |= FORMATION_WELL_POSED_STATUS_ILL_CONDITIONED;
+        }
+        if (m > 0) {
+            status |= flag;
+        }
+    }
     for (i = 0; i < n; ++i) {
-        drop[i] = (unsigned char)!(S[i * n + i] > FORMATION_WELL_POSED_ZERO_TOL * scale);
-        if (drop[i]) {
-            flag = 1;
-        }
-    }
-    if (flag && !allow_damping) {
-        return -1;
-    }
-    for (attempt = 0; attempt < 2; ++attempt) {
-        int ok = 1;
-        for (j = 0; j < n && ok; ++j) {
-            formation_well_posed_real sjj = drop[j] ? 1 : S[j * n + j];
-            formation_well_posed_real d = sjj + mu * sjj;
-            for (l = 0; l < j; ++l) {
-                d -= L[j * n + l] * L[j * n + l];
-            }
-            if (!(d > FORMATION_WELL_POSED_RANK_TOL * sjj)) {
-                if (attempt == 0) {
-                    ok = 0;
-                    break;
-                }
-                d = mu * sjj;
-            }
-            d = sqrt(d);
-            L[j * n + j] = d;
-            for (i = j + 1; i < n; ++i) {
-                formation_well_posed_real s = (drop[i] || drop[j]) ? 0 : S[i * n + j];
-                for (l = 0; l < j; ++l) {
-                    s -= L[i * n + l] * L[j * n + l];
-                }
-                L[i * n + j] = s / d;
-            }
-        }
-        if (ok) {
-            break;
-        }
-        if (!allow_damping) {
-            return -1;
-        }
-        flag = 1;
-        mu = FORMATION_WELL_POSED_DAMPING;
-    }
-    return flag;
-}
-
-/* Solve (L L^T) x = rhs in place; unknowns of dropped rows are 0. */
-static void formation_well_posed_solve(int n, const formation_well_posed_real L[], const unsigned char drop[], formation_well_posed_real x[])
-{
-    int i, l;
-    for (i = 0; i < n; ++i) {
-        formation_well_posed_real s = drop[i] ? 0 : x[i];
+        formation_well_posed_real s = x[i] * sc[i];
         for (l = 0; l < i; ++l) {
             s -= L[i * n + l] * x[l];
         }
@@ -134,6 +146,10 @@ static void formation_well_posed_solve(int n, const formation_well_posed_real L[
         }
         x[i] = s / L[i * n + i];
     }
+    for (i = 0; i < n; ++i) {
+        x[i] *= sc[i];
+    }
+    return status;
 }
 
 static int formation_well_posed_finite(const formation_well_posed_real v[], int n)
@@ -327,6 +343,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         formation_well_posed_zero(tau, beta, alpha_hat_dot);
         return status;
     }
+    formation_well_posed_real mu = -1;  /* the regularisation, decided by the A A^T solve (see the header) */
     /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
     const formation_well_posed_real beta_0 = A_0_0*(qd[0] - qd[2]) + A_0_1*(qd[1] - qd[3]) - c_0;
     const formation_well_posed_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
@@ -343,7 +360,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     formation_well_posed_real y_0 = beta_0;
     formation_well_posed_real y_1 = beta_1;
     formation_well_posed_real y_2 = beta_2;
-    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const formation_well_posed_real f2_d0 = S2_1_1;
         const formation_well_posed_real f2_r0 = (1.0/f2_d0);
@@ -353,7 +370,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f2_L2_1 = S2_2_0*f2_r1;
         const formation_well_posed_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
         const formation_well_posed_real f2_r2 = (1.0/f2_d2);
-        if (FORMATION_WELL_POSED_LIKELY(S2_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && S2_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S2_0_0 + (S2_1_1 + S2_2_2)) && f2_d2 > FORMATION_WELL_POSED_FAST_RANK_TOL*S2_0_0)) {
+        if (FORMATION_WELL_POSED_LIKELY(f2_d0 > 64*FORMATION_WELL_POSED_COND_TOL && f2_d1 > 64*FORMATION_WELL_POSED_COND_TOL && f2_d2 > FORMATION_WELL_POSED_COND_TOL && f2_d2 > FORMATION_WELL_POSED_COND_TOL*S2_0_0)) {
             const formation_well_posed_real f2_z0 = y_1;
             const formation_well_posed_real f2_z1 = y_2;
             const formation_well_posed_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
@@ -363,23 +380,25 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             y_1 = f2_y0;
             y_2 = f2_y1;
             y_0 = f2_y2;
+            mu = 0;
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L2[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
-            unsigned char drop2[FORMATION_WELL_POSED_NC];
+            formation_well_posed_real db[FORMATION_WELL_POSED_NC];
+            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
             Sb[0] = S2_1_1;
             Sb[4] = S2_2_2;
             Sb[6] = S2_1_0;
             Sb[7] = S2_2_0;
             Sb[8] = S2_0_0;
-            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
+            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
+            db[1] = (S2_2_2 > 64.0) ? S2_2_2 : 64.0;
+            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
             rb[0] = y_1;
             rb[1] = y_2;
             rb[2] = y_0;
-            if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L2, drop2, 1) != 0) {
-                status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AAT;
-            }
-            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L2, drop2, rb);
+            mu = -1;
+            status |= formation_well_posed_ksolve(FORMATION_WELL_POSED_NC, Sb, db, &mu, FORMATION_WELL_POSED_STATUS_RANK_LOSS_AAT, L2, rb);
             y_1 = rb[0];
             y_2 = rb[1];
             y_0 = rb[2];
@@ -391,7 +410,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real S1_1_1 = S2_1_1*minv_0;
     const formation_well_posed_real S1_2_0 = S2_2_0*minv_2;
     const formation_well_posed_real S1_2_2 = S2_2_2*minv_2;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const formation_well_posed_real f1_d0 = S1_1_1;
         const formation_well_posed_real f1_r0 = (1.0/f1_d0);
@@ -401,7 +420,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f1_L2_1 = S1_2_0*f1_r1;
         const formation_well_posed_real f1_d2 = S1_0_0 - (S1_1_0*f1_L2_0 + S1_2_0*f1_L2_1);
         const formation_well_posed_real f1_r2 = (1.0/f1_d2);
-        if (FORMATION_WELL_POSED_LIKELY(S1_0_0 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_1_1 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && S1_2_2 > FORMATION_WELL_POSED_ZERO_TOL*(S1_0_0 + (S1_1_1 + S1_2_2)) && f1_d2 > FORMATION_WELL_POSED_FAST_RANK_TOL*S1_0_0)) {
+        if (FORMATION_WELL_POSED_LIKELY(!(mu > 0) && f1_d2 > FORMATION_WELL_POSED_COND_TOL*S1_0_0)) {
             const formation_well_posed_real f1_z0 = x_1;
             const formation_well_posed_real f1_z1 = x_2;
             const formation_well_posed_real f1_z2 = x_0 - (f1_L2_0*f1_z0 + f1_L2_1*f1_z1);
@@ -414,20 +433,20 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         } else {
             formation_well_posed_real Sb[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC] = {0};
             formation_well_posed_real L1[FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NC];
-            unsigned char drop1[FORMATION_WELL_POSED_NC];
+            formation_well_posed_real db[FORMATION_WELL_POSED_NC];
+            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
             Sb[0] = S1_1_1;
             Sb[4] = S1_2_2;
             Sb[6] = S1_1_0;
             Sb[7] = S1_2_0;
             Sb[8] = S1_0_0;
-            formation_well_posed_real rb[FORMATION_WELL_POSED_NC];
+            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
+            db[1] = (S2_2_2 > 64.0) ? S2_2_2 : 64.0;
+            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;
-            if (formation_well_posed_factor(FORMATION_WELL_POSED_NC, Sb, L1, drop1, 1) != 0) {
-                status |= FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA;
-            }
-            formation_well_posed_solve(FORMATION_WELL_POSED_NC, L1, drop1, rb);
+            status |= formation_well_posed_ksolve(FORMATION_WELL_POSED_NC, Sb, db, &mu, FORMATION_WELL_POSED_STATUS_RANK_LOSS_AMA, L1, rb);
             x_1 = rb[0];
             x_2 = rb[1];
             x_0 = rb[2];

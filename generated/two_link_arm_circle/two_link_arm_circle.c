@@ -45,77 +45,89 @@ void two_link_arm_circle_default_alpha(two_link_arm_circle_real alpha_hat[TWO_LI
     alpha_hat[0] = 1.0;
 }
 
-/* Cholesky factor L (lower, row-major n x n) of the symmetric matrix S (lower triangle read), with
- * scale-invariant rank tests. Row j is dropped (its unknown forced to 0, as a pseudo-inverse does
- * for a zero row) when S_jj <= ZERO_TOL * max(diag S); a pivot <= RANK_TOL * S_jj means row j is
- * (nearly) a combination of earlier rows, and then S + DAMPING * diag(S) is factored instead
- * (pivots clamped to DAMPING * S_jj). Returns 0 for a plain factorisation, 1 if a row was dropped or
- * damping was used (only with allow_damping), -1 otherwise. */
-static int two_link_arm_circle_factor(int n, const two_link_arm_circle_real S[], two_link_arm_circle_real L[], unsigned char drop[], int allow_damping)
+
+/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
+ * the elimination order). Returns the smallest pivot before its square root (relative to its
+ * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
+ * leaving L unusable, when mu is 0: the caller then factors again with damping). */
+static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_link_arm_circle_real S[], const two_link_arm_circle_real sc[], two_link_arm_circle_real mu, int rel, two_link_arm_circle_real L[])
 {
+    two_link_arm_circle_real rho = 1;
+    int i, j, l;
+    for (j = 0; j < n; ++j) {
+        const two_link_arm_circle_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        two_link_arm_circle_real d = sjj;
+        for (l = 0; l < j; ++l) {
+            d -= L[j * n + l] * L[j * n + l];
+        }
+        {
+            const two_link_arm_circle_real piv = rel ? d / sjj : d;
+            if (!(piv >= rho)) {
+                rho = piv;  /* a NaN pivot too */
+            }
+        }
+        if (!(d > 0)) {
+            d = (mu > 0) ? mu : 1;
+        }
+        d = sqrt(d);
+        L[j * n + j] = d;
+        for (i = j + 1; i < n; ++i) {
+            two_link_arm_circle_real s = S[i * n + j] * sc[i] * sc[j];
+            for (l = 0; l < j; ++l) {
+                s -= L[i * n + l] * L[j * n + l];
+            }
+            L[i * n + j] = s / d;
+        }
+    }
+    return (rho > 0) ? rho : 0;
+}
+
+/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
+ * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
+ * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
+ * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
+ * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
+static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[], const two_link_arm_circle_real den[], two_link_arm_circle_real *mu, int flag, two_link_arm_circle_real L[], two_link_arm_circle_real x[])
+{
+    two_link_arm_circle_real sc[TWO_LINK_ARM_CIRCLE_NC];
     two_link_arm_circle_real scale = 0;
-    two_link_arm_circle_real mu = 0;
-    int i, j, l, attempt, flag = 0;
+    int i, l, status = 0;
     for (i = 0; i < n; ++i) {
-        if (S[i * n + i] > scale) {
-            scale = S[i * n + i];
+        sc[i] = 1 / sqrt(den[i]);
+        if (S[i * n + i] * sc[i] * sc[i] > scale) {
+            scale = S[i * n + i] * sc[i] * sc[i];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
+    if (*mu < 0) {
+        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, 0, 0, L);
+        *mu = (rho < TWO_LINK_ARM_CIRCLE_RANK_TOL) ? TWO_LINK_ARM_CIRCLE_DAMPING * (1 - rho / TWO_LINK_ARM_CIRCLE_RANK_TOL) : 0;
+        if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
+            status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
+        }
+        if (*mu > 0) {
+            (void)two_link_arm_circle_kfactor(n, S, sc, *mu, 0, L);
+            status |= flag;
+        }
+    } else {
+        two_link_arm_circle_real m = *mu * scale;
+        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, m, 1, L);
+        if (!(rho > TWO_LINK_ARM_CIRCLE_RANK_TOL)) {
+            /* numerically singular although A A^T is not: Mb's conditioning */
+            m = (TWO_LINK_ARM_CIRCLE_DAMPING * scale > m) ? TWO_LINK_ARM_CIRCLE_DAMPING * scale : m;
+            (void)two_link_arm_circle_kfactor(n, S, sc, m, 1, L);
+        }
+        if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
+            status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
+        }
+        if (m > 0) {
+            status |= flag;
+        }
+    }
     for (i = 0; i < n; ++i) {
-        drop[i] = (unsigned char)!(S[i * n + i] > TWO_LINK_ARM_CIRCLE_ZERO_TOL * scale);
-        if (drop[i]) {
-            flag = 1;
-        }
-    }
-    if (flag && !allow_damping) {
-        return -1;
-    }
-    for (attempt = 0; attempt < 2; ++attempt) {
-        int ok = 1;
-        for (j = 0; j < n && ok; ++j) {
-            two_link_arm_circle_real sjj = drop[j] ? 1 : S[j * n + j];
-            two_link_arm_circle_real d = sjj + mu * sjj;
-            for (l = 0; l < j; ++l) {
-                d -= L[j * n + l] * L[j * n + l];
-            }
-            if (!(d > TWO_LINK_ARM_CIRCLE_RANK_TOL * sjj)) {
-                if (attempt == 0) {
-                    ok = 0;
-                    break;
-                }
-                d = mu * sjj;
-            }
-            d = sqrt(d);
-            L[j * n + j] = d;
-            for (i = j + 1; i < n; ++i) {
-                two_link_arm_circle_real s = (drop[i] || drop[j]) ? 0 : S[i * n + j];
-                for (l = 0; l < j; ++l) {
-                    s -= L[i * n + l] * L[j * n + l];
-                }
-                L[i * n + j] = s / d;
-            }
-        }
-        if (ok) {
-            break;
-        }
-        if (!allow_damping) {
-            return -1;
-        }
-        flag = 1;
-        mu = TWO_LINK_ARM_CIRCLE_DAMPING;
-    }
-    return flag;
-}
-
-/* Solve (L L^T) x = rhs in place; unknowns of dropped rows are 0. */
-static void two_link_arm_circle_solve(int n, const two_link_arm_circle_real L[], const unsigned char drop[], two_link_arm_circle_real x[])
-{
-    int i, l;
-    for (i = 0; i < n; ++i) {
-        two_link_arm_circle_real s = drop[i] ? 0 : x[i];
+        two_link_arm_circle_real s = x[i] * sc[i];
         for (l = 0; l < i; ++l) {
             s -= L[i * n + l] * x[l];
         }
@@ -128,6 +140,10 @@ static void two_link_arm_circle_solve(int n, const two_link_arm_circle_real L[],
         }
         x[i] = s / L[i * n + i];
     }
+    for (i = 0; i < n; ++i) {
+        x[i] *= sc[i];
+    }
+    return status;
 }
 
 static int two_link_arm_circle_finite(const two_link_arm_circle_real v[], int n)
@@ -300,6 +316,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
         return status;
     }
+    two_link_arm_circle_real mu = -1;  /* the regularisation, decided by the A A^T solve (see the header) */
     /* beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse) */
     const two_link_arm_circle_real beta_0 = A_0_0*qd[0] + A_0_1*qd[1] - c_0;
     const two_link_arm_circle_real beta_1 = A_1_0*qd[0] + A_1_1*qd[1] - c_1;
@@ -314,34 +331,35 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real S2_1_1 = (A_1_0*A_1_0) + (A_1_1*A_1_1);
     two_link_arm_circle_real y_0 = beta_0;
     two_link_arm_circle_real y_1 = beta_1;
-    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* y = S2^-1 y: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const two_link_arm_circle_real f2_d0 = S2_0_0;
         const two_link_arm_circle_real f2_r0 = (1.0/f2_d0);
         const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
         const two_link_arm_circle_real f2_d1 = S2_1_1 - S2_1_0*f2_L1_0;
         const two_link_arm_circle_real f2_r1 = (1.0/f2_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S2_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && S2_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S2_0_0 + S2_1_1) && f2_d1 > TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL*S2_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(f2_d0 > TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S2_1_1)) {
             const two_link_arm_circle_real f2_z0 = y_0;
             const two_link_arm_circle_real f2_z1 = y_1 - f2_L1_0*f2_z0;
             const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
             const two_link_arm_circle_real f2_y0 = f2_r0*f2_z0 - f2_L1_0*f2_y1;
             y_0 = f2_y0;
             y_1 = f2_y1;
+            mu = 0;
         } else {
             two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
             two_link_arm_circle_real L2[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
-            unsigned char drop2[TWO_LINK_ARM_CIRCLE_NC];
+            two_link_arm_circle_real db[TWO_LINK_ARM_CIRCLE_NC];
+            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
             Sb[0] = S2_0_0;
             Sb[2] = S2_1_0;
             Sb[3] = S2_1_1;
-            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
+            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
             rb[0] = y_0;
             rb[1] = y_1;
-            if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L2, drop2, 1) != 0) {
-                status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT;
-            }
-            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L2, drop2, rb);
+            mu = -1;
+            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT, L2, rb);
             y_0 = rb[0];
             y_1 = rb[1];
         }
@@ -355,14 +373,14 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real S1_0_0 = A_0_0*W_0_0 + A_0_1*W_0_1;
     const two_link_arm_circle_real S1_1_0 = A_0_0*W_1_0 + A_0_1*W_1_1;
     const two_link_arm_circle_real S1_1_1 = A_1_0*W_1_0 + A_1_1*W_1_1;
-    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine if the rank test fails */
+    /* x = S1^-1 x: written out for the sparsity pattern; the looped routine unless well conditioned */
     {
         const two_link_arm_circle_real f1_d0 = S1_0_0;
         const two_link_arm_circle_real f1_r0 = (1.0/f1_d0);
         const two_link_arm_circle_real f1_L1_0 = S1_1_0*f1_r0;
         const two_link_arm_circle_real f1_d1 = S1_1_1 - S1_1_0*f1_L1_0;
         const two_link_arm_circle_real f1_r1 = (1.0/f1_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(S1_0_0 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && S1_1_1 > TWO_LINK_ARM_CIRCLE_ZERO_TOL*(S1_0_0 + S1_1_1) && f1_d1 > TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL*S1_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(!(mu > 0) && f1_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S1_1_1)) {
             const two_link_arm_circle_real f1_z0 = x_0;
             const two_link_arm_circle_real f1_z1 = x_1 - f1_L1_0*f1_z0;
             const two_link_arm_circle_real f1_y1 = f1_r1*f1_z1;
@@ -372,17 +390,16 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         } else {
             two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
             two_link_arm_circle_real L1[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
-            unsigned char drop1[TWO_LINK_ARM_CIRCLE_NC];
+            two_link_arm_circle_real db[TWO_LINK_ARM_CIRCLE_NC];
+            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
+            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
             rb[0] = x_0;
             rb[1] = x_1;
-            if (two_link_arm_circle_factor(TWO_LINK_ARM_CIRCLE_NC, Sb, L1, drop1, 1) != 0) {
-                status |= TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA;
-            }
-            two_link_arm_circle_solve(TWO_LINK_ARM_CIRCLE_NC, L1, drop1, rb);
+            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA, L1, rb);
             x_0 = rb[0];
             x_1 = rb[1];
         }

@@ -23,21 +23,23 @@ typedef double two_link_arm_circle_real;
 #define TWO_LINK_ARM_CIRCLE_NPARAMS 14
 
 /* Status bits returned by two_link_arm_circle_constraints, two_link_arm_circle_control and two_link_arm_circle_step (0 = OK). */
-#define TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA 1  /* A Mb^-1 A^T was rank deficient: solved with damping (p1 is a damped least-squares force) */
-#define TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT 2  /* A A^T was rank deficient: solved with damping (p2, p3 are damped) */
+#define TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA 1  /* the constraint rows were (nearly) dependent or vanishing: A Mb^-1 A^T was regularised (p1 is a damped least-squares force) */
+#define TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT 2  /* the constraint rows were (nearly) dependent or vanishing: A A^T was regularised (p2, p3 are damped) */
 #define TWO_LINK_ARM_CIRCLE_STATUS_MASS_NOT_PD 4  /* the nominal mass matrix was not positive definite: outputs are zero */
 #define TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT 8  /* an input (t, q, qd, alpha_hat or a parameter) was NaN or infinite: outputs are zero */
 #define TWO_LINK_ARM_CIRCLE_STATUS_OUTSIDE_DOMAIN 16  /* the state is outside a band (a barrier is undefined there): outputs are zero */
 #define TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT 32  /* a computed value was not finite: outputs are zero */
+#define TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED 256  /* the equilibrated k x k systems were ill conditioned: the promised accuracy of tau is not guaranteed (outputs valid) */
 
-/* Rank tests of the k x k solves: a row whose diagonal is <= ZERO_TOL * the largest is dropped;
- * a pivot <= RANK_TOL * its diagonal (rows nearly dependent) switches to S + DAMPING * diag(S).
- * The straight-line solves are used only when every pivot is above FAST_RANK_TOL * its diagonal
- * (otherwise the looped routine runs and applies the tests above). */
-#define TWO_LINK_ARM_CIRCLE_ZERO_TOL 1e-14
+/* The k x k solves work on the row-equilibrated system: row i is divided by
+ * sqrt(max(||A_i||^2, ROW_SCALE_i^2)), ROW_SCALE_i being the row's typical norm (fixed at build time).
+ * rho, the smallest pivot of the equilibrated A A^T, decides for both solves: rho <= RANK_TOL
+ * regularises both with mu I, mu = DAMPING (1 - rho / RANK_TOL) (bits RANK_LOSS_AAT, RANK_LOSS_AMA);
+ * rho <= COND_TOL, or a pivot of A Mb^-1 A^T at or below COND_TOL times its diagonal, sets
+ * ILL_CONDITIONED. */
 #define TWO_LINK_ARM_CIRCLE_RANK_TOL 1e-10
-#define TWO_LINK_ARM_CIRCLE_FAST_RANK_TOL 1e-9
-#define TWO_LINK_ARM_CIRCLE_DAMPING 1e-8
+#define TWO_LINK_ARM_CIRCLE_DAMPING 1e-10
+#define TWO_LINK_ARM_CIRCLE_COND_TOL 1e-7
 
 typedef struct {
     two_link_arm_circle_real m1;

@@ -12,7 +12,7 @@ from typing import Callable
 
 import sympy as sp
 
-from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, parse_ref, ref
+from ..controller import COND_TOL, DAMPING, RANK_TOL, STATUS_FLAGS, Plan, parse_ref, ref
 from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, make_printer
 
@@ -88,8 +88,9 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         real_type="float" if precision == "float" else "double", precision=precision,
         comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS,
         nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL[precision] + lit, fast_rank_tol=FAST_RANK_TOL[precision] + lit,
-        damping=DAMPING[precision] + lit, zero_tol=ZERO_TOL[precision] + lit,
+        rank_tol=RANK_TOL[precision] + lit, cond_tol=COND_TOL[precision] + lit,
+        damping=DAMPING[precision] + lit, row_scale=[_literal(v, precision) for v in plan.row_scale],
+        den={S: [(names[s2], _literal(f, precision)) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision) for kname, v in plan.defaults.items()},

@@ -94,7 +94,7 @@ def name_table(plan: Plan, scalar: Callable[[str, object], str], array: ArrayInd
     names.update({s: scalar("alpha", a) for a, s in enumerate(plan.alpha)})
     temps = list(temps) + [s for prog in plan.fast.values() if prog is not None for s in prog.temps]
     names.update({s: s.name for s in temps})
-    names.update({sp.Symbol(c): scalar("const", c) for c in ("RANK_TOL", "FAST_RANK_TOL", "ZERO_TOL")})
+    names.update({sp.Symbol(c): scalar("const", c) for c in ("COND_TOL",)})
     fast = [st for prog in plan.fast.values() if prog is not None for st in prog.factor + prog.solve]
     names[GAIN] = "gain"
     for stmts in (plan.control_kernel.outputs, plan.constraints_kernel.outputs, plan.pre, plan.post, plan.tail, fast):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..controller import DAMPING, FAST_RANK_TOL, RANK_TOL, STATUS_FLAGS, ZERO_TOL, Plan, ref
+from ..controller import COND_TOL, DAMPING, RANK_TOL, STATUS_FLAGS, Plan, ref
 from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
@@ -43,8 +43,9 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     ctx = dict(
         plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
         flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
-        rank_tol=RANK_TOL["double"], fast_rank_tol=FAST_RANK_TOL["double"], damping=DAMPING["double"],
-        zero_tol=ZERO_TOL["double"],
+        rank_tol=RANK_TOL["double"], cond_tol=COND_TOL["double"], damping=DAMPING["double"],
+        row_scale=[repr(float(v)) for v in plan.row_scale],
+        den={S: [(names[s2], repr(float(f))) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
         alpha0=[repr(float(v)) for v in plan.alpha0],

@@ -1,0 +1,86 @@
+"""Numerical policy of the k x k solves: row equilibration, tolerances, typical row sizes.
+
+Both solves, ``S2 = A A^T`` (for p2, p3) and ``S1 = A Mb^-1 A^T`` (for p1), work on the
+*row-equilibrated* system: row ``i`` of ``A`` (and of ``b``, ``c``, ``beta``) is divided by
+``sqrt(den_i)``, ``den_i = max(||A_i||^2, ROW_SCALE_i^2)``. ``ROW_SCALE_i`` is the row's
+typical norm (a power of two fixed at build time, :func:`row_scales`), so a healthy row has
+unit length whatever the scale of its error function, and a row that *vanishes* (a band row
+at the band's centre, an arrival row at the target's centre) keeps its true, shrinking length.
+Every decision is then taken on the equilibrated ``S2`` alone, once per call, and shared by
+both solves:
+
+* ``rho``, the smallest pivot of the equilibrated ``S2`` in the elimination order
+  (1 for orthogonal healthy rows, 0 for dependent or vanished rows);
+* ``rho <= RANK_TOL``: both systems are regularised, ``S^ + mu I`` with
+  ``mu = DAMPING * (1 - rho / RANK_TOL)`` (times the largest diagonal of the equilibrated S1
+  for p1): continuous in the state (mu is 0 at the threshold), bounded (``mu = DAMPING`` at an
+  exactly singular state) and, as ``mu -> 0``, the Moore-Penrose solution of the equilibrated
+  system (Tikhonov with a multiple of the identity converges to the pseudo-inverse). Status
+  bits RANK_LOSS_AAT and RANK_LOSS_AMA;
+* ``rho <= COND_TOL`` (or an S1 pivot at or below ``COND_TOL`` times its diagonal): status bit
+  ILL_CONDITIONED, the accuracy promised for status 0 cannot be guaranteed.
+
+Multiplying a constraint's error function by ``s`` multiplies its row, ``ROW_SCALE_i`` and
+``den_i`` by ``s`` and ``s^2``: no decision changes, and ``p1``, ``p2`` are unchanged.
+"""
+from __future__ import annotations
+
+import math
+import random
+import statistics
+
+import sympy as sp
+
+#: per precision, as C literals (without the float suffix)
+RANK_TOL = {"double": "1e-10", "float": "1e-5"}
+DAMPING = {"double": "1e-10", "float": "1e-5"}
+COND_TOL = {"double": "1e-7", "float": "1e-3"}
+
+#: power-of-two exponents of ROW_SCALE are clamped to this range, so ROW_SCALE^2 is a normal
+#: float and the printed constants are exact
+MAX_SCALE_EXPONENT = 50
+#: states sampled to estimate a row's typical norm
+SAMPLES = 64
+
+
+def row_scales(derivation: "object") -> list[float]:
+    """Typical norm of each row of ``A``: the median of ``||A_i||`` over seeded states around the
+    spec's initial state (inside every band, at the nominal parameters), rounded to a power of
+    two (so the constant does not depend on the last bits of a libm). A row that is zero at
+    every sampled state gets 1."""
+    d = derivation
+    m = d.model  # type: ignore[attr-defined]
+    n, k = m.n, m.k
+    pvals = {d.params[name]: v for name, v in m.parameters.items()}  # type: ignore[attr-defined]
+    rows = [[e.subs(pvals) for e in d.A.row(i) if e != 0] for i in range(k)]  # type: ignore[attr-defined]
+    guards = [g.subs(pvals) for _, g in d.domains]  # type: ignore[attr-defined]
+    args = [d.t, *d.q]  # type: ignore[attr-defined]
+    norms2 = sp.lambdify(args, [sp.Add(*[e ** 2 for e in r]) for r in rows], "math")
+    inside = sp.lambdify(args, guards or [sp.S.One], "math")
+    sim = m.spec.simulation
+    q0 = list(sim.q0) if sim.q0 is not None else [0.0] * n
+    rng = random.Random(20261215)
+    values: list[list[float]] = [[] for _ in range(k)]
+    for trial in range(20 * SAMPLES):
+        if min(map(len, values)) >= SAMPLES:
+            break
+        spread = (2.0, 0.7, 0.2)[trial % 3]
+        q = [x + rng.gauss(0.0, spread) for x in q0]
+        t = rng.uniform(0.0, 10.0)
+        try:
+            if not all(float(g) > 0 for g in inside(t, *q)):
+                continue
+            got = [float(v) for v in norms2(t, *q)]
+        except (ArithmeticError, ValueError, TypeError):
+            continue
+        for i, v in enumerate(got):
+            if math.isfinite(v) and v > 0 and len(values[i]) < SAMPLES:
+                values[i].append(math.sqrt(v))
+    out = []
+    for vals in values:
+        if not vals:
+            out.append(1.0)
+            continue
+        e = round(math.log2(statistics.median(vals)))
+        out.append(2.0 ** max(-MAX_SCALE_EXPONENT, min(MAX_SCALE_EXPONENT, e)))
+    return out
