@@ -1,14 +1,18 @@
-"""The ``ukgen`` command line: a thin layer over the library API."""
+"""The ``ukgen`` command line: a thin layer over the library API.
+
+Exit codes: 0 success, 1 a check failed (``--check``, ``--strict``, embed-check), 2 bad input
+or an unusable path (one ``ukgen: error:`` line, no traceback), 3 an internal error (a bug),
+130 interrupted (Ctrl-C, at any moment: also while the modules load).  Only the standard
+library is imported before :func:`main` has set up its handlers; the plugins (and SymPy)
+load inside it.
+"""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
-import traceback
 from typing import Callable, Sequence
-
-from . import __version__
-from .errors import UkgenError
 
 #: Subcommands register themselves here: name -> (add_arguments, run)
 COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int], str]] = {}
@@ -27,11 +31,33 @@ def command(name: str, help: str):
     return wrap
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite positive number, got {text!r}")
+    return v
+
+
 def _add_derive(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", help="spec file (YAML)")
     p.add_argument("--format", choices=["text", "latex", "json"], default="text")
     p.add_argument("--check", action="store_true", help="cross-check SymPy against CasADi at random valid states")
-    p.add_argument("--states", type=int, default=200, help="states for --check (default 200)")
+    p.add_argument("--states", type=positive_int, default=200, help="states for --check (default 200)")
 
 
 @command("derive", "derive A, b, c symbolically and print them")(_add_derive)
@@ -68,8 +94,12 @@ def _load_plugins() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     _load_plugins()
-    parser = argparse.ArgumentParser(prog="ukgen", description=__doc__)
+    parser = argparse.ArgumentParser(prog="ukgen", description=__doc__.split("\n\n")[0],
+                                     epilog="exit codes: 0 ok, 1 a check failed, 2 bad input or path, "
+                                            "3 internal error, 130 interrupted")
     parser.add_argument("--version", action="version", version=f"ukgen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (add, _run, help_text) in COMMANDS.items():
@@ -77,7 +107,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted() -> int:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while we report the first one
+    print("ukgen: interrupted", file=sys.stderr)
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        return _interrupted()
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from .errors import UkgenError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     run = COMMANDS[args.command][1]
@@ -87,10 +134,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ukgen: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("ukgen: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
+    except BrokenPipeError:  # `ukgen derive ... | head`: the reader went away
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 1
+    except OSError as exc:  # a path the checks did not foresee: still the path and the reason, exit 2
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ukgen: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # a bug in ukgen, not in the input
         if os.environ.get("UKGEN_DEBUG"):
+            import traceback
+
             traceback.print_exc()
         print(f"ukgen: internal error: {type(exc).__name__}: {exc} (set UKGEN_DEBUG=1 for a traceback)",
               file=sys.stderr)

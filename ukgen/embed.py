@@ -43,12 +43,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from .cli import command
+from .cli import command, positive_int
 from .embed_analysis import CallGraph, StackResult, SymbolRow, Totals, _union_length, size_report, stack_analysis
 from .embed_opcount import OpCount, count_ops, generator_op_count
 from .embed_build import _DOUBLE_HELPER, CFLAGS, Image, build_image, generate_files, require_tools, run_image
 from .embed_support.testprog import ENTRY_POINTS, parse_output
 from .errors import ToolchainError, UkgenError
+from .fsutil import check_output_dir, staged_folder
 # --------------------------------------------------------------------------- the check
 
 
@@ -101,8 +102,12 @@ def embed_check(spec_path: str | None, precision: str = "float", files: dict[str
         files = generate_files(spec_path, precision)
     if states is None:
         states = _default_states(spec_path, nstates)
+    if workdir is not None:  # kept: built in a private folder, then published into workdir as one set
+        check_output_dir(workdir, "--keep folder")
+        with staged_folder(workdir) as stage:
+            return _analyse(build_image(files, precision, states, stage), tools, run_qemu)
     with tempfile.TemporaryDirectory(prefix="ukgen-embed-") as tmp:
-        image = build_image(files, precision, states, workdir or tmp)
+        image = build_image(files, precision, states, tmp)
         return _analyse(image, tools, run_qemu)
 
 
@@ -271,12 +276,14 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", choices=["float", "double"], default="float",
                    help="real type of the generated C (default float, the Cortex-M4F's FPU precision)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--states", type=int, default=8, help="valid states the QEMU run evaluates (default 8)")
+    p.add_argument("--states", type=positive_int, default=8, help="valid states the QEMU run evaluates (default 8)")
     p.add_argument("--no-qemu", action="store_true", help="only build and analyse, do not run on QEMU")
     p.add_argument("--keep", metavar="DIR", help="build in DIR and keep the image, map, .su and .ci files")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.keep:
+        check_output_dir(args.keep, "--keep folder")  # before the build, not after it
     rep = embed_check(args.spec, args.precision, nstates=args.states, run_qemu=not args.no_qemu,
                       workdir=args.keep)
     if args.json:

@@ -206,9 +206,16 @@ def run_on_qemu(spec_path: str | None, precision: str, states: Sequence, files: 
         if spec_path is None:
             raise ValueError("run_on_qemu needs a spec path or generated files")
         files = generate_files(spec_path, precision)
-    with tempfile.TemporaryDirectory(prefix="ukgen-qemu-") as tmp:
-        image = build_image(files, precision, states, workdir or tmp)
-        text = run_image(image.elf, timeout=timeout)
+    if workdir is not None:  # kept: built in a private folder, then published into workdir as one set
+        from .fsutil import staged_folder
+
+        with staged_folder(workdir) as stage:
+            image = build_image(files, precision, states, stage)
+            text = run_image(image.elf, timeout=timeout)
+    else:
+        with tempfile.TemporaryDirectory(prefix="ukgen-qemu-") as tmp:
+            image = build_image(files, precision, states, tmp)
+            text = run_image(image.elf, timeout=timeout)
     try:
         return parse_output(text, precision)
     except ValueError as exc:

@@ -1,12 +1,14 @@
 """Loading generated controllers in-process: the NumPy module, and the C compiled on the fly (ctypes)."""
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import importlib.util
 import os
 import re
 import shutil
+import stat
 import subprocess
 import tempfile
 from pathlib import Path
@@ -14,7 +16,7 @@ from types import ModuleType
 
 import numpy as np
 
-from .errors import ToolchainError
+from .errors import ToolchainError, UkgenError
 
 
 def load_numpy_module(path: str | Path) -> ModuleType:
@@ -37,24 +39,129 @@ def find_compiler() -> str:
     raise ToolchainError("no C compiler found (set CC, or install gcc: apt-get install gcc)")
 
 
+class CacheError(UkgenError):
+    """The compile cache folder or a file in it is not safe to use (owner, permissions, type)."""
+
+
+def cache_dir() -> Path:
+    """The per-user compile cache: ``$XDG_CACHE_HOME/ukgen``, else ``~/.cache/ukgen``."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"  # the XDG spec ignores relative paths
+    return base / "ukgen"
+
+
+def _unsafe(st: os.stat_result, uid: int) -> str | None:
+    """Why a cache entry with this lstat is not trusted, or None."""
+    if st.st_uid != uid:
+        return f"owned by uid {st.st_uid}, not by you (uid {uid})"
+    if st.st_mode & 0o022:
+        who = {0o022: "group and others", 0o020: "group", 0o002: "others"}[st.st_mode & 0o022]
+        return f"writable by {who} (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _hint(path: Path) -> str:
+    return (f"remove it, or fix its owner and mode (chmod go-w), or set XDG_CACHE_HOME to a folder of yours; "
+            f"ukgen will not load compiled code from {path}")
+
+
+def secure_cache_dir(path: str | Path | None = None) -> Path:
+    """Create (0700) or check the cache folder: a real folder (not a symlink), owned by this user,
+    not writable by group or others, in a parent others cannot rename it in; a CacheError otherwise."""
+    path = Path(path) if path is not None else cache_dir()
+    uid = os.geteuid()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    except OSError as exc:
+        raise CacheError(f"compile cache {path}: cannot create it: {exc.strerror or exc} "
+                         f"(set XDG_CACHE_HOME to a writable folder)") from None
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise CacheError(f"compile cache {path}: is not a folder ({'a symlink' if stat.S_ISLNK(st.st_mode) else 'a file'}); "
+                         + _hint(path))
+    why = _unsafe(st, uid)
+    if why:
+        raise CacheError(f"compile cache {path}: {why}; {_hint(path)}")
+    parent = os.stat(path.parent)
+    if parent.st_mode & 0o002 and not parent.st_mode & stat.S_ISVTX:  # others could swap the folder
+        raise CacheError(f"compile cache {path}: its parent {path.parent} is writable by others without the "
+                         f"sticky bit (mode {stat.S_IMODE(parent.st_mode):04o}); set XDG_CACHE_HOME to a folder of yours")
+    return path
+
+
+def _cache_key(c_path: Path, cc: str, flags: tuple[str, ...]) -> str:
+    """sha256 over the source, its header, the compiler (resolved path, size, mtime) and the flags."""
+    h = hashlib.sha256()
+    exe = shutil.which(cc) or cc
+    try:
+        st = os.stat(exe)
+        compiler = f"{os.path.realpath(exe)}:{st.st_size}:{st.st_mtime_ns}"
+    except OSError:
+        compiler = exe
+    header = c_path.with_suffix(".h")
+    parts = [c_path.read_bytes(), header.read_bytes() if header.exists() else b"", cc.encode(),
+             compiler.encode(), "\0".join(flags).encode()]
+    for part in parts:  # length-prefixed: no two inputs give the same byte stream
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    return h.hexdigest()
+
+
+def _check_cached(lib: Path) -> bool:
+    """True if a trusted compiled library is at ``lib``, False if there is none; CacheError if one is there
+    that is not a regular file of this user, or is writable by group or others (it is never loaded)."""
+    try:
+        st = os.lstat(lib)
+    except FileNotFoundError:
+        return False
+    if not stat.S_ISREG(st.st_mode):
+        raise CacheError(f"compile cache entry {lib}: is not a regular file; {_hint(lib)}")
+    why = _unsafe(st, os.geteuid())
+    if why:
+        raise CacheError(f"compile cache entry {lib}: {why}; {_hint(lib)}")
+    return True
+
+
 def compile_shared(c_path: str | Path, extra_flags: tuple[str, ...] = (), cache_dir: str | Path | None = None) -> Path:
-    """Compile one generated C file into a shared library (cached by content and flags)."""
+    """Compile one generated C file into a shared library in the per-user cache (see :func:`cache_dir`).
+
+    The library's name holds the full sha256 of the source, header, compiler and flags; it is compiled
+    to a temporary file in the cache folder and renamed into place (concurrent compiles are safe), and a
+    cached library is used only if it is a regular file of this user not writable by group or others.
+    """
     c_path = Path(c_path)
     cc = find_compiler()
     flags = ("-std=c99", "-O2", "-fPIC", "-shared", *extra_flags)
-    key = hashlib.sha256(c_path.read_bytes() + (c_path.with_suffix(".h").read_bytes() if c_path.with_suffix(".h").exists() else b"")
-                         + " ".join((cc, *flags)).encode()).hexdigest()[:16]
-    out_dir = Path(cache_dir or Path(tempfile.gettempdir()) / "ukgen-cc")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"{c_path.stem}-{key}.so"
-    if not lib.exists():
-        tmp = lib.with_suffix(f".{os.getpid()}.tmp")
+    out_dir = secure_cache_dir(cache_dir)
+    stem = re.sub(r"[^A-Za-z0-9_]", "_", c_path.stem)[:40]
+    lib = out_dir / f"{stem}-{_cache_key(c_path, cc, flags)}.so"
+    if _check_cached(lib):
+        return lib
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{stem}-", suffix=".so.tmp", dir=out_dir)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
         cmd = [cc, *flags, "-I", str(c_path.parent), str(c_path), "-o", str(tmp), "-lm"]
-        res = subprocess.run(cmd, capture_output=True, text=True)
+        res = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
         if res.returncode != 0:
             raise ToolchainError(f"compiling {c_path} failed:\n{' '.join(cmd)}\n{res.stderr}")
+        os.chmod(tmp, 0o700)  # the linker applies the umask (002 would leave it group-writable)
         os.replace(tmp, lib)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
     return lib
+
+
+def load_shared(lib: str | Path) -> ctypes.CDLL:
+    """Load a compiled library from the cache after checking it again (owner, mode, regular file)."""
+    lib = Path(lib)
+    if not _check_cached(lib):
+        raise CacheError(f"compile cache entry {lib}: missing")
+    return ctypes.CDLL(str(lib))
 
 
 class CController:
@@ -82,7 +189,7 @@ class CController:
         self.real = ctypes.c_float if self.precision == "float" else ctypes.c_double
         self.dtype = np.float32 if self.precision == "float" else np.float64
         self._Params = type("Params", (ctypes.Structure,), {"_fields_": [(n, self.real) for n in self.PARAMETERS]})
-        self.lib = ctypes.CDLL(str(compile_shared(c_path, extra_flags)))
+        self.lib = load_shared(compile_shared(c_path, extra_flags))
         ptr = np.ctypeslib.ndpointer(dtype=self.dtype, flags="C_CONTIGUOUS")
         self._control = getattr(self.lib, f"{self.name}_control")
         self._control.argtypes = [self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]

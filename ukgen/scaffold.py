@@ -27,10 +27,10 @@ import argparse
 import math
 import re
 import sys
-from pathlib import Path
 
-from .cli import command
+from .cli import command, positive_int
 from .errors import UkgenError
+from .fsutil import check_output_file, write_file
 
 TOPOLOGIES = ("chain", "ring", "grid")
 SPACING = 2.0
@@ -111,6 +111,22 @@ def formation_targets(pos: list[list[float]]) -> list[list[float]]:
     return out
 
 
+def _check_name(name: str) -> None:
+    """The spec loader's own rule for a spec name (C and Python keywords, reserved names, length).
+
+    The loader reads ``name`` right after ``version``, so a minimal document is enough (parsing the
+    whole scaffold would cost seconds for hundreds of robots); errors elsewhere in it are ignored.
+    """
+    from .errors import SpecError
+    from .spec import parse_spec
+
+    try:
+        parse_spec(f"version: 1\nname: {name}\nsystem: {{}}\nconstraints: []\ncontroller: {{}}\n", "--name")
+    except SpecError as exc:
+        if exc.path == "name":
+            raise UkgenError(f"--name {name!r}: {exc.message}") from None
+
+
 def _fmt(x: float) -> str:
     s = repr(float(x))
     return s[:-2] if s.endswith(".0") else s
@@ -120,8 +136,9 @@ def scaffold_formation(n_robots: int, topology: str = "chain", dim: int = 2, nam
     """The YAML text of a valid formation spec (see the module docstring for the layout)."""
     pos, edges = formation_layout(n_robots, topology, dim)
     name = name or f"formation_{topology}_{n_robots}_{dim}d"
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):  # keeps the YAML below well-formed
         raise UkgenError(f"spec name {name!r} is not an identifier (letters, digits, underscores)")
+    _check_name(name)
     axes = AXES[:dim]
     n = dim * n_robots
     if len(edges) > n:  # cannot happen for these topologies; kept as a guard
@@ -211,7 +228,7 @@ def _add(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="kind", required=True)
     f = sub.add_parser("formation", help="N point-mass robots with spacing bands and arrival targets",
                        description="N point-mass robots with spacing bands and arrival targets")
-    f.add_argument("--robots", type=int, required=True, help="number of robots N (>= 2)")
+    f.add_argument("--robots", type=positive_int, required=True, help="number of robots N (>= 2)")
     f.add_argument("--topology", choices=list(TOPOLOGIES), default="chain",
                    help="neighbour pairs that get a spacing band (default chain)")
     f.add_argument("--dim", type=int, choices=[2, 3], default=2, help="plane or space (default 2)")
@@ -221,9 +238,11 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 @command("scaffold", "write a starting spec (a formation of N robots on a chain, ring or grid)")(_add)
 def _run(args: argparse.Namespace) -> int:
+    if args.out:
+        check_output_file(args.out)
     text = scaffold_formation(args.robots, args.topology, args.dim, args.name)
     if args.out:
-        Path(args.out).write_text(text, encoding="utf-8")
+        write_file(args.out, text)
         print(f"wrote {args.out}", file=sys.stderr)
     else:
         sys.stdout.write(text)

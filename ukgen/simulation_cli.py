@@ -6,7 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import command
+from .cli import command, positive_float
+from .fsutil import check_output_dir, staged_folder
 from .report import summary_lines, write_outputs
 from .simulation import CONTROLLERS, INTEGRATORS, simulate
 
@@ -16,8 +17,8 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=list(CONTROLLERS), default="numpy",
                    help="which generated controller drives the plant: the NumPy module or the C (compiled with "
                         "the system compiler); default numpy")
-    p.add_argument("--t-final", type=float, default=None, help="horizon in s (default: the spec's simulation.t_final)")
-    p.add_argument("--dt", type=float, default=None,
+    p.add_argument("--t-final", type=positive_float, default=None, help="horizon in s (default: the spec's simulation.t_final)")
+    p.add_argument("--dt", type=positive_float, default=None,
                    help="control period / output step in s (default: the spec's simulation.dt)")
     p.add_argument("--integrator", choices=list(INTEGRATORS), default="rk4",
                    help="rk4: fixed step, control held over each step (zero-order hold); rk45: scipy adaptive, "
@@ -39,6 +40,8 @@ def _fmt(x) -> str:
 @command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
 def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
+    if args.out:
+        check_output_dir(args.out)  # before the run, not after it
     res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
                    integrator=args.integrator, drop=args.drop)
     compare = None
@@ -47,7 +50,10 @@ def _run(args: argparse.Namespace) -> int:
         compare = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
                            integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
     out = Path(args.out) if args.out else Path("out") / res.name
-    files = write_outputs(res, out, compare, plots=not args.no_plots, started=started)
+    check_output_dir(out)
+    with staged_folder(out) as stage:  # all files appear together (or none), never through a symlink
+        staged = write_outputs(res, stage, compare, plots=not args.no_plots, started=started)
+    files = {key: out / path.name for key, path in staged.items()}
     s = res.summary
     print("\n".join(summary_lines(s, args.spec)))
     print(f"  wrote {', '.join(str(p) for p in files.values())}")

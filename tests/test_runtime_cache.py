@@ -1,0 +1,180 @@
+"""The per-user compile cache of ukgen.runtime: nothing from a shared or foreign folder is ever loaded."""
+from __future__ import annotations
+
+import ctypes
+import multiprocessing
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from ukgen import runtime
+from ukgen.runtime import CacheError, cache_dir, compile_shared, load_shared
+
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCE = "int ukgen_answer(void) { return 42; }\n"
+#: a library whose loading alone has an effect: it creates the file named by $UKGEN_PLANT_MARK
+EVIL = r"""
+#include <stdio.h>
+#include <stdlib.h>
+__attribute__((constructor)) static void planted(void) {
+    const char *p = getenv("UKGEN_PLANT_MARK");
+    if (p) { FILE *f = fopen(p, "w"); if (f) { fputs("loaded\n", f); fclose(f); } }
+}
+int ukgen_answer(void) { return 666; }
+"""
+NOBODY = 65534
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch) -> Path:
+    """A fresh XDG cache home; the cache folder is cache/ukgen."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setenv("UKGEN_PLANT_MARK", str(tmp_path / "PLANTED"))
+    return tmp_path / "xdg" / "ukgen"
+
+
+def _source(tmp_path: Path, text: str = SOURCE, name: str = "answer") -> Path:
+    p = tmp_path / f"{name}.c"
+    p.write_text(text)
+    return p
+
+
+def _evil_so(tmp_path: Path) -> Path:
+    src = _source(tmp_path, EVIL, "evil")
+    out = tmp_path / "evil.so"
+    subprocess.run([runtime.find_compiler(), "-shared", "-fPIC", str(src), "-o", str(out)], check=True)
+    return out
+
+
+def test_cache_location(cache, monkeypatch, tmp_path):
+    assert cache_dir() == cache
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/path")  # ignored, as the XDG spec says
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache_dir() == tmp_path / "home" / ".cache" / "ukgen"
+
+
+def test_cache_created_private_and_keyed_by_full_hash(cache, tmp_path):
+    lib = compile_shared(_source(tmp_path))
+    assert lib.parent == cache
+    assert (cache.stat().st_mode & 0o777) == 0o700
+    assert (lib.stat().st_mode & 0o077) == 0  # private, whatever the umask
+    stem, key = lib.stem.rsplit("-", 1)
+    assert stem == "answer" and len(key) == 64 and int(key, 16) >= 0
+    assert load_shared(lib).ukgen_answer() == 42
+    # flags and source are part of the key; the same input maps to the same file
+    assert compile_shared(_source(tmp_path), ("-DX=1",)) != lib
+    assert compile_shared(_source(tmp_path)) == lib
+    assert sorted(p.name for p in cache.iterdir()) == sorted({lib.name, compile_shared(_source(tmp_path),
+                                                                                       ("-DX=1",)).name})
+
+
+def test_folder_of_another_user_is_refused(cache, tmp_path):
+    cache.mkdir(parents=True, mode=0o700)
+    os.chown(cache, NOBODY, NOBODY)
+    with pytest.raises(CacheError, match=rf"{cache}.*owned by uid {NOBODY}"):
+        compile_shared(_source(tmp_path))
+
+
+@pytest.mark.parametrize("mode", [0o777, 0o775, 0o757])
+def test_folder_writable_by_others_is_refused(mode, cache, tmp_path):
+    cache.mkdir(parents=True)
+    os.chmod(cache, mode)
+    with pytest.raises(CacheError, match=r"writable by"):
+        compile_shared(_source(tmp_path))
+
+
+def test_folder_symlink_is_refused(cache, tmp_path):
+    real = tmp_path / "elsewhere"
+    real.mkdir(mode=0o700)
+    cache.parent.mkdir(parents=True)
+    cache.symlink_to(real)
+    with pytest.raises(CacheError, match="symlink"):
+        compile_shared(_source(tmp_path))
+
+
+def test_parent_writable_by_others_without_sticky_bit_is_refused(cache, tmp_path):
+    cache.parent.mkdir(parents=True)
+    os.chmod(cache.parent, 0o777)
+    with pytest.raises(CacheError, match="sticky"):
+        compile_shared(_source(tmp_path))
+    os.chmod(cache.parent, 0o1777)  # like /tmp: others cannot rename our folder
+    assert load_shared(compile_shared(_source(tmp_path))).ukgen_answer() == 42
+
+
+@pytest.mark.parametrize("how", ["other-owner", "group-writable", "world-writable", "symlink"])
+def test_planted_library_is_never_loaded(how, cache, tmp_path):
+    """An attacker's library at the exact cache name: refused before dlopen (its constructor never runs)."""
+    src = _source(tmp_path)
+    lib = compile_shared(src)  # learn the name, then replace the file with the planted one
+    lib.unlink()
+    evil = _evil_so(tmp_path)
+    if how == "symlink":
+        lib.symlink_to(evil)
+    else:
+        shutil.copy(evil, lib)
+        if how == "other-owner":
+            os.chown(lib, NOBODY, NOBODY)
+        os.chmod(lib, {"other-owner": 0o755, "group-writable": 0o775, "world-writable": 0o757}[how])
+    with pytest.raises(CacheError, match=str(lib)):
+        load_shared(compile_shared(src))
+    assert not (tmp_path / "PLANTED").exists()
+    # the old shared location is not looked at any more
+    old = Path(tempfile.gettempdir()) / "ukgen-cc"
+    assert str(old) not in str(lib)
+
+
+def test_planted_library_in_the_old_tmp_location_is_ignored(cache, tmp_path, monkeypatch):
+    """The old cache name ($TMPDIR/ukgen-cc/<stem>-<sha16>.so) is not used: a library planted there stays unloaded."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "shared-tmp"))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    old = tmp_path / "shared-tmp" / "ukgen-cc"
+    old.mkdir(parents=True)
+    src = _source(tmp_path)
+    lib = compile_shared(src)
+    for prefix in (lib.stem.rsplit("-", 1)[1][:16], "0" * 16):
+        shutil.copy(_evil_so(tmp_path), old / f"answer-{prefix}.so")
+    assert load_shared(lib).ukgen_answer() == 42
+    assert not (tmp_path / "PLANTED").exists()
+
+
+def _compile_and_call(args) -> int:
+    src, xdg = args
+    os.environ["XDG_CACHE_HOME"] = xdg
+    return ctypes.CDLL(str(compile_shared(src))).ukgen_answer()
+
+
+def test_concurrent_compiles_are_safe(cache, tmp_path):
+    """Eight processes compile the same source into an empty cache at once: all load a complete library,
+    one file remains, no temporary files are left."""
+    src = _source(tmp_path)
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(8) as pool:
+        assert pool.map(_compile_and_call, [(str(src), str(cache.parent))] * 16) == [42] * 16
+    assert [p.name for p in cache.iterdir()] == [compile_shared(src).name]
+
+
+def test_ccontroller_uses_the_cache(cache):
+    """The generated C of a committed spec loads through the checked cache."""
+    c = ROOT / "generated" / "coupled_carts" / "coupled_carts.c"
+    ctrl = runtime.CController(c)
+    assert "m1" in ctrl.default_params()
+    assert list(cache.iterdir()) and all(p.suffix == ".so" for p in cache.iterdir())
+
+
+def test_cli_reports_unsafe_cache(cache, tmp_path):
+    """`ukgen simulate --controller c` with a foreign cache folder: exit 2, the folder and the reason."""
+    cache.mkdir(parents=True)
+    os.chmod(cache, 0o777)
+    spec = ROOT / "specs" / "coupled_carts.yaml"
+    res = subprocess.run([sys.executable, "-m", "ukgen", "simulate", str(spec), "--controller", "c", "--t-final",
+                          "0.01", "--dt", "0.01", "--no-plots", "--no-compare", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
+    assert res.returncode == 2 and str(cache) in res.stderr and "writable by" in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr
