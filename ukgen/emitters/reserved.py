@@ -64,7 +64,7 @@ CASADI_MACROS = frozenset(
 
 #: Suffixes of the macros each generated header and source define, after ``NAME_`` (upper case).
 GENERATED_MACRO_SUFFIXES = (
-    "H", "NQ", "NC", "NALPHA", "NPARAMS", "ZERO_TOL", "RANK_TOL", "FAST_RANK_TOL", "DAMPING",
+    "H", "NQ", "NC", "NALPHA", "NPARAMS", "ZERO_TOL", "RANK_TOL", "FAST_RANK_TOL", "DAMPING", "COND_TOL",
     "LIKELY", "UNLIKELY", "ERRORS", "NGUARD", "CASADI_H", "CASADI_NQ", "CASADI_NC", "CASADI_NALPHA",
 )
 
@@ -72,7 +72,7 @@ GENERATED_MACRO_SUFFIXES = (
 def status_flag_names() -> tuple[str, ...]:
     """``STATUS_*`` flag names (kept here so this module imports nothing of the project)."""
     return ("RANK_LOSS_AMA", "RANK_LOSS_AAT", "MASS_NOT_PD", "NONFINITE_INPUT", "OUTSIDE_DOMAIN",
-            "NONFINITE_OUTPUT")
+            "NONFINITE_OUTPUT", "ILL_CONDITIONED")
 
 
 def generated_macros(spec_name: str) -> frozenset[str]:
