@@ -424,7 +424,9 @@ def main(argv: list[str] | None = None) -> int:
         emit(f"- {verdict(ok)}  {label}: {measured}")
     emit()
     if args.json:
-        Path(args.json).write_text(json.dumps(_jsonable(report), indent=1), encoding="utf-8")
+        from ukgen.fsutil import write_file  # atomic, never through a symlink
+
+        write_file(args.json, json.dumps(_jsonable(report), indent=1))
         log(f"wrote {args.json}")
     if tmpctx is not None:
         tmpctx.cleanup()

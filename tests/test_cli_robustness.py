@@ -123,11 +123,19 @@ def test_simulate_outputs_published_as_a_set(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.csv"]  # no stage left
 
 
-@pytest.mark.parametrize("out,why", [("/proc/x", "/proc"), ("{tmp}", "is a folder"), ("{tmp}/no/such/dir/s.yaml", "")])
+@pytest.mark.parametrize("out,why", [("/proc/x", "cannot write in /proc"), ("{tmp}", "is a folder"),
+                                     ("{tmp}/afile/s.yaml", "afile is a file, not a folder")])
 def test_scaffold_out_bad(out, why, tmp_path, capsys):
     out = out.format(tmp=tmp_path)
+    (tmp_path / "afile").write_text("x")
     rc, err = _run(["scaffold", "formation", "--robots", "2", "-o", out], capsys)
-    assert rc == 2 and out.split("/no/")[0] in err and why in err
+    assert rc == 2 and f"output file {out}: " in err and why in err
+
+
+def test_scaffold_out_creates_missing_folders(tmp_path, capsys):
+    out = tmp_path / "new" / "dir" / "s.yaml"
+    assert _run(["scaffold", "formation", "--robots", "2", "-o", str(out)], capsys)[0] == 0
+    assert "robots:" in out.read_text()
 
 
 def test_scaffold_out_replaces_a_symlink_not_its_target(tmp_path, capsys):

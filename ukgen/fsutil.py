@@ -63,32 +63,35 @@ def ensure_dir(path: str | Path, what: str = "output folder") -> Path:
     return path
 
 
-def check_output_dir(path: str | Path, what: str = "output folder") -> None:
-    """Fail early (before a long computation) if folder ``path`` could not be created or written.
-
-    Nothing is created: the nearest existing ancestor must be a writable folder.
-    """
-    path = Path(path)
+def _dir_problem(path: Path) -> str | None:
+    """Why folder ``path`` could not be created or written, or None (nothing is left behind)."""
     probe = path
-    while not os.path.lexists(probe):
-        if probe.parent == probe:
-            break
+    while not os.path.lexists(probe) and probe.parent != probe:
         probe = probe.parent
-    if probe == path:
-        if not path.is_dir():
-            raise OutputError(f"{what} {path}: exists and is not a folder")
-    elif not probe.is_dir():
-        raise OutputError(f"{what} {path}: {probe} is a file, not a folder")
+    if not probe.is_dir():
+        return f"{probe} is a file, not a folder"
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise OutputError(f"{what} {path}: {probe} is not writable")
+        return f"{probe} is not writable"
+    try:  # os.access says yes to root everywhere; /proc or a read-only mount still refuse: try it
+        os.rmdir(tempfile.mkdtemp(prefix=".ukgen-probe-", dir=probe))
+    except OSError as exc:
+        return f"cannot write in {probe}: {describe(exc)}"
+    return None
+
+
+def check_output_dir(path: str | Path, what: str = "output folder") -> None:
+    """Fail early (before a long computation) if folder ``path`` could not be created or written."""
+    why = _dir_problem(Path(path))
+    if why:
+        raise OutputError(f"{what} {path}: {why}")
 
 
 def check_output_file(path: str | Path, what: str = "output file") -> None:
     """Fail early if file ``path`` could not be written (an existing folder, a missing or read-only parent)."""
     path = Path(path)
-    if path.is_dir():
-        raise OutputError(f"{what} {path}: is a folder")
-    check_output_dir(path.parent, f"folder of the {what} {path}")
+    why = "is a folder" if path.is_dir() else _dir_problem(path.parent)
+    if why:
+        raise OutputError(f"{what} {path}: {why}")
 
 
 @contextlib.contextmanager
@@ -228,13 +231,11 @@ def write_files(folder: str | Path, files: Mapping[str, str | bytes], create: bo
 
 
 def write_file(path: str | Path, data: str | bytes) -> Path:
-    """Write one file atomically (the folder must exist)."""
+    """Write one file atomically (its folder is created if needed)."""
     path = Path(path)
     if path.name in ("", ".", ".."):
         raise OutputError(f"cannot write {path}: not a file name")
-    if not path.parent.is_dir():
-        raise OutputError(f"cannot write {path}: {path.parent} is not a folder")
-    return write_files(path.parent, {path.name: data}, create=False)[0]
+    return write_files(ensure_dir(path.parent, f"folder of {path}"), {path.name: data}, create=False)[0]
 
 
 @contextlib.contextmanager

@@ -9,6 +9,7 @@ from pathlib import Path
 from .cli import command, positive_float
 from .fsutil import check_output_dir, staged_folder
 from .report import summary_lines, write_outputs
+from .spec import load_spec
 from .simulation import CONTROLLERS, INTEGRATORS, simulate
 
 
@@ -42,6 +43,8 @@ def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
     if args.out:
         check_output_dir(args.out)  # before the run, not after it
+    else:
+        check_output_dir(Path("out") / load_spec(args.spec).name)
     res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
                    integrator=args.integrator, drop=args.drop)
     compare = None
