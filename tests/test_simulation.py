@@ -83,7 +83,8 @@ def test_well_posed_band_never_left(well_posed):
     band = s["bands"]["spacing"]
     assert band["inside_all_the_time"] and band["first_exit_t"] is None
     assert 1.0 < band["sqrt_d_min"] <= band["sqrt_d_max"] < 4.0
-    assert band["pair"] == "r1_r2" and s["distance_range"]["r1_r2"] == [band["sqrt_d_min"], band["sqrt_d_max"]]
+    assert band["pair"] == "r1_r2"
+    assert s["distance_range"]["r1_r2"] == pytest.approx([band["sqrt_d_min"], band["sqrt_d_max"]], rel=1e-12)
     # the band's target spacing D* = 3.5 is reached
     assert s["distance_final"]["r1_r2"] == pytest.approx(3.5, abs=1e-3)
     assert s["cond_AAT_max"] < 1e4

@@ -410,7 +410,8 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
         fig, ax = _figure(1, 1, (8, 3.8))
         with np.errstate(divide="ignore", invalid="ignore"):
             for name, r in res.residuals.items():
-                ax[0, 0].semilogy(t[:cut], np.maximum(np.abs(r.values[:cut]), 1e-16), label=f"{name}: {r.quantity}")
+                v = np.abs(r.values[:cut])  # exact zeros (e - e(0) at t = 0) are left out of the log axis
+                ax[0, 0].semilogy(t[:cut], np.where(v > 0, v, np.nan), label=f"{name}: {r.quantity}")
         ax[0, 0].set_xlabel("t [s]")
         ax[0, 0].set_ylabel("|error from rest value| (log)")
         ax[0, 0].set_title(f"constraint errors from their rest values: {tag}", fontsize=9)
