@@ -115,7 +115,7 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
             s["beta_norm_max_after_transient"] = _f(bn[after].max()) if after.any() else None
             s["beta_norm_max_defined_after_transient"] = (_f(np.nanmax(bn[after])) if (after & defined).any()
                                                           else None)
-            s["beta_abs_max_after_transient"] = (
+            s["beta_abs_max_defined_after_transient"] = (
                 dict(zip(res.constraints, map(_f, np.nanmax(np.abs(res.beta[after & defined]), axis=0))))
                 if (after & defined).any() else None)
             if defined.any():  # over the samples where beta is defined
