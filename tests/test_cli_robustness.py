@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -337,3 +338,21 @@ def test_concurrent_writers_leave_one_set(tmp_path):
         tags = {(folder / n).read_text().split(" ")[0] for n in NAMES}
         assert len(tags) == 1, f"trial {trial}: mixed set from writers {sorted(tags)}"
         assert sorted(p.name for p in folder.iterdir()) == sorted(NAMES)
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="no Arm cross compiler")
+def test_embed_keep_is_published_without_following_symlinks(tmp_path, capsys):
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    victim = tmp_path / "victim"
+    victim.write_text("precious")
+    (keep / "image.map").symlink_to(victim)
+    rc, err = _run(["embed-check", str(_spec(tmp_path)), "--no-qemu", "--keep", str(keep)], capsys)
+    assert rc == 0, err
+    assert victim.read_text() == "precious" and not (keep / "image.map").is_symlink()
+    names = {p.name for p in keep.iterdir()}
+    assert {"tiny.c", "tiny.h", "image.elf", "image.map", "gen.su"} <= names
+    assert not [n for n in names if n.startswith(".")]  # no stage or temporary files left
+    (tmp_path / "afile").write_text("x")
+    rc, err = _run(["embed-check", str(_spec(tmp_path)), "--keep", str(tmp_path / "afile")], capsys)
+    assert rc == 2 and "--keep folder" in err and "not a folder" in err
