@@ -140,7 +140,7 @@ def test_system_spec_beta_converges():
 def test_singular_spec_reports_rank_loss_once(tmp_path):
     r = simulate(_write(tmp_path, "singular.yaml", SINGULAR), controller="numpy", progress=False)
     kinds = [e["kind"] for e in r.summary["events"]]
-    assert "rank_loss_aat" in kinds and "rank_loss_ama" in kinds and "ill_conditioned" in kinds
+    assert "rank_loss_aat" in kinds and "rank_loss_ama" in kinds and "cond_aat_above_limit" in kinds
     assert len(kinds) == len(set(kinds))  # de-duplicated: one entry per kind ...
     ev = next(e for e in r.summary["events"] if e["kind"] == "rank_loss_aat")
     assert ev["t"] == 0.0 and ev["count"] == len(r.t)  # ... with the first time and a count

@@ -49,7 +49,8 @@ Metrics (``summary.json``):
   ``wall_time_total_s``, the whole command (see :func:`ukgen.report.write_outputs`);
 * events: controller status bits (rank loss of ``A Mb^-1 A^T`` / ``A A^T``, mass not
   positive definite, non-finite input/output, state outside a band's domain),
-  ``cond(A A^T) > cond_limit`` (default 1e8; ``A`` from the generated ``constraints()``),
+  ``cond_aat_above_limit`` when ``cond(A A^T) > cond_limit`` (default 1e8; ``A`` from the
+  generated ``constraints()``; not the controller's own ``ill_conditioned`` status bit),
   ``left_band`` when a band's ``d`` leaves ``(lower^2, upper^2)`` (checked for every band of
   the original spec, also when it was dropped), and the stop events
   ``nonfinite_state`` / ``plant_singular``.
@@ -432,7 +433,9 @@ def simulate(spec_path: str | Path, controller: str = "numpy", t_final: float | 
     for bit, (kind, text_) in STATUS_EVENTS.items():
         events.add_mask(t, (status & bit) != 0, kind, f"controller status bit {bit}: {text_}")
     if ctrl.NC:
-        events.add_mask(t, ~invalid & ~(cond <= cond_limit), "ill_conditioned", f"cond(A A^T) > {cond_limit:g}")
+        # inf (A A^T exactly singular) counts; NaN (A not evaluated) does not
+        events.add_mask(t, ~invalid & (cond > cond_limit), "cond_aat_above_limit",
+                        f"cond(A A^T) > {cond_limit:g} (A from the generated constraints())")
     bands, arrivals = _bands_and_arrivals(d, set(active))
     band_d: dict[str, np.ndarray] = {}
     with np.errstate(all="ignore"):
