@@ -82,6 +82,16 @@ def test_build_out_name_is_a_file(tmp_path, capsys):
     assert rc == 2 and str(tmp_path / "gen" / "tiny") in err and "not a folder" in err
 
 
+@pytest.mark.parametrize("out", ["afile", "gen"])
+def test_check_out_is_a_file(out, tmp_path, capsys):
+    """build --check with -o naming a file (or DIR/NAME a file): exit 2, not 'missing' (exit 1)."""
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "gen").mkdir()
+    (tmp_path / "gen" / "tiny").write_text("x")
+    rc, err = _run(["build", "--check", str(_spec(tmp_path)), "-o", str(tmp_path / out)], capsys)
+    assert rc == 2 and "is a file, not a folder" in err
+
+
 @pytest.mark.parametrize("out", ["/proc", "/proc/ukgen-no-such-dir/x"])
 def test_build_out_unwritable(out, tmp_path, capsys):
     rc, err = _run(["build", str(_spec(tmp_path)), "-o", out], capsys)
@@ -186,6 +196,8 @@ def test_same_name_twice_is_refused(tmp_path, capsys):
     b = _spec(tmp_path, "0.7", "b.yaml")
     rc, err = _run(["build", str(a), str(b), "-o", str(tmp_path / "gen")], capsys)
     assert rc == 2 and "a.yaml" in err and "b.yaml" in err and not (tmp_path / "gen" / "tiny").exists()
+    rc, err = _run(["build", str(a), f"{tmp_path}/./a.yaml", "-o", str(tmp_path / "gen")], capsys)
+    assert rc == 0 and sorted(p.name for p in (tmp_path / "gen" / "tiny").iterdir()) == sorted(NAMES)
 
 
 # --------------------------------------------------------------------------- atomic output

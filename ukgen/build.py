@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import os
 import sys
 from pathlib import Path
 
@@ -92,8 +93,11 @@ def _read_existing(path: Path) -> str | None:
     try:
         data = path.read_bytes()
     except (FileNotFoundError, NotADirectoryError):
-        if path.parent.exists() and not path.parent.is_dir():
-            raise OutputError(f"{path.parent}: is a file, not a folder") from None
+        probe = path.parent
+        while not os.path.lexists(probe) and probe.parent != probe:
+            probe = probe.parent
+        if not probe.is_dir():  # `-o FILE`, or DIR/NAME a file: not merely missing
+            raise OutputError(f"{probe}: is a file, not a folder (looking for {path})") from None
         return None
     except IsADirectoryError:
         raise OutputError(f"{path}: is a folder, not a generated file") from None
@@ -136,8 +140,12 @@ def _run(args: argparse.Namespace) -> int:
     if not args.check:
         check_output_dir(args.out)
     names: dict[str, str] = {}
+    seen: set[Path] = set()
     failed = 0
-    for spec in dict.fromkeys(args.specs):
+    for spec in args.specs:
+        if Path(spec).resolve() in seen:  # the same file twice: build it once
+            continue
+        seen.add(Path(spec).resolve())
         name = spec_name(spec)
         if name in names:  # the second would silently replace the first one's files
             raise UkgenError(f"{spec}: spec name {name!r} is also the name of {names[name]}; "
