@@ -136,15 +136,16 @@ def test_numpy_batch_equals_loop(spec, generated):
     rng = np.random.default_rng(2)
     AL = np.array([_alpha(d, rng) for _ in states]).T
     tau, beta, ahd, st = npm.control(T, Q, QD, AL)
-    A, b, c = npm.constraints(T, Q, QD)
+    A, b, c, cst = npm.constraints(T, Q, QD)
     assert tau.shape == (npm.NQ, len(states)) and st.shape == (len(states),)
     for i, (t, q, qd) in enumerate(states):
         t1, b1, a1, s1 = npm.control(t, q, qd, AL[:, i])
         assert s1 == st[i]
         np.testing.assert_allclose(tau[:, i], t1, rtol=1e-13, atol=1e-13 * np.abs(t1).max())
         np.testing.assert_allclose(beta[:, i], b1, rtol=1e-13, atol=1e-14)
-        A1, bb1, c1 = npm.constraints(t, q, qd)
+        A1, bb1, c1, cs1 = npm.constraints(t, q, qd)
         np.testing.assert_allclose(A[:, :, i], A1, rtol=1e-13, atol=1e-14)
+        assert cs1 == cst[i]
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
@@ -273,7 +274,8 @@ def test_constraints_function_matches_sympy(spec, generated):
     p = np.array(list(d.model.parameters.values()))
     for t, q, qd in valid_states(d, 200, 5):
         A0, b0, c0 = sy(t, q, qd, p)
-        for A, b, c in (npm.constraints(t, q, qd), cc.constraints(t, q, qd)):
+        for A, b, c, st in (npm.constraints(t, q, qd), cc.constraints(t, q, qd)):
+            assert st == 0
             assert relative_error(A, A0) <= 1e-12
             assert relative_error(b, b0) <= 1e-12
             assert relative_error(c, c0) <= 1e-12

@@ -76,7 +76,7 @@ def test_scaffold_is_valid_and_builds(n_robots, topology, dim, tmp_path):
         (tmp_path / fname).write_text(body, encoding="utf-8")
     mod = load_numpy_module(tmp_path / f"{name}_numpy.py")
     # A (from the generated module) has full row rank at the initial state
-    A0, _, _ = mod.constraints(0.0, np.array(spec.simulation.q0), np.array(spec.simulation.qd0))
+    A0, _, _, _ = mod.constraints(0.0, np.array(spec.simulation.q0), np.array(spec.simulation.qd0))
     assert np.linalg.matrix_rank(A0) == model.k
     tau, beta, ahd, status = mod.control(0.0, np.array(spec.simulation.q0), np.array(spec.simulation.qd0),
                                          mod.default_alpha())

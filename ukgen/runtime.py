@@ -244,12 +244,13 @@ class CController:
         return tau.astype(float), beta.astype(float), ahd.astype(float), int(st)
 
     def constraints(self, t, q, qd, params=None):
-        """(A, b, c) for one state."""
+        """(A, b, c, status) for one state."""
         A = np.zeros(self.NC * self.NQ, self.dtype)
         b = np.zeros(self.NC, self.dtype)
         c = np.zeros(self.NC, self.dtype)
-        self._abc(float(t), self._vec(q, self.NQ), self._vec(qd, self.NQ), ctypes.byref(self._params(params)), A, b, c)
-        return A.reshape(self.NC, self.NQ).astype(float), b.astype(float), c.astype(float)
+        st = self._abc(float(t), self._vec(q, self.NQ), self._vec(qd, self.NQ), ctypes.byref(self._params(params)),
+                       A, b, c)
+        return A.reshape(self.NC, self.NQ).astype(float), b.astype(float), c.astype(float), int(st)
 
     def step(self, t, dt, q, qd, alpha_hat, params=None):
         """(tau, beta, new alpha_hat, status) for one fixed-rate step."""

@@ -149,7 +149,7 @@ class ZeroController:
         return np.zeros(self.NQ), np.zeros(0), np.zeros(self.NALPHA), 0
 
     def constraints(self, t, q, qd, params=None):
-        return np.zeros((0, self.NQ)), np.zeros(0), np.zeros(0)
+        return np.zeros((0, self.NQ)), np.zeros(0), np.zeros(0), 0
 
 
 def generated_controller(spec_text: str, kind: str = "numpy", filename: str = "spec.yaml"):
@@ -347,12 +347,14 @@ def _cond_AAT(ctrl, t: np.ndarray, Q: np.ndarray, QD: np.ndarray) -> np.ndarray:
     if ctrl.NC == 0 or len(t) == 0:
         return np.zeros(len(t))
     if getattr(ctrl, "kind", "") == "numpy":
-        A, _, _ = ctrl.constraints(t, Q.T, QD.T)
+        A, _, _, status = ctrl.constraints(t, Q.T, QD.T)
         A = np.moveaxis(A, -1, 0)  # (N, k, n)
     else:
-        A = np.array([ctrl.constraints(ti, qi, qdi)[0] for ti, qi, qdi in zip(t, Q, QD)])
+        out = [ctrl.constraints(ti, qi, qdi) for ti, qi, qdi in zip(t, Q, QD)]
+        A = np.array([o[0] for o in out])
+        status = np.array([o[3] for o in out])
     with np.errstate(all="ignore"):
-        finite = np.all(np.isfinite(A), axis=(1, 2))
+        finite = np.all(np.isfinite(A), axis=(1, 2)) & (np.asarray(status) == 0)  # zeroed where status != 0
         s = np.zeros((len(t), min(A.shape[1], A.shape[2])))
         if finite.any():
             s[finite] = np.linalg.svd(A[finite], compute_uv=False)

@@ -180,13 +180,8 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
         A[i] = 0;
     }
     if (!coupled_carts_inputs_finite(t, q, qd, p)) {
-        for (i = 0; i < COUPLED_CARTS_NC; ++i) {
-            b[i] = 0;
-            c[i] = 0;
-        }
-        return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
-    }
-    {
+        status = COUPLED_CARTS_STATUS_NONFINITE_INPUT;
+    } else {
         const coupled_carts_real w0 = t*p->w;
         const coupled_carts_real e0 = cos(w0);
         const coupled_carts_real e1 = sin(w0);
@@ -198,9 +193,18 @@ int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[]
         b[1] = -p->g*qd[1];
         c[0] = w1 - p->l*(q[0] - w2);
         c[1] = -p->g*q[1];
+        if (!coupled_carts_finite(A, COUPLED_CARTS_NC * COUPLED_CARTS_NQ) || !coupled_carts_finite(b, COUPLED_CARTS_NC) || !coupled_carts_finite(c, COUPLED_CARTS_NC)) {
+            status |= COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+        }
     }
-    if (!coupled_carts_finite(A, COUPLED_CARTS_NC * COUPLED_CARTS_NQ) || !coupled_carts_finite(b, COUPLED_CARTS_NC) || !coupled_carts_finite(c, COUPLED_CARTS_NC)) {
-        status |= COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+    if (status & COUPLED_CARTS_ERRORS) {  /* as NAME_control: a zeroing bit zeroes every output */
+        for (i = 0; i < COUPLED_CARTS_NC * COUPLED_CARTS_NQ; ++i) {
+            A[i] = 0;
+        }
+        for (i = 0; i < COUPLED_CARTS_NC; ++i) {
+            b[i] = 0;
+            c[i] = 0;
+        }
     }
     return status;
 }
@@ -398,17 +402,25 @@ int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const couple
     coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[])
 {
     coupled_carts_real alpha_hat_dot[COUPLED_CARTS_NALPHA];
-    int status;
-    if (!isfinite(dt)) {
+    coupled_carts_real next[COUPLED_CARTS_NALPHA];
+    int i, status;
+    if (!(dt > 0) || !isfinite(dt)) {  /* NaN, infinite, zero or negative dt */
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
     }
     status = coupled_carts_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
-    if (!(status & COUPLED_CARTS_ERRORS)) {
-        int i;
-        for (i = 0; i < COUPLED_CARTS_NALPHA; ++i) {
-            alpha_hat[i] += dt * alpha_hat_dot[i];
-        }
+    if (status & COUPLED_CARTS_ERRORS) {
+        return status;
+    }
+    for (i = 0; i < COUPLED_CARTS_NALPHA; ++i) {
+        next[i] = alpha_hat[i] + dt * alpha_hat_dot[i];
+    }
+    if (!coupled_carts_finite(next, COUPLED_CARTS_NALPHA)) {  /* alpha_hat is left as it was */
+        coupled_carts_zero(tau, beta, alpha_hat_dot);
+        return status | COUPLED_CARTS_STATUS_NONFINITE_OUTPUT;
+    }
+    for (i = 0; i < COUPLED_CARTS_NALPHA; ++i) {
+        alpha_hat[i] = next[i];
     }
     return status;
 }

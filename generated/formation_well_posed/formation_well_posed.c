@@ -187,13 +187,8 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         A[i] = 0;
     }
     if (!formation_well_posed_inputs_finite(t, q, qd, p)) {
-        for (i = 0; i < FORMATION_WELL_POSED_NC; ++i) {
-            b[i] = 0;
-            c[i] = 0;
-        }
-        return FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
-    }
-    {
+        status = FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
+    } else {
         const formation_well_posed_real w0 = q[0] - q[2];
         const formation_well_posed_real w1 = (p->r_min*p->r_min);
         const formation_well_posed_real w2 = -w1;
@@ -239,14 +234,23 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
         c[1] = -p->l1*((w19*w19) + (w20*w20) - (p->s1*p->s1));
         c[2] = -p->l2*((w21*w21) + (w22*w22) - (p->s2*p->s2));
         guard[0] = w26;
-    }
-    for (i = 0; i < FORMATION_WELL_POSED_NGUARD; ++i) {
-        if (!(guard[i] > 0)) {
-            status |= FORMATION_WELL_POSED_STATUS_OUTSIDE_DOMAIN;
+        for (i = 0; i < FORMATION_WELL_POSED_NGUARD; ++i) {
+            if (!(guard[i] > 0)) {
+                status |= FORMATION_WELL_POSED_STATUS_OUTSIDE_DOMAIN;
+            }
+        }
+        if (!formation_well_posed_finite(A, FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NQ) || !formation_well_posed_finite(b, FORMATION_WELL_POSED_NC) || !formation_well_posed_finite(c, FORMATION_WELL_POSED_NC)) {
+            status |= FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
         }
     }
-    if (!formation_well_posed_finite(A, FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NQ) || !formation_well_posed_finite(b, FORMATION_WELL_POSED_NC) || !formation_well_posed_finite(c, FORMATION_WELL_POSED_NC)) {
-        status |= FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
+    if (status & FORMATION_WELL_POSED_ERRORS) {  /* as NAME_control: a zeroing bit zeroes every output */
+        for (i = 0; i < FORMATION_WELL_POSED_NC * FORMATION_WELL_POSED_NQ; ++i) {
+            A[i] = 0;
+        }
+        for (i = 0; i < FORMATION_WELL_POSED_NC; ++i) {
+            b[i] = 0;
+            c[i] = 0;
+        }
     }
     return status;
 }
@@ -501,17 +505,25 @@ int formation_well_posed_step(formation_well_posed_real t, formation_well_posed_
     formation_well_posed_real alpha_hat[], const formation_well_posed_params *p, formation_well_posed_real tau[], formation_well_posed_real beta[])
 {
     formation_well_posed_real alpha_hat_dot[FORMATION_WELL_POSED_NALPHA];
-    int status;
-    if (!isfinite(dt)) {
+    formation_well_posed_real next[FORMATION_WELL_POSED_NALPHA];
+    int i, status;
+    if (!(dt > 0) || !isfinite(dt)) {  /* NaN, infinite, zero or negative dt */
         formation_well_posed_zero(tau, beta, alpha_hat_dot);
         return FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
     }
     status = formation_well_posed_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
-    if (!(status & FORMATION_WELL_POSED_ERRORS)) {
-        int i;
-        for (i = 0; i < FORMATION_WELL_POSED_NALPHA; ++i) {
-            alpha_hat[i] += dt * alpha_hat_dot[i];
-        }
+    if (status & FORMATION_WELL_POSED_ERRORS) {
+        return status;
+    }
+    for (i = 0; i < FORMATION_WELL_POSED_NALPHA; ++i) {
+        next[i] = alpha_hat[i] + dt * alpha_hat_dot[i];
+    }
+    if (!formation_well_posed_finite(next, FORMATION_WELL_POSED_NALPHA)) {  /* alpha_hat is left as it was */
+        formation_well_posed_zero(tau, beta, alpha_hat_dot);
+        return status | FORMATION_WELL_POSED_STATUS_NONFINITE_OUTPUT;
+    }
+    for (i = 0; i < FORMATION_WELL_POSED_NALPHA; ++i) {
+        alpha_hat[i] = next[i];
     }
     return status;
 }

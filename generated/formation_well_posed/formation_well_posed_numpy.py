@@ -32,6 +32,10 @@ COND_TOL = 1e-7
 ROW_SCALE = (1.0, 8.0, 8.0, )
 
 
+#: the types _control_floats converts (numpy.bool_, str, complex: the batched code decides)
+_PLAIN = frozenset({float, int, numpy.float64, numpy.float32, numpy.int64, numpy.int32})
+
+
 def default_params():
     """The spec's nominal parameter values and controller gains."""
     return {
@@ -68,8 +72,29 @@ def _params(params):
         unknown = set(params) - set(p)
         if unknown:
             raise KeyError("unknown parameter(s): " + ", ".join(sorted(unknown)))
-        p.update(params)
+        for key, value in params.items():
+            p[key] = value if type(value) is float else _real(value, "parameter " + key)
     return p
+
+
+def _real(x, what):
+    """x as a float array. ValueError for anything that is not real numbers: bool, complex, strings,
+    None, integers too large for a float (no silent cast, no OverflowError or IndexError later)."""
+    try:
+        a = numpy.asarray(x)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise ValueError("%s must be real numbers: %s" % (what, exc)) from None
+    if a.dtype.kind == "O":
+        if not all(isinstance(v, (int, float, numpy.integer, numpy.floating))
+                   and not isinstance(v, (bool, numpy.bool_)) for v in a.flat):
+            raise ValueError("%s must be real numbers (int or float), got %r" % (what, x))
+        try:
+            return a.astype(float)
+        except OverflowError:
+            raise ValueError("%s holds an integer too large for a float" % what) from None
+    if a.dtype.kind not in "iuf":
+        raise ValueError("%s must be real numbers (int or float), got dtype %s" % (what, a.dtype))
+    return a.astype(float, copy=False)
 
 
 def check_params(params=None):
@@ -81,15 +106,19 @@ def check_params(params=None):
 def _prepare(t, q, qd, alpha_hat=None):
     """Validate shapes. A single state stays 1-D (its entries are NumPy scalars, which is much
     faster than arrays of length 1); a batch has shape (NQ, B)."""
-    q = numpy.asarray(q, dtype=float)
-    qd = numpy.asarray(qd, dtype=float)
+    q = _real(q, "q")
+    qd = _real(qd, "qd")
     single = q.ndim == 1
-    if q.shape[0] != NQ or qd.shape != q.shape or q.ndim > 2:
-        raise ValueError("q and qd must have shape (NQ,) or (NQ, B) with NQ = %d" % NQ)
+    if q.ndim not in (1, 2) or q.shape[0] != NQ or qd.shape != q.shape:
+        raise ValueError("q and qd must have shape (NQ,) or (NQ, B) with NQ = %d, got %s and %s"
+                         % (NQ, q.shape, qd.shape))
     B = 1 if single else q.shape[1]
-    t = numpy.float64(t) if single else numpy.broadcast_to(numpy.asarray(t, dtype=float), (B,))
+    t = _real(t, "t")
+    if t.shape not in ((), (B,)):
+        raise ValueError("t must be a scalar%s, got shape %s" % ("" if single else " or of shape (B,) = (%d,)" % B, t.shape))
+    t = numpy.float64(t.reshape(())[()]) if single else numpy.broadcast_to(t, (B,))
     if alpha_hat is not None:
-        alpha_hat = numpy.asarray(alpha_hat, dtype=float)
+        alpha_hat = _real(alpha_hat, "alpha_hat")
         if alpha_hat.ndim == 1 and not single:
             alpha_hat = numpy.broadcast_to(alpha_hat[:, None], (NALPHA, B))
         if alpha_hat.shape != ((NALPHA,) if single else (NALPHA, B)):
@@ -153,9 +182,14 @@ def _ksolve(S, den, mu, rhs):
 
 
 def constraints(t, q, qd, params=None):
-    """A (NC, NQ[, B]), b and c (NC[, B]) of A q' = c and A q'' = b."""
+    """(A, b, c, status) as in the C function formation_well_posed_constraints: A (NC, NQ[, B]), b and c
+    (NC[, B]) of A q' = c and A q'' = b; all three are zero where status has NONFINITE_INPUT
+    (t, q, qd or a parameter NaN or infinite), OUTSIDE_DOMAIN or NONFINITE_OUTPUT."""
     t, q, qd, _, B, single = _prepare(t, q, qd)
     p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
+    finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
+    for v in p.values():
+        finite_in = finite_in & numpy.isfinite(v)
     p_m1 = p["m1"]
     p_m2 = p["m2"]
     p_c_d = p["c_d"]
@@ -221,9 +255,18 @@ def constraints(t, q, qd, params=None):
         c[1] = -p_l1*(w19**2 + w20**2 - p_s1**2)
         c[2] = -p_l2*(w21**2 + w22**2 - p_s2**2)
         guard[0] = w26
+        status = numpy.where((guard > 0).all(axis=0), 0, STATUS_OUTSIDE_DOMAIN)
+        finite_out = numpy.isfinite(A).all(axis=(0, 1)) & numpy.isfinite(b).all(axis=0) & numpy.isfinite(c).all(axis=0)
+    status = numpy.where(finite_in, status | numpy.where(finite_out, 0, STATUS_NONFINITE_OUTPUT),
+                         STATUS_NONFINITE_INPUT).astype(numpy.int64)
+    if status.any():
+        bad = (status & _ERRORS) != 0
+        A = numpy.where(bad, 0.0, A)
+        b = numpy.where(bad, 0.0, b)
+        c = numpy.where(bad, 0.0, c)
     if single:
-        return A[:, :, 0], b[:, 0], c[:, 0]
-    return A, b, c
+        return A[:, :, 0], b[:, 0], c[:, 0], int(status[0])
+    return A, b, c, status
 
 
 def _stack(values, B):
@@ -246,13 +289,16 @@ def _control_floats(t, q, qd, alpha_hat, params):
     """One state in plain Python floats (several times faster than NumPy scalars). Returns None
     unless the state is the common case: every value finite, no status bit, no arithmetic error.
     control() then runs the batched code, which decides every other case."""
-    if isinstance(q, (str, bytes)) or isinstance(qd, (str, bytes)) or isinstance(alpha_hat, (str, bytes)):
+    if type(t) not in _PLAIN or isinstance(q, (str, bytes)) or isinstance(qd, (str, bytes)) \
+            or isinstance(alpha_hat, (str, bytes)):
         return None
     try:
+        # only plain numbers: a bool, string or complex entry is dropped, and the length test below
+        # declines (the batched code then raises the ValueError)
         t = float(t)
-        q = [float(v) for v in q]
-        qd = [float(v) for v in qd]
-        alpha_hat = [float(v) for v in alpha_hat]
+        q = [float(v) for v in q if type(v) in _PLAIN]
+        qd = [float(v) for v in qd if type(v) in _PLAIN]
+        alpha_hat = [float(v) for v in alpha_hat if type(v) in _PLAIN]
         p = _params(params)
         p_m1 = float(p["m1"])
         p_m2 = float(p["m2"])
@@ -270,7 +316,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
         p_l1 = float(p["l1"])
         p_l2 = float(p["l2"])
         kappa, lam, k1, k2 = float(p["kappa"]), float(p["lambda"]), float(p["k1"]), float(p["k2"])
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
     if len(q) != NQ or len(qd) != NQ or len(alpha_hat) != NALPHA:
         return None

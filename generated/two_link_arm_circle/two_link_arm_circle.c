@@ -180,13 +180,8 @@ int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_a
         A[i] = 0;
     }
     if (!two_link_arm_circle_inputs_finite(t, q, qd, p)) {
-        for (i = 0; i < TWO_LINK_ARM_CIRCLE_NC; ++i) {
-            b[i] = 0;
-            c[i] = 0;
-        }
-        return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
-    }
-    {
+        status = TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
+    } else {
         const two_link_arm_circle_real w0 = q[0] + q[1];
         const two_link_arm_circle_real w1 = sin(w0);
         const two_link_arm_circle_real e0 = sin(q[0]);
@@ -214,9 +209,18 @@ int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_a
         b[1] = qd[0]*w9 + p->l2*qd[1]*w1*w13 - (p->gs*(w10 + w14) + w11*w15);
         c[0] = -(p->gs*(w6 - (w12 + p->xc)) + p->w*w15);
         c[1] = -(w14 + p->gs*(w3 - (w15 + p->yc)));
+        if (!two_link_arm_circle_finite(A, TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NQ) || !two_link_arm_circle_finite(b, TWO_LINK_ARM_CIRCLE_NC) || !two_link_arm_circle_finite(c, TWO_LINK_ARM_CIRCLE_NC)) {
+            status |= TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
+        }
     }
-    if (!two_link_arm_circle_finite(A, TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NQ) || !two_link_arm_circle_finite(b, TWO_LINK_ARM_CIRCLE_NC) || !two_link_arm_circle_finite(c, TWO_LINK_ARM_CIRCLE_NC)) {
-        status |= TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
+    if (status & TWO_LINK_ARM_CIRCLE_ERRORS) {  /* as NAME_control: a zeroing bit zeroes every output */
+        for (i = 0; i < TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NQ; ++i) {
+            A[i] = 0;
+        }
+        for (i = 0; i < TWO_LINK_ARM_CIRCLE_NC; ++i) {
+            b[i] = 0;
+            c[i] = 0;
+        }
     }
     return status;
 }
@@ -445,17 +449,25 @@ int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_rea
     two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[])
 {
     two_link_arm_circle_real alpha_hat_dot[TWO_LINK_ARM_CIRCLE_NALPHA];
-    int status;
-    if (!isfinite(dt)) {
+    two_link_arm_circle_real next[TWO_LINK_ARM_CIRCLE_NALPHA];
+    int i, status;
+    if (!(dt > 0) || !isfinite(dt)) {  /* NaN, infinite, zero or negative dt */
         two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
         return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
     }
     status = two_link_arm_circle_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
-    if (!(status & TWO_LINK_ARM_CIRCLE_ERRORS)) {
-        int i;
-        for (i = 0; i < TWO_LINK_ARM_CIRCLE_NALPHA; ++i) {
-            alpha_hat[i] += dt * alpha_hat_dot[i];
-        }
+    if (status & TWO_LINK_ARM_CIRCLE_ERRORS) {
+        return status;
+    }
+    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NALPHA; ++i) {
+        next[i] = alpha_hat[i] + dt * alpha_hat_dot[i];
+    }
+    if (!two_link_arm_circle_finite(next, TWO_LINK_ARM_CIRCLE_NALPHA)) {  /* alpha_hat is left as it was */
+        two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
+        return status | TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_OUTPUT;
+    }
+    for (i = 0; i < TWO_LINK_ARM_CIRCLE_NALPHA; ++i) {
+        alpha_hat[i] = next[i];
     }
     return status;
 }

@@ -185,13 +185,8 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         A[i] = 0;
     }
     if (!zhu_yang_2022_inputs_finite(t, q, qd, p)) {
-        for (i = 0; i < ZHU_YANG_2022_NC; ++i) {
-            b[i] = 0;
-            c[i] = 0;
-        }
-        return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
-    }
-    {
+        status = ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
+    } else {
         const zhu_yang_2022_real w0 = q[0] - q[2];
         const zhu_yang_2022_real w1 = (p->r_min*p->r_min);
         const zhu_yang_2022_real w2 = (w0*w0);
@@ -231,14 +226,23 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
         c[1] = -p->l1*((w17*w17) + (w18*w18) - (p->s1*p->s1));
         c[2] = -p->l2*((w19*w19) + (w20*w20) - (p->s2*p->s2));
         guard[0] = w11*w6;
-    }
-    for (i = 0; i < ZHU_YANG_2022_NGUARD; ++i) {
-        if (!(guard[i] > 0)) {
-            status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
+        for (i = 0; i < ZHU_YANG_2022_NGUARD; ++i) {
+            if (!(guard[i] > 0)) {
+                status |= ZHU_YANG_2022_STATUS_OUTSIDE_DOMAIN;
+            }
+        }
+        if (!zhu_yang_2022_finite(A, ZHU_YANG_2022_NC * ZHU_YANG_2022_NQ) || !zhu_yang_2022_finite(b, ZHU_YANG_2022_NC) || !zhu_yang_2022_finite(c, ZHU_YANG_2022_NC)) {
+            status |= ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
         }
     }
-    if (!zhu_yang_2022_finite(A, ZHU_YANG_2022_NC * ZHU_YANG_2022_NQ) || !zhu_yang_2022_finite(b, ZHU_YANG_2022_NC) || !zhu_yang_2022_finite(c, ZHU_YANG_2022_NC)) {
-        status |= ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
+    if (status & ZHU_YANG_2022_ERRORS) {  /* as NAME_control: a zeroing bit zeroes every output */
+        for (i = 0; i < ZHU_YANG_2022_NC * ZHU_YANG_2022_NQ; ++i) {
+            A[i] = 0;
+        }
+        for (i = 0; i < ZHU_YANG_2022_NC; ++i) {
+            b[i] = 0;
+            c[i] = 0;
+        }
     }
     return status;
 }
@@ -487,17 +491,25 @@ int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_ya
     zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[])
 {
     zhu_yang_2022_real alpha_hat_dot[ZHU_YANG_2022_NALPHA];
-    int status;
-    if (!isfinite(dt)) {
+    zhu_yang_2022_real next[ZHU_YANG_2022_NALPHA];
+    int i, status;
+    if (!(dt > 0) || !isfinite(dt)) {  /* NaN, infinite, zero or negative dt */
         zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
         return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     }
     status = zhu_yang_2022_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
-    if (!(status & ZHU_YANG_2022_ERRORS)) {
-        int i;
-        for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
-            alpha_hat[i] += dt * alpha_hat_dot[i];
-        }
+    if (status & ZHU_YANG_2022_ERRORS) {
+        return status;
+    }
+    for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
+        next[i] = alpha_hat[i] + dt * alpha_hat_dot[i];
+    }
+    if (!zhu_yang_2022_finite(next, ZHU_YANG_2022_NALPHA)) {  /* alpha_hat is left as it was */
+        zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
+        return status | ZHU_YANG_2022_STATUS_NONFINITE_OUTPUT;
+    }
+    for (i = 0; i < ZHU_YANG_2022_NALPHA; ++i) {
+        alpha_hat[i] = next[i];
     }
     return status;
 }
