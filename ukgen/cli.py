@@ -125,11 +125,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     from .errors import UkgenError
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    run = COMMANDS[args.command][1]
-    try:
-        return run(args)
+    try:  # the plugins' imports too: a broken install is an internal error, not a traceback
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return COMMANDS[args.command][1](args)
     except UkgenError as exc:
         print(f"ukgen: error: {exc}", file=sys.stderr)
         return 2
