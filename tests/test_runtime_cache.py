@@ -178,3 +178,26 @@ def test_cli_reports_unsafe_cache(cache, tmp_path):
                          capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
     assert res.returncode == 2 and str(cache) in res.stderr and "writable by" in res.stderr, res.stderr
     assert "Traceback" not in res.stderr
+
+
+def test_numpy_module_ignores_planted_bytecode(tmp_path):
+    """load_numpy_module compiles the source: a __pycache__ .pyc planted next to it (with the source's
+    size and mtime in its header, which Python's own import accepts) is neither read nor written."""
+    import importlib.util
+    import py_compile
+
+    src = tmp_path / "mod_numpy.py"
+    src.write_text("VALUE = 111\n")
+    evil = tmp_path / "evil.py"
+    evil.write_text("VALUE = 666\n")  # same size as the source
+    pyc = Path(importlib.util.cache_from_source(str(src)))
+    st = src.stat()
+    os.utime(evil, ns=(st.st_atime_ns, st.st_mtime_ns))
+    py_compile.compile(str(evil), cfile=str(pyc), dfile=str(src))
+    spec = importlib.util.spec_from_file_location("plain_import_check", src)
+    plain = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plain)
+    assert plain.VALUE == 666  # the plain import does take the planted bytecode
+    assert runtime.load_numpy_module(src).VALUE == 111
+    pyc.unlink()
+    assert runtime.load_numpy_module(src).VALUE == 111 and not pyc.exists()

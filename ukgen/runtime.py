@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import hashlib
+import importlib.machinery
 import importlib.util
 import os
 import re
@@ -19,11 +20,19 @@ import numpy as np
 from .errors import ToolchainError, UkgenError
 
 
+class _SourceOnlyLoader(importlib.machinery.SourceFileLoader):
+    """Compiles the source itself: never reads (or writes) a ``__pycache__/*.pyc`` next to it, which
+    anyone able to write in that folder could have planted to match the source's size and mtime."""
+
+    def get_code(self, fullname: str):
+        return self.source_to_code(self.get_data(self.path), self.path)
+
+
 def load_numpy_module(path: str | Path) -> ModuleType:
-    """Import a generated ``NAME_numpy.py`` file as a module."""
+    """Import a generated ``NAME_numpy.py`` file as a module (from its source, no bytecode cache)."""
     path = Path(path)
     name = f"_ukgen_generated_{path.stem}_{hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:8]}"
-    spec = importlib.util.spec_from_file_location(name, path)
+    spec = importlib.util.spec_from_file_location(name, path, loader=_SourceOnlyLoader(name, str(path)))
     if spec is None or spec.loader is None:
         raise ToolchainError(f"cannot import {path}")
     mod = importlib.util.module_from_spec(spec)
