@@ -68,7 +68,8 @@ int coupled_carts_check_params(const coupled_carts_params *p);
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void coupled_carts_default_alpha(coupled_carts_real alpha_hat[COUPLED_CARTS_NALPHA]);
 
-/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. */
+/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. Status NONFINITE_INPUT (t, q, qd or a
+ * parameter), OUTSIDE_DOMAIN or NONFINITE_OUTPUT: A, b and c are all zero. */
 int coupled_carts_constraints(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[],
     const coupled_carts_params *p, coupled_carts_real A[], coupled_carts_real b[], coupled_carts_real c[]);
 
@@ -77,7 +78,9 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real alpha_hat[], const coupled_carts_params *p,
     coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[]);
 
-/* coupled_carts_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop. */
+/* coupled_carts_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
+ * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
+ * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
     coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[]);
 

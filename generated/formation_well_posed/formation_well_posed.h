@@ -74,7 +74,8 @@ int formation_well_posed_check_params(const formation_well_posed_params *p);
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void formation_well_posed_default_alpha(formation_well_posed_real alpha_hat[FORMATION_WELL_POSED_NALPHA]);
 
-/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. */
+/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. Status NONFINITE_INPUT (t, q, qd or a
+ * parameter), OUTSIDE_DOMAIN or NONFINITE_OUTPUT: A, b and c are all zero. */
 int formation_well_posed_constraints(formation_well_posed_real t, const formation_well_posed_real q[], const formation_well_posed_real qd[],
     const formation_well_posed_params *p, formation_well_posed_real A[], formation_well_posed_real b[], formation_well_posed_real c[]);
 
@@ -83,7 +84,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real alpha_hat[], const formation_well_posed_params *p,
     formation_well_posed_real tau[], formation_well_posed_real beta[], formation_well_posed_real alpha_hat_dot[]);
 
-/* formation_well_posed_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop. */
+/* formation_well_posed_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
+ * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
+ * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int formation_well_posed_step(formation_well_posed_real t, formation_well_posed_real dt, const formation_well_posed_real q[], const formation_well_posed_real qd[],
     formation_well_posed_real alpha_hat[], const formation_well_posed_params *p, formation_well_posed_real tau[], formation_well_posed_real beta[]);
 

@@ -69,7 +69,8 @@ int two_link_arm_circle_check_params(const two_link_arm_circle_params *p);
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void two_link_arm_circle_default_alpha(two_link_arm_circle_real alpha_hat[TWO_LINK_ARM_CIRCLE_NALPHA]);
 
-/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. */
+/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. Status NONFINITE_INPUT (t, q, qd or a
+ * parameter), OUTSIDE_DOMAIN or NONFINITE_OUTPUT: A, b and c are all zero. */
 int two_link_arm_circle_constraints(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
     const two_link_arm_circle_params *p, two_link_arm_circle_real A[], two_link_arm_circle_real b[], two_link_arm_circle_real c[]);
 
@@ -78,7 +79,9 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p,
     two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[]);
 
-/* two_link_arm_circle_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop. */
+/* two_link_arm_circle_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
+ * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
+ * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
     two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[]);
 

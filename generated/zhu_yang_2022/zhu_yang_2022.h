@@ -72,7 +72,8 @@ int zhu_yang_2022_check_params(const zhu_yang_2022_params *p);
 /* Initial adaptive parameters alpha_hat(0) from the spec. */
 void zhu_yang_2022_default_alpha(zhu_yang_2022_real alpha_hat[ZHU_YANG_2022_NALPHA]);
 
-/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. */
+/* A (NC*NQ, row-major), b and c of A q' = c and A q'' = b. Status NONFINITE_INPUT (t, q, qd or a
+ * parameter), OUTSIDE_DOMAIN or NONFINITE_OUTPUT: A, b and c are all zero. */
 int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
     const zhu_yang_2022_params *p, zhu_yang_2022_real A[], zhu_yang_2022_real b[], zhu_yang_2022_real c[]);
 
@@ -81,7 +82,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p,
     zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[]);
 
-/* zhu_yang_2022_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop. */
+/* zhu_yang_2022_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
+ * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
+ * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
     zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[]);
 
