@@ -33,6 +33,7 @@ class ReferenceController:
         norms = np.linalg.norm(A, axis=1)
         D = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
         nb = float(np.linalg.norm(beta))                           # of the spec's rows, as written
+        beta_spec = beta
         A, b, beta = A * D[:, None], b * D, beta * D               # row-equilibrated system
         Mh = np.real(scipy.linalg.sqrtm(M))                        # M^(1/2)
         Mih = np.linalg.inv(Mh)                                    # M^(-1/2)
@@ -44,4 +45,4 @@ class ReferenceController:
         gamma = 1.0 / (nb * phi) if nb * phi > self.lam else 1.0 / self.lam   # eq. 22 with ||beta||
         p3 = -gamma * P @ beta * phi**2                            # eq. 21
         ahd = self.k1 * ph * nb - self.k2 * np.asarray(alpha_hat)  # eq. 20
-        return p1 + p2 + p3, beta, ahd
+        return p1 + p2 + p3, beta_spec, ahd

@@ -322,7 +322,9 @@ def test_large_k_ldl_path(robots, topology, tmp_path):
         tn, bn, an, sn = npm.control(t, q, qd, a)
         tc, bc, ac, sc = cc.control(t, q, qd, a)
         assert sn == sc
-        assert max(relative_error(tn, tc), relative_error(bn, bc)) <= 1e-12
+        # ill-conditioned states (bit 256): the same algorithm, NumPy's and the C's rounding
+        # amplified by the conditioning
+        assert max(relative_error(tn, tc), relative_error(bn, bc)) <= (1e-12 if not sn else 1e-6)
         if sn:
             continue
         fast += 1

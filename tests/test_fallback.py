@@ -1,6 +1,6 @@
 """The generated code's two ways of solving the k x k systems agree: the straight-line LDL^T (used
-when its rank test passes) and the looped Cholesky routine (rank loss, row dropping, damping), which
-factors in the same elimination order. Also a build where the systems are too large for
+when the system is well conditioned) and the looped routine (equilibration, regularisation, the
+status bits), which factors in the same elimination order. Also a build where the systems are too large for
 straight-line code, so only the routine exists."""
 from __future__ import annotations
 
@@ -55,9 +55,9 @@ def _near_dependent_states(d, count: int, seed: int):
 @pytest.mark.parametrize("which,precision", [("paper", "double"), ("ring4", "double"), ("ring4", "float")])
 def test_straight_line_and_routine_decide_alike(which, precision, tmp_path):
     """Near rank loss, the status and tau of the shipped code equal those of a copy that always
-    runs the routine. In double the straight-line pivot test is 10x stricter than the routine's,
-    in float 100x; float's rounding after an earlier small pivot can still cross that margin, so
-    there a rare disagreement is allowed (without the margin: 36 in 20 000 of these states)."""
+    runs the routine. The straight-line code runs only where the routine would set no bit, and
+    both compute the same pivots, so they can differ only by rounding at the COND_TOL threshold:
+    in the ILL_CONDITIONED bit alone, rarely, with tau equal to rounding."""
     if which == "paper":
         spec = PAPER
     else:
@@ -70,19 +70,20 @@ def test_straight_line_and_routine_decide_alike(which, precision, tmp_path):
     routine = CController(_routine_only_copy(c_file, tmp_path / "routine"))
     count = 1500 if precision == "double" else 5000
     flagged = valid = differ = 0
+    ill = 256  # ILL_CONDITIONED
     for t, q, qd in _near_dependent_states(d, count, 3):
         a = [3.0] * d.phi_hat.shape[0]
         tn, bn, _, sn = normal.control(t, q, qd, a)
         tr, br, _, sr = routine.control(t, q, qd, a)
-        if precision == "double":
-            assert sn == sr, (t, list(q), list(qd))
+        assert (sn ^ sr) & ~ill == 0, (sn, sr, t, list(q), list(qd))
         differ += sn != sr
-        valid += not sn & ~3
-        flagged += bool(sn & 3)
-        if not sn and not sr and precision == "double":
+        valid += not sn & 60
+        flagged += bool(sn & (3 | ill))
+        if not sn & 60:
             A = np.asarray(normal.constraints(t, q, qd)[0])
-            assert relative_error(tn, tr) <= max(1e-12, 1e-15 * np.linalg.cond(A @ A.T))
-    assert differ <= count // 2000
+            bound = (1e-12 if precision == "double" else 1e-4) * max(1.0, 1e-3 * np.linalg.cond(A @ A.T))
+            assert relative_error(tn, tr) <= bound
+    assert differ <= count // 1000
     assert flagged >= count // 100 and valid >= 0.6 * count  # the rank-loss region was reached
 
 

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ukgen import controller
-from ukgen.linalg import FAST_RANK_TOL, RANK_TOL, ZERO_TOL, fill_reducing_order, solve_program
+from ukgen import conditioning
+from ukgen.linalg import COND_TOL, fill_reducing_order, solve_program
 
-TOLS = {s: float(v["double"]) for s, v in ((RANK_TOL, controller.RANK_TOL), (FAST_RANK_TOL, controller.FAST_RANK_TOL),
-                                             (ZERO_TOL, controller.ZERO_TOL))}
+TOLS = {COND_TOL: float(conditioning.COND_TOL["double"])}
 
 
 def _pattern(kind: str, k: int) -> set[tuple[int, int]]:
@@ -24,11 +23,11 @@ def _pattern(kind: str, k: int) -> set[tuple[int, int]]:
     return off | {(i, i) for i in range(k)}
 
 
-def _program(pattern: set[tuple[int, int]], k: int):
+def _program(pattern: set[tuple[int, int]], k: int, floor: list[float] | None = None):
     S = {ij: sp.Symbol(f"S_{ij[0]}_{ij[1]}") for ij in sorted(pattern)}
     rhs = [sp.Symbol(f"x_{i}") for i in range(k)]
     order = fill_reducing_order(S, k)
-    return S, rhs, order, solve_program("f_", S, rhs, order)
+    return S, rhs, order, solve_program("f_", S, rhs, order, floor)
 
 
 def _compile(prog):
@@ -108,40 +107,52 @@ def _random_psd(pattern: set[tuple[int, int]], k: int, rng) -> np.ndarray:
     return S
 
 
+def _equilibrated_pivots(Sp: np.ndarray, floor: np.ndarray | None) -> np.ndarray:
+    """Pivots of the row-equilibrated matrix (numpy's Cholesky), as conditioning.py defines them:
+    with a floor, rows scaled by 1/sqrt(max(S_jj, floor_j)) and pivots absolute; without, Jacobi
+    scaling (pivots relative to their diagonal). -1 where Cholesky fails."""
+    diag = np.diag(Sp)
+    den = diag if floor is None else np.maximum(diag, floor)
+    D = 1.0 / np.sqrt(den)
+    try:
+        return np.diag(np.linalg.cholesky(D[:, None] * Sp * D[None, :])) ** 2
+    except np.linalg.LinAlgError:
+        return np.full(len(diag), -1.0)
+
+
+@pytest.mark.parametrize("floored", [False, True])
 @pytest.mark.parametrize("kind,k", [("arrow", 3), ("dense", 3), ("chain", 5), ("ring", 5), ("dense", 2), ("dense", 1)])
-def test_test_agrees_with_routine_and_solution_with_numpy(kind, k):
+def test_test_agrees_with_equilibrated_pivots_and_solution_with_numpy(kind, k, floored):
     """Random symmetric positive semi-definite matrices with the pattern, from well to badly
-    conditioned: when the straight-line test passes, the looped routine's tests (Cholesky in the
-    same order, pivot L_jj^2 > RANK_TOL S_jj, diagonal > ZERO_TOL max diagonal) pass too, and the
-    result equals numpy.linalg.solve. Whenever the routine's tests pass by a margin (10 x
-    FAST_RANK_TOL), so does it. The threshold region is actually reached."""
+    conditioned, rows of very different sizes: the straight-line test passes exactly when every
+    pivot of the row-equilibrated matrix (numpy's Cholesky in the same order) is above COND_TOL
+    (up to rounding at the threshold), and then the result equals numpy.linalg.solve. With a floor
+    (the S2 case), a row far below its typical size fails the test although its own pivot ratio is 1."""
     pattern = _pattern(kind, k)
-    S, rhs, order, prog = _program(pattern, k)
+    rng = np.random.default_rng(k * 7 + len(kind) + 100 * floored)
+    floor = [float(2.0 ** (2 * e)) for e in rng.integers(-3, 4, k)] if floored else None
+    S, rhs, order, prog = _program(pattern, k, floor)
     compiled = _compile(prog)
     P = np.eye(k)[order]
-    rng = np.random.default_rng(k * 7 + len(kind))
+    fl = None if floor is None else (P @ np.array(floor))
     seen = {True: 0, False: 0}
     near = 0
+    cond = TOLS[COND_TOL]
     for _ in range(600):
         Snum = _random_psd(pattern, k, rng)
         b = rng.normal(size=k)
         ok, x = _run(S, rhs, compiled, Snum, b)
-        Sp = P @ Snum @ P.T
-        diag = np.diag(Sp)
-        try:
-            Lc = np.linalg.cholesky(Sp)
-            piv = np.diag(Lc) ** 2 / diag
-        except np.linalg.LinAlgError:
-            piv = np.full(k, -1.0)
-        routine_ok = bool(np.all(diag > TOLS[ZERO_TOL] * diag.max()) and np.all(piv > TOLS[RANK_TOL]))
-        near += bool(1e-12 < piv.min() < 1e-8)
+        piv = _equilibrated_pivots(P @ Snum @ P.T, fl)
+        near += bool(1e-3 * cond < piv.min() < 1e3 * cond)
         if ok:
-            assert routine_ok
+            assert np.all(piv > cond * (1 - 1e-6)), piv
             ref = np.linalg.solve(Snum, b)
             assert np.linalg.norm(x - ref) <= 1e-15 * np.linalg.cond(Snum) * 10 * np.linalg.norm(ref) + 1e-300
-        elif np.all(piv > 10 * TOLS[FAST_RANK_TOL]) and np.all(diag > 10 * TOLS[ZERO_TOL] * diag.sum()):
-            pytest.fail(f"straight-line test rejected a well-posed matrix:\n{Snum}")
+        else:
+            assert not np.all(piv > cond * (1 + 1e-6)), f"straight-line test rejected a well-posed matrix:\n{Snum}"
         seen[ok] += 1
-    assert seen[True] > 100 and (seen[False] > 20 or k == 1)
+    # dependent rows come from the generator for arrows, chains and dense patterns (k > 1), and
+    # vanishing rows from the floor; a ring's k edges leave its rows independent
+    assert seen[True] > 100 and (seen[False] > 20 or not (floored or (kind != "ring" and k > 1)))
     if kind in ("arrow", "chain", "dense") and k > 1:
         assert near >= 10, near

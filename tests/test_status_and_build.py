@@ -34,16 +34,17 @@ def _both(paper, *args):
 
 
 def test_rank_loss_at_arrival_centre(paper):
-    """Robot 1 exactly at its arrival centre: that row of A vanishes; flagged, finite, equal to pinv."""
+    """Robot 1 exactly at its arrival centre: that row of A vanishes; regularised and flagged, finite,
+    equal to the pseudo-inverse solution of the row-equilibrated system."""
     npm, _, ref = paper
     p = npm.default_params()
     q = [p["xb1"], p["yb1"], 2.0, 2.5]
     qd = [0.3, -0.2, 0.1, 0.4]
     (tn, bn, an, sn), (tc, *_rest) = _both(paper, 0.3, q, qd, [5.0])
-    assert sn == npm.STATUS_RANK_LOSS_AMA | npm.STATUS_RANK_LOSS_AAT
+    assert sn == npm.STATUS_RANK_LOSS_AMA | npm.STATUS_RANK_LOSS_AAT | npm.STATUS_ILL_CONDITIONED
     assert np.all(np.isfinite(tn))
     tr, br, ar = ref.control(0.3, q, qd, [5.0])
-    assert relative_error(tr, tn) < 1e-6  # damping 1e-8 relative: pinv solution to ~1e-7
+    assert relative_error(tr, tn) < 1e-8  # Tikhonov mu = DAMPING = 1e-10 in equilibrated units
     assert relative_error(tn, tc) < 1e-12
 
 

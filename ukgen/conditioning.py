@@ -34,7 +34,7 @@ import sympy as sp
 #: per precision, as C literals (without the float suffix)
 RANK_TOL = {"double": "1e-10", "float": "1e-5"}
 DAMPING = {"double": "1e-10", "float": "1e-5"}
-COND_TOL = {"double": "1e-7", "float": "1e-3"}
+COND_TOL = {"double": "1e-7", "float": "1e-2"}
 
 #: power-of-two exponents of ROW_SCALE are clamped to this range, so ROW_SCALE^2 is a normal
 #: float and the printed constants are exact
