@@ -13,6 +13,7 @@ RANK_LOSS bits). libFuzzer mutates them; the harness's own selectors add the dic
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import shutil
 import struct
@@ -166,9 +167,14 @@ def seed_values(spec: Path, count: int = 8, seed: int = 1) -> list[list[float]]:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def _cached_seed_values(spec: Path) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(v) for v in seed_values(spec))
+
+
 def seeds(spec: Path, precision: str) -> list[bytes]:
-    """Seed inputs of the harness (see the module docstring)."""
-    return [encode(v, precision) for v in seed_values(spec)]
+    """Seed inputs of the harness (see the module docstring); the states are computed once per spec."""
+    return [encode(list(v), precision) for v in _cached_seed_values(Path(spec).resolve())]
 
 
 def crash_inputs(name: str, precision: str) -> list[Path]:
