@@ -537,7 +537,7 @@ def control(t, q, qd, alpha_hat, params=None):
         mass_2_2 = p_m2
         minv_0 = p_m1**(-1.0)
         minv_2 = p_m2**(-1.0)
-        ph_0 = 1
+        ph_0 = numpy.float64(1)
         pre = numpy.zeros(B, dtype=numpy.int64)
         pre |= numpy.where((numpy.asarray(guard_0) > 0), 0, STATUS_OUTSIDE_DOMAIN)
         pre |= numpy.where((numpy.asarray(mass_0_0) > 0) & (numpy.asarray(mass_2_2) > 0), 0, STATUS_MASS_NOT_PD)

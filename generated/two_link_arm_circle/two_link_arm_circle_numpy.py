@@ -491,7 +491,7 @@ def control(t, q, qd, alpha_hat, params=None):
         minv_1_1 = w28*w34/(p_m2*w26)
         mpd_0 = w29
         mpd_1 = (1/36)*w25*w31*w32
-        ph_0 = 1
+        ph_0 = numpy.float64(1)
         pre = numpy.zeros(B, dtype=numpy.int64)
         pre |= numpy.where((numpy.asarray(mpd_0) > 0) & (numpy.asarray(mpd_1) > 0), 0, STATUS_MASS_NOT_PD)
         beta_0 = A_0_0*qd[0] + A_0_1*qd[1] - c_0

@@ -499,7 +499,7 @@ def control(t, q, qd, alpha_hat, params=None):
         b_0 = w13*w7*(2*h0**2*(2 + w10 - w12*w9) - w9*(w19*qd[0] + w20*qd[1] - (w19*qd[2] + w20*qd[3])))
         b_1 = -(2*qd[0]**2 + (2*qd[1]**2 + 2*p_l1*(w15*qd[0] + w16*qd[1])))
         b_2 = -(2*qd[2]**2 + (2*qd[3]**2 + 2*p_l2*(w17*qd[2] + w18*qd[3])))
-        c_0 = 0
+        c_0 = numpy.float64(0)
         c_1 = -p_l1*(w15**2 + w16**2 - p_s1**2)
         c_2 = -p_l2*(w17**2 + w18**2 - p_s2**2)
         guard_0 = w11*w6
@@ -511,7 +511,7 @@ def control(t, q, qd, alpha_hat, params=None):
         mass_2_2 = p_m2
         minv_0 = p_m1**(-1.0)
         minv_2 = p_m2**(-1.0)
-        ph_0 = 1
+        ph_0 = numpy.float64(1)
         pre = numpy.zeros(B, dtype=numpy.int64)
         pre |= numpy.where((numpy.asarray(guard_0) > 0), 0, STATUS_OUTSIDE_DOMAIN)
         pre |= numpy.where((numpy.asarray(mass_0_0) > 0) & (numpy.asarray(mass_2_2) > 0), 0, STATUS_MASS_NOT_PD)

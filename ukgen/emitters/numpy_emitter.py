@@ -31,7 +31,12 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
     abc_names = name_table(plan, scalar, array, temps)
     abc_print = make_printer("numpy", abc_names)
     names = name_table(plan, scalar, local, temps)
-    doprint = make_printer("numpy", names)
+    numpy_print = make_printer("numpy", names)
+
+    def doprint(e: sp.Basic) -> str:
+        """A constant is a NumPy float: the batched code never computes in plain Python floats,
+        whose 1/0 and 0**-1 raise instead of giving inf (a constant row of A made control() raise)."""
+        return numpy_print(e) if e.free_symbols or isinstance(e, sp.logic.boolalg.Boolean) else f"numpy.float64({numpy_print(e)})"
     fmt = "{lhs} = {rhs}"
 
     def nm(kind: str, *idx: int) -> str:
