@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -201,3 +202,23 @@ def test_numpy_module_ignores_planted_bytecode(tmp_path):
     assert runtime.load_numpy_module(src).VALUE == 111
     pyc.unlink()
     assert runtime.load_numpy_module(src).VALUE == 111 and not pyc.exists()
+
+
+def test_eviction_removes_only_old_entries(cache, tmp_path, monkeypatch):
+    """Beyond CACHE_MAX_ENTRIES the least recently used libraries go, but only those unused for
+    CACHE_MIN_AGE_S; temporary files a killed compile left behind go once they are that old."""
+    monkeypatch.setattr(runtime, "CACHE_MAX_ENTRIES", 3)
+    cache.mkdir(parents=True, mode=0o700)
+    now = time.time()
+    for i in range(5):  # fake entries: 0 and 1 old, the rest recent
+        p = cache / f"x{i}-{i:064x}.so"
+        p.write_bytes(b"")
+        age = 2 * runtime.CACHE_MIN_AGE_S if i < 2 else 10.0
+        os.utime(p, (now - age - i, now - age - i))
+    for name, age in ((".x-old.so.tmp", 2 * runtime.CACHE_MIN_AGE_S), (".x-new.so.tmp", 1.0)):
+        (cache / name).write_bytes(b"")
+        os.utime(cache / name, (now - age, now - age))
+    lib = compile_shared(_source(tmp_path))  # a sixth library: three must go, but only 0 and 1 are old
+    names = sorted(p.name for p in cache.iterdir())
+    assert lib.name in names and ".x-new.so.tmp" in names and ".x-old.so.tmp" not in names
+    assert [n for n in names if n.startswith("x")] == [f"x{i}-{i:064x}.so" for i in (2, 3, 4)]

@@ -148,6 +148,8 @@ def compile_shared(c_path: str | Path, extra_flags: tuple[str, ...] = (), cache_
     stem = re.sub(r"[^A-Za-z0-9_]", "_", c_path.stem)[:40]
     lib = out_dir / f"{stem}-{_cache_key(c_path, cc, flags)}.so"
     if _check_cached(lib):
+        with contextlib.suppress(OSError):
+            os.utime(lib)  # last use, for the eviction below
         return lib
     fd, tmp_name = tempfile.mkstemp(prefix=f".{stem}-", suffix=".so.tmp", dir=out_dir)
     os.close(fd)
@@ -162,7 +164,31 @@ def compile_shared(c_path: str | Path, extra_flags: tuple[str, ...] = (), cache_
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+    _evict(out_dir)
     return lib
+
+
+#: The cache keeps at most this many libraries (about 25 kB each) ...
+CACHE_MAX_ENTRIES = 2000
+#: ... removing the least recently used first, but only those unused for a day (another process may
+#: be about to load a fresh one), and temporary files a killed compile left behind.
+CACHE_MIN_AGE_S = 86400.0
+
+
+def _evict(out_dir: Path) -> None:
+    import time
+
+    old = time.time() - CACHE_MIN_AGE_S
+    try:
+        entries = [(e.stat(follow_symlinks=False).st_mtime, e.path, e.name) for e in os.scandir(out_dir)]
+    except OSError:
+        return
+    libs = sorted((m, p) for m, p, n in entries if n.endswith(".so") and not n.startswith("."))
+    stale = [p for m, p, n in entries if n.endswith(".so.tmp") and m < old]
+    stale += [p for m, p in libs[:max(0, len(libs) - CACHE_MAX_ENTRIES)] if m < old]
+    for p in stale:
+        with contextlib.suppress(OSError):
+            os.unlink(p)
 
 
 def load_shared(lib: str | Path) -> ctypes.CDLL:
