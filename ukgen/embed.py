@@ -72,6 +72,11 @@ class EmbedReport:
     qemu_status: list[int] | None
     errors: list[str]
     status_names: dict[int, str] = field(default_factory=dict)
+    #: host build of the same C at the same states: did every status agree with the target's?
+    host_status_agrees: bool | None = None
+    #: float image: worst relative tau error against the double C at the same (float-rounded)
+    #: inputs, over the states where the target returned status 0
+    float_error_worst: float | None = None
 
     def to_json(self) -> dict:
         def rowd(r: SymbolRow) -> dict:
@@ -87,12 +92,13 @@ class EmbedReport:
             "double_helpers": self.double_helpers, "double_helper_callers": self.double_helper_callers,
             "double_helper_flash": self.double_helper_flash,
             "qemu_states": self.qemu_states, "qemu_status": self.qemu_status, "errors": self.errors,
+            "host_status_agrees": self.host_status_agrees, "float_error_worst": self.float_error_worst,
             "ok": not self.errors,
         }
 
 
 def embed_check(spec_path: str | None, precision: str = "float", files: dict[str, str] | None = None,
-                states: Sequence | None = None, nstates: int = 8, run_qemu: bool = True,
+                states: Sequence | None = None, nstates: int = 32, run_qemu: bool = True,
                 workdir: str | Path | None = None) -> EmbedReport:
     """Build, analyse and (optionally) run the image; returns the report (``.errors`` empty = pass)."""
     if precision not in ("float", "double"):
@@ -105,10 +111,60 @@ def embed_check(spec_path: str | None, precision: str = "float", files: dict[str
     if workdir is not None:  # kept: built in a private folder, then published into workdir as one set
         check_output_dir(workdir, "--keep folder")
         with staged_folder(workdir) as stage:
-            return _analyse(build_image(files, precision, states, stage), tools, run_qemu)
-    with tempfile.TemporaryDirectory(prefix="ukgen-embed-") as tmp:
-        image = build_image(files, precision, states, tmp)
-        return _analyse(image, tools, run_qemu)
+            rep, res = _analyse(build_image(files, precision, states, stage), tools, run_qemu)
+    else:
+        with tempfile.TemporaryDirectory(prefix="ukgen-embed-") as tmp:
+            rep, res = _analyse(build_image(files, precision, states, tmp), tools, run_qemu)
+    if res is not None:
+        _compare_with_host(rep, res, files, states, spec_path)
+    return rep
+
+
+#: float status 0 promises a relative tau error within this of the double result (README "Numerics")
+FLOAT_TAU_BOUND = 1e-3
+
+
+def _compare_with_host(rep: EmbedReport, res, files: dict[str, str], states: Sequence, spec_path: str | None) -> None:
+    """The same C compiled for the host must give the target's status bits at every state; a float
+    image's status-0 results must be within FLOAT_TAU_BOUND of the double C at the same inputs."""
+    import numpy as np
+
+    from .runtime import CController
+
+    with tempfile.TemporaryDirectory(prefix="ukgen-embed-host-") as tmp:
+        for fname, text in files.items():
+            (Path(tmp) / fname).write_text(text, encoding="utf-8")
+        host = CController(Path(tmp) / f"{rep.name}.c")
+        double = None
+        if rep.precision == "float" and spec_path is not None:
+            dfiles = generate_files(spec_path, "double")
+            ddir = Path(tmp) / "double"
+            ddir.mkdir()
+            for fname, text in dfiles.items():
+                (ddir / fname).write_text(text, encoding="utf-8")
+            double = CController(ddir / f"{rep.name}.c")
+        alpha = host.default_alpha()
+        agree, worst = True, 0.0
+        for i, st in enumerate(states):
+            t, q, qd = st[0], st[1], st[2]
+            a = st[3] if len(st) > 3 else alpha
+            if rep.precision == "float":
+                t, q, qd, a = (np.asarray(v, dtype=np.float32).astype(float) for v in (t, q, qd, a))
+                t = float(t)
+            tau_h, _, _, s_h = host.control(t, q, qd, a)
+            s_t = int(res.control_status[i])
+            if s_h != s_t:
+                agree = False
+                rep.errors.append(f"state {i}: status {s_t} on the target but {s_h} on the host")
+            if double is not None and s_t == 0:
+                tau_d = double.control(t, q, qd, a)[0]
+                err = float(np.linalg.norm(res.tau[i] - tau_d) / max(float(np.linalg.norm(tau_d)), 1e-300))
+                worst = max(worst, err)
+                if err > FLOAT_TAU_BOUND:
+                    rep.errors.append(f"state {i}: float tau with status 0 is {err:.2e} (relative) from the double "
+                                      f"result, more than the promised {FLOAT_TAU_BOUND:g}")
+        rep.host_status_agrees = agree
+        rep.float_error_worst = worst if double is not None else None
 
 
 def _default_states(spec_path: str | None, count: int) -> list:
@@ -143,7 +199,7 @@ def double_helpers(graph: CallGraph, rows: list[SymbolRow]) -> tuple[list[str], 
     return sorted(label.values()), {k: sorted(v) for k, v in callers.items()}, flash
 
 
-def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> EmbedReport:
+def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> tuple[EmbedReport, object]:
     name = image.name
     rows, totals = size_report(image, tools["arm-none-eabi-nm"])
     entries = [f"{name}_{e}" for e in ("control", "step", "constraints")]
@@ -156,7 +212,7 @@ def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> EmbedReport
     if image.precision == "float" and helpers:
         errors.append("the float image contains double-precision helpers: " +
                       "; ".join(f"{h} (called from {', '.join(callers[h]) or '?'})" for h in helpers))
-    qemu_states = qemu_status = None
+    qemu_states = qemu_status = res = None
     if run_qemu:
         out = run_image(image.elf)
         try:
@@ -178,7 +234,7 @@ def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> EmbedReport
         ops=ops, generator_ops=generator_op_count(image.source), double_helpers=helpers,
         double_helper_callers=callers, double_helper_flash=helper_flash, qemu_states=qemu_states,
         qemu_status=qemu_status, errors=errors,
-        status_names={int(v): k for k, v in re.findall(rf"#define {name.upper()}_STATUS_(\w+)\s+(\d+)", image.header)})
+        status_names={int(v): k for k, v in re.findall(rf"#define {name.upper()}_STATUS_(\w+)\s+(\d+)", image.header)}), res
 
 
 def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
@@ -261,6 +317,12 @@ def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
             bits = [n for b, n in sorted(rep.status_names.items()) if v & b] or ["?"]
             line_ += f"; {v} ({'|'.join(bits)}) at {sum(1 for s in st if s == v)}"
         L.append(line_.replace("NAME", rep.name))
+    if rep.host_status_agrees is not None:
+        L.append("Host build of the same C: " + ("every status bit agrees with the target's" if rep.host_status_agrees
+                                                  else "status bits DISAGREE with the target's"))
+    if rep.float_error_worst is not None:
+        L.append(f"Float accuracy: worst relative tau error {rep.float_error_worst:.2e} against the double C at the "
+                 f"same inputs, over the status-0 states (bound {FLOAT_TAU_BOUND:g})")
     L.append("")
     L.append("embed-check: " + ("OK" if not rep.errors else "FAILED"))
     for e in rep.errors:
@@ -276,7 +338,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", choices=["float", "double"], default="float",
                    help="real type of the generated C (default float, the Cortex-M4F's FPU precision)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--states", type=positive_int, default=8, help="valid states the QEMU run evaluates (default 8)")
+    p.add_argument("--states", type=positive_int, default=32, help="valid states the QEMU run evaluates (default 32)")
     p.add_argument("--no-qemu", action="store_true", help="only build and analyse, do not run on QEMU")
     p.add_argument("--keep", metavar="DIR", help="build in DIR and keep the image, map, .su and .ci files")
 
