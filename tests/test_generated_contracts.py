@@ -301,3 +301,33 @@ def test_numpy_api_accepts_plain_numbers(generated):
         assert out[3] == 0
         np.testing.assert_allclose(out[0], ref[0], rtol=1e-15)
         assert npm.constraints(t, q, qd)[3] == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Sibling of item 9: float builds with constants outside float's range.
+# ---------------------------------------------------------------------------------------------
+def test_float_literals_out_of_range(tmp_path):
+    """A constant that rounds to zero in float (1e-50, a nominal value 1e-60) is printed as 0.0F,
+    which is what the compiler makes of it, without the -Woverflow error; one beyond FLT_MAX
+    (1e300, as a constant or a nominal value) is a clear build error for float and fine in double."""
+    from ukgen.build import build
+    from ukgen.errors import UkgenError
+
+    base = CARTS.read_text()
+    tiny = base.replace("  g: 1.0\n", "  g: 1.0\n  tiny: 1e-60\n").replace("G: [0, ks*s]", "G: [0, ks*s + 1e-50*s + tiny*s]")
+    spec = tmp_path / "tiny" / "coupled_carts.yaml"
+    spec.parent.mkdir()
+    spec.write_text(tiny)
+    folder, _ = build(spec, tmp_path / "tiny-out", targets=("c",), precision="float")
+    assert not _compile_all([(folder / "coupled_carts.c", "float")])
+    assert "p->tiny = 0.0F;" in (folder / "coupled_carts.c").read_text()
+    for label, text in (("constant", base.replace("G: [0, ks*s]", "G: [0, ks*s + 1e300*s**3]")),
+                        ("nominal value", base.replace("  g: 1.0\n", "  g: 1.0\n  big: 1e300\n")
+                         .replace("G: [0, ks*s]", "G: [0, ks*s + big*s]"))):
+        spec = tmp_path / label / "coupled_carts.yaml"
+        spec.parent.mkdir()
+        spec.write_text(text)
+        with pytest.raises(UkgenError, match="beyond the range of float"):
+            build(spec, tmp_path / f"{label}-out", targets=("c",), precision="float")
+        folder, _ = build(spec, tmp_path / f"{label}-double", targets=("c",))
+        assert not _compile_all([(folder / "coupled_carts.c", "double")])

@@ -14,7 +14,7 @@ import sympy as sp
 
 from ..controller import COND_TOL, DAMPING, RANK_TOL, STATUS_FLAGS, Plan, parse_ref, ref
 from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
-from .printers import balanced_sum, make_printer
+from .printers import balanced_sum, c_literal, make_printer
 
 _MATH = ["sqrt", "fabs"]
 #: arrays kept as arrays inside NAME_control (all other placeholders become locals)
@@ -93,8 +93,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         den={S: [(names[s2], _literal(f, precision)) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
-        defaults={kname: _literal(v, precision) for kname, v in plan.defaults.items()},
-        alpha0=[_literal(v, precision) for v in plan.alpha0],
+        defaults={kname: _literal(v, precision, f"the nominal value of {kname!r}") for kname, v in plan.defaults.items()},
+        alpha0=[_literal(v, precision, "alpha0") for v in plan.alpha0],
         ctrl_temps=print_statements(ck.temps, names, doprint, decl),
         ctrl_out=mixed(ck.outputs),
         abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
@@ -167,8 +167,6 @@ def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
     return sorted((i * plan.k + l, names[s]) for (i, l), s in plan.permuted_entries(S))
 
 
-def _literal(v: float, precision: str) -> str:
-    s = repr(float(v))
-    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
-        s += ".0"
-    return s + ("F" if precision == "float" else "")
+def _literal(v: float, precision: str, what: str = "the constant") -> str:
+    """A nominal value, alpha0 or tolerance as a C literal (``repr`` of a float always has '.' or 'e')."""
+    return c_literal(v, precision, what)

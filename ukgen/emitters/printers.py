@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Callable, Mapping
 
+import numpy as np
 import sympy as sp
 from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
@@ -94,7 +95,10 @@ class CPrinter(_NumberLiterals, _NameTable, _BalancedSums, C99CodePrinter):
         return "1.0F" if self.precision == "float" else "1.0"
 
     def _literal(self, value: float) -> str:
-        return repr(value) + ("F" if self.precision == "float" else "")
+        return c_literal(value, self.precision)
+
+    def _print_Float(self, expr: sp.Float) -> str:  # noqa: N802
+        return self._literal(float(expr))
 
     def _print_Integer(self, expr: sp.Integer) -> str:  # noqa: N802
         """Beyond 2^24 an integer is not exact in float and soon not a valid C integer constant."""
@@ -122,6 +126,22 @@ class CPrinter(_NumberLiterals, _NameTable, _BalancedSums, C99CodePrinter):
 
     def _print_not_supported(self, expr):
         raise PrintError(f"cannot express {expr} in C (is an expression not differentiable twice?)")
+
+
+def c_literal(value: float, precision: str, what: str = "the constant") -> str:
+    """A C floating literal of ``value`` (``F`` suffix in float). In float, a value beyond FLT_MAX
+    is an error (it would be inf, and gcc/clang reject it under -Werror) and one that rounds to
+    zero is printed as 0.0F (what the compiler makes of it, without its -Woverflow warning)."""
+    value = float(value)
+    if precision != "float":
+        return repr(value)
+    with np.errstate(over="ignore", under="ignore"):
+        single = np.float32(value)
+    if not np.isfinite(single) and np.isfinite(value):
+        raise PrintError(f"{what} {value!r} is beyond the range of float (--precision float): use double")
+    if single == 0 and value != 0:
+        return "-0.0F" if value < 0 else "0.0F"
+    return repr(value) + "F"
 
 
 def balanced_sum(terms: list[str], paren: bool = False) -> str:
