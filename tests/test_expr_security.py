@@ -91,7 +91,10 @@ MALICIOUS = [
     "1e999",
     "1" * 5000,
     "(" * 1000 + "1" + ")" * 1000,
-    "-" * 250 + "x1",
+    "sin(" * 41 + "x1" + ")" * 41,
+    "**".join(["x1"] * 42),
+    "x1 # + y1",
+    "\uff58\uff11 + 1",
     "sin(" * 300 + "x1" + ")" * 300,
     "-" * 30000 + "x1",
     "",
@@ -227,6 +230,13 @@ def test_deep_but_legal_nesting_is_accepted():
     assert evaluate(e, ENV) == 0.3
     e = parse("-" * 150 + "x1", NAMES)
     assert evaluate(e, ENV) == 0.3
+    e = parse("-" * 251 + "x1", NAMES)  # a run of signs is folded, not nested
+    assert evaluate(e, ENV) == -0.3
+    e = parse("sin(" * 40 + "x1" + ")" * 40, NAMES)  # at the nesting limit
+    value = 0.3
+    for _ in range(40):
+        value = math.sin(value)
+    assert math.isclose(evaluate(e, ENV), value, rel_tol=1e-15)
 
 
 def test_numbers_are_exact_in_sympy():

@@ -113,9 +113,9 @@ CASES = [
     ("parameter-uses-parameter", sub(BASE, "  r: 1\n", "  r: m/2\n"), ("m/2", 1, 0), "parameters.r",
      "unknown symbol 'm'"),
     ("bound-uses-time", sub(BASE, "upper: 3}", "upper: 3 + t}"), ("3 + t", 1, 4), "constraints[0].band.upper",
-     "unknown symbol 't'"),
+     "must be constant \\(numbers and parameters\\), but uses 't'"),
     ("gain-uses-coordinate", sub(BASE, "upper: 3}", "upper: 3, gain: x1}"), ("x1}", 1, 0),
-     "constraints[0].band.gain", "unknown symbol 'x1'"),
+     "constraints[0].band.gain", "must be constant .*'x1'"),
     # -- velocities are not allowed in constraints (they are first order in q')
     ("velocity-in-velocity-row", sub(SYSTEM, SERVO, "velocity: {A: [th1_dot, 1], c: 1}"), ("th1_dot", 1, 0),
      "constraints[0].velocity.A[0]", "unknown symbol 'th1_dot'"),
@@ -179,7 +179,7 @@ CASES = [
      "simulation.initial.q", "expected a list of 2"),
     ("k-greater-than-n", sub(SYSTEM, "controller:", "  - name: s2\n    servo: {h: th2, gain: 1}\n"
                                                     "  - name: s3\n    servo: {h: th1 + th2, gain: 1}\ncontroller:"),
-     ("{h: th1 + th2", 1, 0), "constraints[2].servo", "k <= n"),
+     ("name: s3", 1, 0), "constraints[2]", "k <= n"),
     ("no-constraints", sub(BASE, f"  - name: gap\n    {BAND}\n", "").replace("constraints:\n", "constraints: []\n"),
      ("[]", 1, 0), "constraints", "at least 1"),
     # -- rows of A that vanish identically

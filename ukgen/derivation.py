@@ -13,7 +13,8 @@ from fractions import Fraction
 
 import sympy as sp
 
-from .errors import SpecError
+from .checks import check_derivation
+from .errors import Location, SpecError
 from .expr import Backend, Expr, lower
 from .model import ConstraintModel, Model
 from .spec import TIME
@@ -121,9 +122,13 @@ def derive(model: Model) -> Derivation:
     rows_b: list[sp.Expr] = []
     domains: list[tuple[int, sp.Expr]] = []
     for i, cm in enumerate(model.constraints):
-        a_row, c_i, b_i = _row(cm, be, q, qd, t)
-        if b_i is None:  # raw row: b = -(dA/dt) q' + dc/dt
-            b_i = -sp.Add(*[_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0]) + _ddt(c_i, q, qd, t)
+        try:
+            a_row, c_i, b_i = _row(cm, be, q, qd, t)
+            if b_i is None:  # raw row: b = -(dA/dt) q' + dc/dt
+                b_i = -sp.Add(*[_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0]) + _ddt(c_i, q, qd, t)
+        except RecursionError:
+            raise SpecError(f"constraint {cm.name!r} is nested too deeply for SymPy's derivation (see 'Limits' "
+                            "in the README)", cm.source.loc, cm.source.path) from None
         rows_A.append(a_row)
         rows_c.append(c_i)
         rows_b.append(b_i)
@@ -138,8 +143,11 @@ def derive(model: Model) -> Derivation:
         dM=mat(model.dM), dC=mat(model.dC), dG=vec(model.dG), df=vec(model.df),
         phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains,
     )
-    _check_rows(d)
-    _check_mass(d)
+    try:
+        check_derivation(d)
+    except RecursionError:
+        raise SpecError("an expression is nested too deeply for SymPy (see 'Limits' in the README)",
+                        Location(model.spec.file, 1, 1)) from None
     return d
 
 
@@ -189,55 +197,6 @@ def sample_state(d: Derivation, rng: random.Random, scale: float = 3.0) -> dict[
     for name, s in d.params.items():
         point[s] = d.model.parameters[name]
     return point
-
-
-def _check_rows(d: Derivation) -> None:
-    """Reject rows of A that are identically zero (or not finite symbolically)."""
-    import numpy as np
-
-    rows = [[e for e in d.A.row(i) if e != 0] for i in range(d.model.k)]
-    for i, cm in enumerate(d.model.constraints):
-        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*d.A.row(i), d.b[i], d.c[i]]):
-            raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
-                            cm.source.loc, cm.source.path)
-        if any(e.has(sp.I) for e in [*d.A.row(i), d.b[i], d.c[i]]):
-            raise SpecError(f"constraint {cm.name!r} has a complex constant (the square root or "
-                            f"logarithm of a negative number?)", cm.source.loc, cm.source.path)
-        if not rows[i]:
-            raise SpecError(f"constraint {cm.name!r} has an identically zero row of A (it does not depend on q)",
-                            cm.source.loc, cm.source.path)
-    rng = random.Random(1234)
-    syms = [d.t, *d.q, *d.qd, *d.params.values()]
-    with np.errstate(all="ignore"):
-        f = sp.lambdify(syms, rows, "numpy")
-        values = [f(*[pt[s] for s in syms]) for pt in (sample_state(d, rng) for _ in range(3))]
-    for i, cm in enumerate(d.model.constraints):
-        numerically_nonzero = any(abs(complex(v)) > 1e-300 for vals in values for v in vals[i] if v == v)
-        if not numerically_nonzero and all(sp.simplify(e) == 0 for e in rows[i]):
-            raise SpecError(f"constraint {cm.name!r} has an identically zero row of A",
-                            cm.source.loc, cm.source.path)
-
-
-def _check_mass(d: Derivation) -> None:
-    n = d.model.n
-    src = d.model.spec
-    for i in range(n):
-        for j in range(i + 1, n):
-            diff = d.M[i, j] - d.M[j, i]
-            if diff != 0 and sp.simplify(diff) != 0:
-                raise SpecError(f"M is not symmetric: M[{i}][{j}] != M[{j}][{i}]", src.M[i][j].loc, src.M[i][j].path)
-    if src.simulation.q0 is not None:
-        import numpy as np
-
-        pt = {d.t: 0.0, **dict(zip(d.q, src.simulation.q0)), **{d.params[k]: v for k, v in src.parameters.items()}}
-        try:
-            Mv = np.array(d.M.evalf(subs=pt).tolist(), dtype=float)
-            ok = bool(np.all(np.isfinite(Mv))) and bool(np.all(np.linalg.eigvalsh(Mv) > 0))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            f0 = src.M[0][0]
-            raise SpecError("M is not positive definite at the initial state", f0.loc, f0.path)
 
 
 # ---------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """Error type for everything a user can get wrong in a spec."""
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 
@@ -39,3 +40,8 @@ class SpecError(UkgenError):
 
 class ToolchainError(UkgenError):
     """A compiler or emulator the command needs is missing or failed."""
+
+
+def warn(error: SpecError) -> None:
+    """Print a located finding that is not certainly wrong to stderr (``ukgen: warning: ...``)."""
+    print(f"ukgen: warning: {error}", file=sys.stderr)

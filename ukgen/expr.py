@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import ast
 import math
+import re
+import unicodedata
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Callable, Iterable, Mapping
+
+from .limits import MAX_CHAIN, MAX_DIGITS, MAX_EXPONENT, MAX_EXPRESSION_CHARS, MAX_NESTING
 
 #: Functions a spec may call, with their number of arguments.
 FUNCTIONS: dict[str, int] = {
@@ -22,8 +26,10 @@ FUNCTIONS: dict[str, int] = {
 }
 #: Named constants a spec may use.
 CONSTANTS: dict[str, float] = {"pi": math.pi}
-MAX_SOURCE_LEN = 20_000
-MAX_DEPTH = 200
+#: Kept under their old names; the values live in :mod:`ukgen.limits`.
+MAX_SOURCE_LEN = MAX_EXPRESSION_CHARS
+MAX_DEPTH = MAX_NESTING
+_LONG_DIGITS = re.compile(r"[0-9]{%d,}" % (MAX_DIGITS + 1))
 
 
 class ExprError(ValueError):
@@ -119,23 +125,53 @@ def parse(source: str, names: Iterable[str]) -> Expr:
     unknown functions or symbols, and so on. Nothing is evaluated.
     """
     if len(source) > MAX_SOURCE_LEN:
-        raise ExprError(f"expression longer than {MAX_SOURCE_LEN} characters")
+        raise ExprError(f"expression too long: {len(source)} characters (at most {MAX_SOURCE_LEN}, "
+                        "see 'Limits' in the README)")
+    _check_characters(source)
     text = source.strip()
     if not text:
         raise ExprError("empty expression")
+    lead = len(source) - len(source.lstrip())
     if "\n" in text or "\r" in text:
         text = " ".join(text.split())
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
-        raise ExprError(f"syntax error in expression {_short(source)}", max((exc.offset or 1) - 1, 0)) from None
-    except (ValueError, RecursionError, MemoryError):
-        raise ExprError(f"cannot parse expression {_short(source)}") from None
+        raise ExprError(f"syntax error in expression {_short(source)}", lead + max((exc.offset or 1) - 1, 0)) from None
+    except (RecursionError, MemoryError):
+        raise ExprError(f"expression too long or too deeply nested for Python's parser {_short(source)} "
+                        f"(at most {MAX_CHAIN} operators in one chain and {MAX_NESTING} levels of nesting, "
+                        "see 'Limits' in the README)", lead) from None
+    except ValueError as exc:
+        raise ExprError(f"cannot parse expression {_short(source)}: {exc}", lead) from None
     allowed = set(names)
     try:
-        return _Converter(allowed).visit(tree.body, 0)
+        return _Converter(allowed, lead).visit(tree.body, 0)
     except RecursionError:
-        raise ExprError("expression nested too deeply") from None
+        raise ExprError(f"expression nested too deeply (at most {MAX_NESTING} levels)", lead) from None
+
+
+def _check_characters(source: str) -> None:
+    """Only ASCII, no comments, no absurdly long numbers: what ``ast`` would silently change.
+
+    Python folds identifiers with NFKC (a full-width ``ｍ1`` *is* ``m1`` to ``ast``) and drops
+    everything after ``#``; neither may happen to a spec's text.
+    """
+    for i, ch in enumerate(source):
+        if not ch.isascii():
+            name = unicodedata.name(ch, "")
+            named = f" ({name})" if name else ""
+            raise ExprError(f"non-ASCII character {ch!r} U+{ord(ch):04X}{named} in an expression: names and "
+                            "operators are ASCII only (look-alike letters are not accepted)", i)
+        if ch == "#":
+            raise ExprError("'#' is not allowed in an expression (Python would drop the rest as a comment; "
+                            "in YAML, ' #' starts a comment)", i)
+        if ch != "\t" and ch != "\n" and ch != "\r" and (ord(ch) < 32 or ord(ch) == 127):
+            raise ExprError(f"control character U+{ord(ch):04X} in an expression", i)
+    long = _LONG_DIGITS.search(source)
+    if long:
+        raise ExprError(f"number with {long.end() - long.start()} digits (at most {MAX_DIGITS}; larger numbers "
+                        "are beyond the double range)", long.start())
 
 
 def _short(source: str, limit: int = 80) -> str:
@@ -147,13 +183,15 @@ def _short(source: str, limit: int = 80) -> str:
 class _Converter:
     _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
 
-    def __init__(self, names: set[str]) -> None:
+    def __init__(self, names: set[str], lead: int = 0) -> None:
         self.names = names
+        self.lead = lead  # columns of leading blanks that ast did not see
 
     def visit(self, node: ast.AST, depth: int) -> Expr:
-        col = getattr(node, "col_offset", 0)
+        col = getattr(node, "col_offset", 0) + self.lead  # ASCII only: byte offsets are columns
         if depth > MAX_DEPTH:
-            raise ExprError("expression nested too deeply", col)
+            raise ExprError(f"expression nested too deeply (at most {MAX_NESTING} levels of calls, powers "
+                            "and parenthesised operands, see 'Limits' in the README)", col)
         if isinstance(node, ast.Constant):
             value = node.value
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -164,11 +202,17 @@ class _Converter:
         if isinstance(node, ast.Name):
             return self._name(node.id, col)
         if isinstance(node, ast.UnaryOp):
-            if isinstance(node.op, ast.USub):
-                return -self.visit(node.operand, depth + 1)
-            if isinstance(node.op, ast.UAdd):
-                return self.visit(node.operand, depth + 1)
-            raise ExprError("only unary + and - are allowed", col)
+            # a run of signs (- - -x) is one level: fold it iteratively
+            negate = False
+            cur_u: ast.AST = node
+            while isinstance(cur_u, ast.UnaryOp):
+                if isinstance(cur_u.op, ast.USub):
+                    negate = not negate
+                elif not isinstance(cur_u.op, ast.UAdd):
+                    raise ExprError("only unary + and - are allowed", getattr(cur_u, "col_offset", 0) + self.lead)
+                cur_u = cur_u.operand
+            inner = self.visit(cur_u, depth + 1)
+            return -inner if negate else inner
         if isinstance(node, ast.BinOp):
             # Walk the left spine iteratively: a long sum a + b + c + ... is a deep left-nested
             # tree, and only real nesting (parentheses, right operands) should count as depth.
@@ -177,6 +221,9 @@ class _Converter:
             while isinstance(cur, ast.BinOp):
                 chain.append(cur)
                 cur = cur.left
+            if len(chain) > MAX_CHAIN:
+                raise ExprError(f"expression too long: {len(chain)} operators in one chain (at most {MAX_CHAIN}, "
+                                "see 'Limits' in the README)", col)
             acc = self.visit(cur, depth + 1)
             for link in reversed(chain):
                 acc = self._binop(link, acc, self.visit(link.right, depth + 1))
@@ -197,7 +244,7 @@ class _Converter:
         raise ExprError(f"{type(node).__name__} is not allowed in an expression", col)
 
     def _binop(self, node: ast.BinOp, lhs: Expr, rhs: Expr) -> Expr:
-        col = node.col_offset
+        col = node.col_offset + self.lead
         kind = self._BINOPS.get(type(node.op))
         if kind is None:
             raise ExprError("only + - * / ** are allowed", col)
@@ -209,8 +256,8 @@ class _Converter:
             return lhs * rhs
         if kind == "/":
             return lhs / rhs
-        if rhs.op == "num" and abs(rhs.value) > 1000:  # type: ignore[arg-type]
-            raise ExprError("exponent too large (at most 1000)", col)
+        if rhs.op == "num" and abs(rhs.value) > MAX_EXPONENT:  # type: ignore[arg-type]
+            raise ExprError(f"exponent too large (at most {MAX_EXPONENT})", col)
         _check_constant_power(lhs, rhs, col)
         return lhs ** rhs
 
@@ -240,8 +287,8 @@ def _check_constant_power(base: Expr, exponent: Expr, col: int) -> None:
         e = evaluate(exponent, {})
     except (ValueError, ZeroDivisionError, OverflowError, TypeError):
         raise ExprError("cannot evaluate the constant exponent", col) from None
-    if not abs(e) <= 1000:
-        raise ExprError("exponent too large (at most 1000)", col)
+    if not abs(e) <= MAX_EXPONENT:
+        raise ExprError(f"exponent too large (at most {MAX_EXPONENT})", col)
     if base.symbols() - set(CONSTANTS):
         return
     try:

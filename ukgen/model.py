@@ -14,9 +14,11 @@ lowers it to SymPy and :mod:`ukgen.casadi_check` to CasADi.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from .errors import SpecError
+from .budget import over_budget
+from .errors import SpecError, warn
 from .expr import ONE, ZERO, Expr
 from .numeric import evaluate
 from .spec import TIME, ConstraintSpec, Field, Spec
@@ -109,6 +111,8 @@ def _matrix(rows: list[list[Field]]) -> list[list[Expr]]:
 def build_model(spec: Spec) -> Model:
     """Expand a spec into the general model and run the checks that need numbers."""
     n = spec.n
+    _check_budget(spec)
+    _check_constants(spec)
     zero_m = [[ZERO] * n for _ in range(n)]
     unc = spec.uncertainty
     model = Model(
@@ -186,3 +190,44 @@ def _num(f: object, env: dict[str, float]) -> float:
         return evaluate(f.expr, env)
     except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:  # TypeError: complex intermediate
         raise f.error(f"cannot evaluate at the initial state: {exc}") from None
+
+
+def _check_budget(spec: Spec) -> None:
+    """Reject, before SymPy runs, a constraint expression whose derivatives would be huge."""
+    variables = list(spec.coordinates) + [TIME]
+    for cs in spec.constraints:
+        for key in ("h", "d", "A", "c", "target"):
+            value = cs.fields.get(key)
+            for f in value if isinstance(value, list) else [value]:
+                if isinstance(f, Field):
+                    why = over_budget(f.expr, variables)
+                    if why:
+                        raise f.error(why)
+
+
+def _check_constants(spec: Spec) -> None:
+    """Signs of the constant fields at the nominal parameters: a negative gain makes the
+    constraint dynamics ``e' = -gain e`` unstable, a negative radius is a typo."""
+    env = dict(spec.parameters)
+    for cs in spec.constraints:
+        gain = cs.fields.get("gain")
+        if isinstance(gain, Field) and cs.kind != "velocity" and (cs.kind != "band" or gain.expr != ZERO):
+            g = _num(gain, env)
+            if g < 0:
+                raise gain.error(f"gain {g:g} < 0: the constraint dynamics e' = -gain e would be unstable "
+                                 "(use a gain >= 0)")
+        radius = cs.fields.get("radius")
+        if isinstance(radius, Field) and _num(radius, env) < 0:
+            raise radius.error(f"radius {_num(radius, env):g} < 0 (a radius is a distance >= 0)")
+        if cs.kind == "band" and isinstance(gain, Field) and "target" in cs.fields:
+            lo, hi = _num(cs.fields["lower"], env), _num(cs.fields["upper"], env)  # type: ignore[arg-type]
+            tgt = cs.fields["target"]
+            assert isinstance(tgt, Field)
+            top = 2 * math.log((hi * hi - lo * lo) / 2) if hi > lo >= 0 else math.inf
+            if _num(gain, env) > 0 and _num(tgt, env) > top:
+                warn(tgt.error(f"target {_num(tgt, env):g} is above the barrier's largest value "
+                               f"{top:.4g} (at the band's centre): the band can never reach it"))
+    if spec.robots is not None:
+        for rb in spec.robots:
+            if _num(rb.damping, env) < 0:
+                warn(rb.damping.error(f"negative damping {_num(rb.damping, env):g}: the plant gains energy"))

@@ -7,11 +7,14 @@ initial state inside a band) happen in :mod:`ukgen.model`.
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from .emitters.reserved import reserved_name_reason, reserved_spec_name_reason
 from .errors import Location, SpecError
 from .expr import CONSTANTS, FUNCTIONS, Expr
+from .limits import MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS
 from .yamlnode import Node, _pos, load_yaml
 
 SCHEMA_VERSION = 1
@@ -23,7 +26,7 @@ RESERVED = {TIME, "E", "I", "S", "N", "O", "Q", "oo", "zoo", "nan", "kappa", "la
 #: Names the generated code gives its own symbols (array placeholders like ``A__0__1``, the
 #: straight-line solves' ``f1_d0``, ``f2_L2_1`` ..., the tolerances): a spec name may not look like them.
 GENERATED_PREFIXES = ("f1_", "f2_")
-GENERATED_NAMES = {"RANK_TOL", "FAST_RANK_TOL", "ZERO_TOL"}
+GENERATED_NAMES = {"RANK_TOL", "FAST_RANK_TOL", "ZERO_TOL", "COND_TOL"}
 CONSTRAINT_KINDS = ("velocity", "servo", "arrival", "band")
 
 
@@ -114,30 +117,54 @@ class Spec:
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and check a spec file."""
+    """Read and check a spec file (at most :data:`ukgen.limits.MAX_FILE_BYTES`, UTF-8)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
         raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
-    return parse_spec(text, str(path))
+    if len(raw) > MAX_FILE_BYTES:
+        raise SpecError(f"cannot read spec: larger than {MAX_FILE_BYTES} bytes (see 'Limits' in the README)",
+                        Location(str(path)))
+    return parse_spec(decode_spec(raw, str(path)), str(path), raw=raw)
 
 
-def parse_spec(text: str, filename: str = "<spec>") -> Spec:
-    """Parse spec text (``filename`` is used in error messages)."""
+def decode_spec(raw: bytes, filename: str) -> str:
+    """The text of a spec file's bytes: UTF-8, newlines as ``\\n`` (an invalid byte is a located error)."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        head = raw[:exc.start].decode("utf-8", errors="replace")
+        line, col = head.count("\n") + 1, len(head) - (head.rfind("\n") + 1) + 1
+        raise SpecError(f"cannot read spec: not UTF-8 (byte 0x{raw[exc.start]:02x})",
+                        Location(filename, line, col)) from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def parse_spec(text: str, filename: str = "<spec>", raw: bytes | None = None) -> Spec:
+    """Parse spec text (``filename`` is used in error messages). ``raw``: the file's bytes, whose
+    sha256 the generated headers carry (default: the UTF-8 encoding of ``text``)."""
+    if len(text) > MAX_FILE_BYTES:
+        raise SpecError(f"spec larger than {MAX_FILE_BYTES} characters (see 'Limits' in the README)",
+                        Location(filename))
     root = load_yaml(text, filename)
-    return _SpecReader(root, text).read()
+    return _SpecReader(root, raw if raw is not None else text.encode("utf-8")).read()
 
 
 class _SpecReader:
-    def __init__(self, root: Node, text: str) -> None:
+    def __init__(self, root: Node, raw: bytes) -> None:
         self.root = root
-        self.sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        self.sha = hashlib.sha256(raw).hexdigest()
         self.taken: dict[str, str] = {}
+        self.spec_name = ""
 
     def _claim(self, name: str, node: Node, what: str) -> None:
         if name in RESERVED:
             raise node.error(f"{what} name {name!r} is reserved")
+        why = reserved_name_reason(name, self.spec_name)
+        if why is not None:
+            raise node.error(f"{what} name {name!r} would break the generated code: {why}")
         if "__" in name or name.startswith(GENERATED_PREFIXES) or name in GENERATED_NAMES:
             raise node.error(f"{what} name {name!r} is reserved for names in the generated code "
                              f"(no '__', no prefix {', '.join(GENERATED_PREFIXES)}, "
@@ -148,6 +175,11 @@ class _SpecReader:
             raise node.error(f"duplicate name {name!r} (already used as {self.taken[name]})")
         self.taken[name] = what
 
+    def _check_name(self, name: str, node: Node, what: str) -> None:
+        why = reserved_name_reason(name, self.spec_name)
+        if why is not None:
+            raise node.error(f"{what} name {name!r} would break the generated code: {why}")
+
     def read(self) -> Spec:
         top = self.root.mapping(
             required=["version", "name", "constraints", "controller"],
@@ -157,6 +189,10 @@ class _SpecReader:
         if version != SCHEMA_VERSION:
             raise top["version"].error(f"unsupported spec version {version} (this ukgen reads version {SCHEMA_VERSION})")
         name = top["name"].identifier("spec name")
+        why = reserved_spec_name_reason(name)
+        if why is not None:
+            raise top["name"].error(why)
+        self.spec_name = name
         description = top["description"].string() if "description" in top else ""
         params = self._parameters(top.get("parameters"))
         self.P = list(params)
@@ -185,6 +221,8 @@ class _SpecReader:
     def _parameters(self, node: Node | None) -> dict[str, float]:
         if node is None or node.value is None:
             return {}
+        if isinstance(node.value, dict) and len(node.value) > MAX_PARAMETERS:
+            raise node.error(f"{len(node.value)} parameters: at most {MAX_PARAMETERS} (see 'Limits' in the README)")
         items = node.mapping(optional=list(node.value) if isinstance(node.value, dict) else [])
         out: dict[str, float] = {}
         for key, child in items.items():
@@ -201,9 +239,13 @@ class _SpecReader:
         axes = "xyz"[:dim]
         robots: list[Robot] = []
         coords: list[str] = []
-        for i, rn in enumerate(m["robots"].seq(min_len=1), start=1):
+        rnodes = m["robots"].seq(min_len=1)
+        if len(rnodes) > MAX_ROBOTS:
+            raise m["robots"].error(f"{len(rnodes)} robots: at most {MAX_ROBOTS} (see 'Limits' in the README)")
+        for i, rn in enumerate(rnodes, start=1):
             r = rn.mapping(required=["name", "mass", "position"], optional=["damping", "velocity"])
             rname = r["name"].identifier("robot name")
+            self._check_name(rname, r["name"], "robot")
             if any(rb.name == rname for rb in robots):
                 raise r["name"].error(f"duplicate robot name {rname!r}")
             mass = self._field(r["mass"], self.P)
@@ -228,7 +270,11 @@ class _SpecReader:
     def _system(self, node: Node):
         m = node.mapping(required=["coordinates", "M"], optional=["C", "G", "f"])
         coords = []
-        for cn in m["coordinates"].seq(min_len=1):
+        cnodes = m["coordinates"].seq(min_len=1)
+        if len(cnodes) > MAX_COORDINATES:
+            raise m["coordinates"].error(f"{len(cnodes)} coordinates: at most {MAX_COORDINATES} "
+                                         "(see 'Limits' in the README)")
+        for cn in cnodes:
             c = cn.identifier("coordinate")
             self._claim(c, cn, "coordinate")
             coords.append(c)
@@ -253,9 +299,14 @@ class _SpecReader:
 
     def _constraints(self, node: Node) -> list[ConstraintSpec]:
         out: list[ConstraintSpec] = []
-        for cn in node.seq(min_len=1):
+        cnodes = node.seq(min_len=1)
+        n = len(self.Q)
+        if len(cnodes) > n:  # checked before the rows are parsed: a long list fails at once
+            raise cnodes[n].error(f"{len(cnodes)} constraints for {n} coordinates: at most {n} are allowed (k <= n)")
+        for cn in cnodes:
             m = cn.mapping(required=["name"], optional=list(CONSTRAINT_KINDS))
             cname = m["name"].identifier("constraint name")
+            self._check_name(cname, m["name"], "constraint")
             if any(c.name == cname for c in out):
                 raise m["name"].error(f"duplicate constraint name {cname!r}")
             kinds = [k for k in CONSTRAINT_KINDS if k in m]
@@ -279,7 +330,7 @@ class _SpecReader:
 
     def _c_servo(self, node: Node) -> dict[str, object]:
         m = node.mapping(required=["h", "gain"])
-        return {"h": self._field(m["h"], self.Q + self.P + [TIME]), "gain": self._field(m["gain"], self.P)}
+        return {"h": self._field(m["h"], self.Q + self.P + [TIME]), "gain": self._constant(m["gain"])}
 
     def _c_arrival(self, node: Node) -> dict[str, object]:
         m = node.mapping(required=["robot", "target", "radius", "gain"])
@@ -293,8 +344,8 @@ class _SpecReader:
         return {
             "robot": idx,
             "target": self._vector(m["target"], self.dim or 2, pt),
-            "radius": self._field(m["radius"], self.P),
-            "gain": self._field(m["gain"], self.P),
+            "radius": self._constant(m["radius"]),
+            "gain": self._constant(m["gain"]),
         }
 
     def _c_band(self, node: Node) -> dict[str, object]:
@@ -302,15 +353,18 @@ class _SpecReader:
         zero = Field(Expr.num(0), node.loc, node.path)
         return {
             "d": self._field(m["d"], self.Q + self.P + [TIME]),
-            "lower": self._field(m["lower"], self.P),
-            "upper": self._field(m["upper"], self.P),
-            "gain": self._field(m["gain"], self.P) if "gain" in m else zero,
-            "target": self._field(m["target"], self.P) if "target" in m else zero,
+            "lower": self._constant(m["lower"]),
+            "upper": self._constant(m["upper"]),
+            "gain": self._constant(m["gain"]) if "gain" in m else zero,
+            "target": self._constant(m["target"]) if "target" in m else zero,
         }
 
     def _controller(self, node: Node) -> ControllerSpec:
         m = node.mapping(required=["kappa", "lambda", "k1", "k2", "alpha0"], optional=["phi_hat"])
         names = self.Q + self.V + self.P + [TIME]
+        if "phi_hat" in m and m["phi_hat"].is_seq() and len(m["phi_hat"].value) > MAX_PHI_HAT:
+            raise m["phi_hat"].error(f"{len(m['phi_hat'].value)} entries: at most {MAX_PHI_HAT} adaptive "
+                                     "parameters (see 'Limits' in the README)")
         phi = self._vector(m["phi_hat"], None, names) if "phi_hat" in m else [Field(Expr.num(1), node.loc, node.path)]
         a0n = m["alpha0"]
         alpha0 = [x.number(positive=True) for x in a0n.seq(length=len(phi))] if a0n.is_seq() else [a0n.number(positive=True)] * len(phi)
@@ -347,6 +401,17 @@ class _SpecReader:
     # -- helpers ----------------------------------------------------------
     def _field(self, node: Node, names: list[str]) -> Field:
         return Field(node.expr(names), node.loc, node.path)
+
+    def _constant(self, node: Node) -> Field:
+        """A field that must not change with the state: numbers and parameters only."""
+        try:
+            return self._field(node, self.P)
+        except SpecError as exc:
+            m = re.match(r"unknown symbol '(\w+)'", exc.message)
+            if m and m.group(1) in set(self.Q) | set(self.V) | {TIME}:
+                raise SpecError(f"must be constant (numbers and parameters), but uses {m.group(1)!r}",
+                                exc.location, exc.path) from None
+            raise
 
     def _vector(self, node: Node, n: int | None, names: list[str]) -> list[Field]:
         return [self._field(x, names) for x in node.seq(min_len=1, length=n)]

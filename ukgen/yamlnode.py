@@ -8,11 +8,20 @@ from fractions import Fraction
 from typing import Any, Iterable
 
 from ruamel.yaml import YAML
-from ruamel.yaml.comments import CommentedMap, CommentedSeq
+from ruamel.yaml.comments import CommentedMap, CommentedSeq, TaggedScalar
+from ruamel.yaml.constructor import ConstructorError, RoundTripConstructor
 from ruamel.yaml.scalarstring import DoubleQuotedScalarString, SingleQuotedScalarString
 
 from .errors import Location, SpecError
 from .expr import Expr, ExprError, parse
+from .limits import MAX_DIGITS, MAX_YAML_DEPTH
+from .yamlscan import prescan
+
+#: What to say when YAML flow style has cut an expression at a comma.
+FLOW_HINT = ("YAML flow style ({...} or [...]) ends a value at each comma, so an expression with a "
+             "comma (atan2(y, x), min(a, b)) was split: quote the expression or use block style")
+#: Characters that start the rest of an expression, not a YAML comment's text.
+_OPERATOR_START = tuple("+-*/)(,")
 
 IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 C_KEYWORDS = set(
@@ -22,31 +31,71 @@ C_KEYWORDS = set(
 )
 
 
+class _Constructor(RoundTripConstructor):
+    """ruamel's round-trip constructor, refusing integers Python cannot convert (> 4300 digits)
+    with the node's position instead of a bare ValueError."""
+
+    def construct_yaml_int(self, node):  # type: ignore[no-untyped-def]
+        digits = sum(ch.isdigit() for ch in str(node.value))
+        if digits > MAX_DIGITS:
+            raise ConstructorError(None, None, f"a number with {digits} digits (at most {MAX_DIGITS}: larger "
+                                   "numbers are beyond the double range)", node.start_mark)
+        return super().construct_yaml_int(node)
+
+
+_Constructor.add_constructor("tag:yaml.org,2002:int", _Constructor.construct_yaml_int)
+
+
 def load_yaml(text: str, filename: str) -> "Node":
     """Parse YAML text into a :class:`Node`; YAML syntax errors become :class:`SpecError`."""
+    problem = prescan(text)  # control characters, huge numbers, deep nesting: with their position
+    if problem is not None:
+        message, line, col = problem
+        raise SpecError(f"invalid YAML: {message}", Location(filename, line, col))
     yaml = YAML(typ="rt")
+    yaml.Constructor = _Constructor
     yaml.allow_duplicate_keys = False
     yaml.preserve_quotes = True  # so that columns inside quoted expressions can be corrected
     try:
         data = yaml.load(text)
+    except RecursionError:
+        raise SpecError(f"invalid YAML: nested too deeply (at most {MAX_YAML_DEPTH} levels)",
+                        Location(filename, 1, 1)) from None
     except Exception as exc:  # ruamel raises many types; all are the user's input problem
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         line = mark.line + 1 if mark is not None else None
         col = mark.column + 1 if mark is not None else None
-        problem = getattr(exc, "problem", None) or type(exc).__name__
+        problem = getattr(exc, "problem", None) or f"{type(exc).__name__}: {exc}"[:200]
+        if line is None:
+            line, col = _position_of(exc, text)
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
     return Node(data, filename, "", 1, 1)
+
+
+def _position_of(exc: Exception, text: str) -> tuple[int, int]:
+    """A ruamel ReaderError knows its character offset; anything else is placed at the start."""
+    pos = getattr(exc, "position", None)
+    if isinstance(pos, int) and 0 <= pos <= len(text):
+        return text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1
+    return 1, 1
 
 
 class Node:
     """A YAML value with the place it came from."""
 
-    def __init__(self, value: Any, file: str, path: str, line: int | None, col: int | None) -> None:
-        self.value = value
+    def __init__(self, value: Any, file: str, path: str, line: int | None, col: int | None,
+                 comment: str | None = None, flow: bool = False) -> None:
         self.file = file
         self.path = path
         self.line = line
         self.col = col
+        self.comment = comment  # a YAML comment written after the value on its line
+        self.flow = flow  # the value sits inside a flow collection ({...} or [...])
+        if isinstance(value, TaggedScalar):  # `!!str 2` is the string '2'; other tags are not ours
+            if str(value.tag.value) != "tag:yaml.org,2002:str":
+                raise self.error(f"YAML tag {value.tag.value!r} is not supported (write the plain value)")
+            value = str(value.value)
+        self.value = value
 
     # -- errors ---------------------------------------------------------
     @property
@@ -79,13 +128,17 @@ class Node:
             if not isinstance(key, str):
                 raise self.error(f"keys must be strings, got {key!r}")
             kline, kcol = _pos(self.value, key, "key")
+            flow = self.flow or _is_flow(self.value)
             if key not in known:
                 hint = f" (expected one of: {', '.join(sorted(known))})" if known else ""
+                if flow and not IDENT.match(key) and self.value[key] is None:
+                    hint += f"; {FLOW_HINT}"
                 raise SpecError(f"unknown key {key!r}{hint}", Location(self.file, kline, kcol), self._child(key))
             vline, vcol = _pos(self.value, key, "value")
             if self.value[key] is None:  # an empty value has no position of its own: use the key's
                 vline, vcol = kline, kcol
-            out[key] = Node(self.value[key], self.file, self._child(key), vline or kline, vcol or kcol)
+            out[key] = Node(self.value[key], self.file, self._child(key), vline or kline, vcol or kcol,
+                            _comment(self.value, key, vline or kline), flow)
         missing = [k for k in req if k not in out]
         if missing:
             raise self.error(f"missing required key {missing[0]!r}")
@@ -95,7 +148,9 @@ class Node:
         if not isinstance(self.value, list):
             raise self.error(f"expected a list, got {_kind(self.value)}")
         if length is not None and len(self.value) != length:
-            raise self.error(f"expected a list of {length} item(s), got {len(self.value)}")
+            unbalanced = any(isinstance(v, str) and v.count("(") != v.count(")") for v in self.value)
+            hint = f"; {FLOW_HINT}" if unbalanced and (self.flow or _is_flow(self.value)) else ""
+            raise self.error(f"expected a list of {length} item(s), got {len(self.value)}{hint}")
         if len(self.value) < min_len:
             raise self.error(f"expected at least {min_len} item(s), got {len(self.value)}")
         items = []
@@ -107,7 +162,8 @@ class Node:
                     line, col = li + 1, ci + 1
                 except (KeyError, TypeError, AttributeError):
                     pass
-            items.append(Node(v, self.file, f"{self.path}[{i}]", line, col))
+            items.append(Node(v, self.file, f"{self.path}[{i}]", line, col, _comment(self.value, i, line),
+                              self.flow or _is_flow(self.value)))
         return items
 
     def _child(self, key: str) -> str:
@@ -165,13 +221,28 @@ class Node:
             return Expr.num(Fraction(repr(float(v))))
         if not isinstance(v, str):
             raise self.error(f"expected an expression, got {_kind(v)}")
+        self._check_comment()
         try:
             return parse(str(v), names)
         except ExprError as exc:
             offset = 0
             if "\n" not in str(v):
                 offset = exc.col + (1 if isinstance(v, (DoubleQuotedScalarString, SingleQuotedScalarString)) else 0)
-            raise self.error(str(exc), offset) from None
+            message = str(exc)
+            if self.flow and str(v).count("(") != str(v).count(")"):
+                message += f"; {FLOW_HINT}"
+            raise self.error(message, offset) from None
+
+    def _check_comment(self) -> None:
+        """A YAML comment that reads like the rest of the expression (``h: x1 # + x2``) is an error:
+        YAML drops everything after `` #``."""
+        if self.comment is None:
+            return
+        text = self.comment.lstrip("#").strip()
+        if text.startswith(_OPERATOR_START):
+            raise self.error(f"the text after ' #' ({self.comment.strip()!r}) is a YAML comment and is not part of "
+                             "the expression; '#' cannot appear in an expression (remove it, or put the "
+                             "comment in words)")
 
 
 def evaluate_constant(e: Expr, node: Node) -> float:
@@ -182,6 +253,30 @@ def evaluate_constant(e: Expr, node: Node) -> float:
         return float(evaluate(e, {}))
     except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:
         raise node.error(f"cannot evaluate constant: {exc}") from None
+
+
+def _is_flow(v: Any) -> bool:
+    fa = getattr(v, "fa", None)
+    try:
+        return bool(fa is not None and fa.flow_style())
+    except (TypeError, AttributeError):
+        return False
+
+
+def _comment(container: Any, key: Any, line: int | None) -> str | None:
+    """The text of a comment that follows the value at ``key`` on the value's own line."""
+    ca = getattr(container, "ca", None)
+    entry = ca.items.get(key) if ca is not None else None
+    if not entry or line is None:
+        return None
+    stack = list(entry)
+    while stack:
+        tok = stack.pop(0)
+        if isinstance(tok, list):
+            stack.extend(tok)
+        elif tok is not None and hasattr(tok, "value") and getattr(getattr(tok, "start_mark", None), "line", -1) == line - 1:
+            return str(tok.value).split("\n")[0]
+    return None
 
 
 def _pos(m: Any, key: str, which: str) -> tuple[int | None, int | None]:
