@@ -5,7 +5,8 @@ non-finite output of NAME_constraints/NAME_control/NAME_step, an undocumented st
 output with a zeroing bit (4, 8, 16, 32), a missed NONFINITE_INPUT, a non-positive or non-finite dt
 accepted by NAME_step, or an alpha_hat that NAME_step changes on a zeroing bit or makes non-finite.
 Each case first replays its regression corpus (tests/fuzz/crashes/NAME-PRECISION/), then fuzzes for
-UKGEN_FUZZ_SECONDS (default 15) seconds. Missing clang or libFuzzer is a failure, never a skip.
+UKGEN_FUZZ_SECONDS (default 15) seconds and checks that the run reached status 0 and every status bit
+the spec can produce. Missing clang or libFuzzer is a failure, never a skip.
 """
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ import driver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = {"zhu_yang_2022": "diagonal M (formation)", "two_link_arm_circle": "full q-dependent M"}
+#: Status bits a run must reach (control and step; constraints: only 8, 16, 32 exist there): every bit,
+#: except OUTSIDE_DOMAIN (16) for the arm, which has no band (no state is outside a domain).
+REACH = {"zhu_yang_2022": 1 | 2 | 4 | 8 | 16 | 32 | 256, "two_link_arm_circle": 1 | 2 | 4 | 8 | 32 | 256}
 CASES = [(name, precision) for name in SPECS for precision in ("double", "float")]
 SECONDS = int(os.environ.get("UKGEN_FUZZ_SECONDS", "15"))
 MIN_RUNS = 1000  # a run that executes fewer inputs than this did not really fuzz
@@ -81,6 +85,13 @@ def test_fuzz_generated_c(name, precision, harness, tmp_path):
         f"{_excerpt(res.stderr)}")
     runs = re.search(r"Done (\d+) runs", res.stderr)
     assert runs and int(runs.group(1)) >= MIN_RUNS, res.stderr[-3000:]
+    # the run reached every branch of the contract, not one path: status 0 and each bit
+    seen = driver.statuses_seen(res.stderr)
+    assert seen, res.stderr[-3000:]
+    wants = {"control": REACH[name], "step": REACH[name], "constraints": REACH[name] & (8 | 16 | 32)}
+    for function, want in wants.items():
+        bits, zero = seen[function]
+        assert zero and bits & want == want, f"{function}: reached bits {bits} (status 0: {zero}), want {want}"
 
 
 def test_harness_catches_outputs_left_on_a_zeroing_bit(tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import re
 import shutil
 import struct
@@ -192,7 +193,17 @@ def run(exe: Path, seconds: int, corpus: Path, artifacts: Path, seed_inputs: lis
         (corpus / f"seed-{i:03d}").write_bytes(data)
     cmd = [str(exe), f"-max_total_time={seconds}", "-timeout=10", "-rss_limit_mb=2048",
            "-print_final_stats=1", "-seed=1", f"-artifact_prefix={artifacts}/", str(corpus)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
+    env = dict(os.environ, UKGEN_FUZZ_REPORT="1")
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120, env=env)
+
+
+def statuses_seen(stderr: str) -> dict[str, tuple[int, bool]]:
+    """{function: (union of the status bits it returned, whether it returned 0)} from a run's report."""
+    m = re.search(r"ukgen-fuzz statuses: constraints=(\d+)/(\d+) control=(\d+)/(\d+) step=(\d+)/(\d+)", stderr)
+    if not m:
+        return {}
+    v = [int(x) for x in m.groups()]
+    return {"constraints": (v[0], bool(v[1])), "control": (v[2], bool(v[3])), "step": (v[4], bool(v[5]))}
 
 
 def replay(exe: Path, inputs: list[Path]) -> subprocess.CompletedProcess:

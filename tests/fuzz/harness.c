@@ -55,7 +55,8 @@ typedef FN(_params) params;
 #define NC K(_NC)
 #define NALPHA K(_NALPHA)
 #define NPARAMS K(_NPARAMS)
-#define ZEROING (K(_STATUS_MASS_NOT_PD) | K(_STATUS_NONFINITE_INPUT) | K(_STATUS_OUTSIDE_DOMAIN) | K(_STATUS_NONFINITE_OUTPUT))
+#define ZEROING (K(_STATUS_MASS_NOT_PD) | K(_STATUS_NONFINITE_INPUT) | K(_STATUS_OUTSIDE_DOMAIN) \
+                 | K(_STATUS_NONFINITE_OUTPUT))
 #define DOCUMENTED (FUZZ_STATUS_BITS) /* every NAME_STATUS_* of the header (the driver reads them) */
 #define NVALUES (2 + 2 * NQ + NALPHA + NPARAMS)
 #define RECORD 9
@@ -184,6 +185,23 @@ static real decode(const uint8_t *rec, real nominal)
 /* Decoded input of one run, printed when an invariant fails. */
 static real V[NVALUES];
 
+/* Union of the status bits each function returned, and whether 0 was returned, over the whole run:
+ * printed at exit when UKGEN_FUZZ_REPORT is set, so the driver can check that the run reached every
+ * branch of the contract (not only one path). */
+static unsigned seen[3], seen_zero[3];
+
+static void report(void)
+{
+    fprintf(stderr, "ukgen-fuzz statuses: constraints=%u/%u control=%u/%u step=%u/%u\n", seen[0], seen_zero[0],
+            seen[1], seen_zero[1], seen[2], seen_zero[2]);
+}
+
+static void record(int which, int st)
+{
+    seen[which] |= (unsigned)st;
+    seen_zero[which] |= (st == 0);
+}
+
 static void fail(const char *function, const char *what, int status)
 {
     int i;
@@ -273,6 +291,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 
     if (!dict_ready) {
         fill_dict();
+        if (getenv("UKGEN_FUZZ_REPORT") != NULL) {
+            atexit(report);
+        }
     }
     /* nominal values: t = 0, dt = 1e-3, q = qd = 0, default alpha, default params */
     memset(nominal, 0, sizeof nominal);
@@ -311,6 +332,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     b = nan_array(NC);
     c = nan_array(NC);
     st_k = FN(_constraints)(t, q, qd, &p, A, b, c);
+    record(0, st_k);
     check_outputs("constraints", st_k, A, NC * NQ, b, NC, c, NC);
     if (!(state_finite && params_finite) && !(st_k & K(_STATUS_NONFINITE_INPUT))) {
         fail("constraints", "non-finite input without NONFINITE_INPUT", st_k);
@@ -320,6 +342,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     beta = nan_array(NC);
     ahd = nan_array(NALPHA);
     st_c = FN(_control)(t, q, qd, alpha, &p, tau, beta, ahd);
+    record(1, st_c);
     check_outputs("control", st_c, tau, NQ, beta, NC, ahd, NALPHA);
     if (!(state_finite && all_finite(alpha, NALPHA)) && !(st_c & K(_STATUS_NONFINITE_INPUT))) {
         fail("control", "non-finite t, q, qd or alpha_hat without NONFINITE_INPUT", st_c);
@@ -329,6 +352,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     beta2 = nan_array(NC);
     alpha2 = copy_of(alpha, NALPHA);
     st_s = FN(_step)(t, dt, q, qd, alpha2, &p, tau2, beta2);
+    record(2, st_s);
     check_outputs("step", st_s, tau2, NQ, beta2, NC, NULL, 0);
     dt_ok = isfinite(dt) && dt > 0;
     if (!dt_ok && !(st_s & ZEROING)) {
@@ -352,7 +376,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         if (!all_finite(alpha2, NALPHA)) {
             fail("step", "alpha_hat became non-finite", st_s);
         }
-        if (st_s != st_c || memcmp(tau2, tau, sizeof(real) * NQ) != 0 || memcmp(beta2, beta, sizeof(real) * NC) != 0) {
+        if (st_s != st_c || memcmp(tau2, tau, sizeof(real) * NQ) != 0
+            || memcmp(beta2, beta, sizeof(real) * NC) != 0) {
             fail("step", "status, tau or beta differ from control's", st_s);
         }
         for (i = 0; i < NALPHA; ++i) {
