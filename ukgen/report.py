@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .simulation import ERROR_BITS, TRANSIENT_FRACTION, SimulationResult
+from .simulation import ERROR_BITS, TRANSIENT_FRACTION, Band, SimulationResult
 
 # ---------------------------------------------------------------------------
 # Summary and output files
@@ -27,7 +27,7 @@ def _at(t: np.ndarray, x: np.ndarray, pick) -> tuple[float | None, float | None]
     return _f(x[i]), _f(t[i])
 
 
-def _band_summary(res: SimulationResult, b) -> dict[str, Any]:
+def _band_summary(res: SimulationResult, b: Band) -> dict[str, Any]:
     """One band constraint: what it limits, the range of d and sqrt(d) and whether it stayed inside."""
     t, dv = res.t, res.band_d[b.name]
     with np.errstate(invalid="ignore"):
