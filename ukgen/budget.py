@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Iterable
 
 from .expr import Expr
-from .limits import MAX_DERIVATIVE_SIZE
+from . import limits
 
 
 def derivative_size(e: Expr, variables: Iterable[str]) -> int:
@@ -84,10 +84,10 @@ def _rule(node: Expr, kids: list[_Sizes], var: set[str]) -> _Sizes:
 
 
 def over_budget(e: Expr, variables: Iterable[str]) -> str | None:
-    """A message if ``e`` is too large to differentiate (see :data:`MAX_DERIVATIVE_SIZE`)."""
+    """A message if ``e`` is too large to differentiate (see :data:`ukgen.limits.MAX_DERIVATIVE_SIZE`)."""
     n = derivative_size(e, variables)
-    if n <= MAX_DERIVATIVE_SIZE:
+    if n <= limits.MAX_DERIVATIVE_SIZE:
         return None
     return (f"expression too large to differentiate: its first and second derivatives would have about "
-            f"{n:.2g} terms (limit {MAX_DERIVATIVE_SIZE:.0e}, see 'Limits' in the README); simplify it, "
+            f"{n:.2g} terms (limit {limits.MAX_DERIVATIVE_SIZE:.0e}, see 'Limits' in the README); simplify it, "
             "e.g. write a long product as a power or move constant factors into a parameter")

@@ -7,8 +7,9 @@ derivatives of each constraint, not with the length of its text).
 """
 from __future__ import annotations
 
-#: Bytes of a spec file (a 1024-robot chain from ``ukgen scaffold`` is about 0.4 MB).
-MAX_FILE_BYTES = 2 * 1024 * 1024
+#: Bytes of a spec file (``ukgen scaffold`` writes 0.40 MB for a 1024-robot chain, 0.58 MB for a
+#: 1024-robot 3-D grid). It also bounds the YAML stage, which reads roughly 0.1 MB per second.
+MAX_FILE_BYTES = 1024 * 1024
 #: Nesting of YAML collections (a spec needs about 6).
 MAX_YAML_DEPTH = 32
 #: Digits in one run of digits (a YAML number or a number in an expression); 400 digits is beyond
