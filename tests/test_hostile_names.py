@@ -58,7 +58,7 @@ def _import_in_subprocess(module: Path, cwd: Path) -> dict:
             "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
             "print(json.dumps({'doc': m.__doc__, 'coordinates': m.COORDINATES, 'constraints': m.CONSTRAINTS,"
             " 'parameters': m.PARAMETERS}))\n")
-    res = subprocess.run([sys.executable, "-c", code, str(module)], capture_output=True, text=True, cwd=cwd)
+    res = subprocess.run([sys.executable, "-W", "error", "-c", code, str(module)], capture_output=True, text=True, cwd=cwd)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout)
 
@@ -177,3 +177,77 @@ def test_c_string_literal_compiles_to_the_same_bytes(tmp_path):
     for i, t in enumerate(texts):
         raw = t.encode("utf-8")
         assert out[80 * i:80 * i + 80] == raw + b"\x00" * (80 - len(raw))
+
+
+# ---------------------------------------------------------------------------------------------
+# Item 7: every reserved identifier is either rejected by the spec loader with a clear error, or
+# the spec that uses it builds, compiles with -Werror and imports.
+# ---------------------------------------------------------------------------------------------
+SPEC_NAMES = ["_", "__x", "_X", "math", "stdint", "linux", "NAN", "tau", "p", "numpy", "FP"]
+
+
+def _check_builds(spec: Path, out: Path, name: str) -> None:
+    from ukgen.build import build
+
+    for precision in ("double", "float"):
+        folder, _ = build(spec, out / precision, precision=precision)
+        _compile(folder / f"{name}.c", precision, out)
+    got = _import_in_subprocess(folder / f"{name}_numpy.py", out)
+    assert len(got["coordinates"]) == 2
+
+
+def test_reserved_parameter_names_are_rejected_or_compile(tmp_path):
+    """Each C/C++/Python keyword, macro of math.h/float.h/stdint.h, predefined macro, generated
+    NAME_* macro and template local as a parameter name: a SpecError that names it, or (for all
+    accepted names together, used in an expression) C that compiles with -Werror in double and
+    float and a NumPy module that imports."""
+    import re
+
+    from ukgen.emitters.reserved import generated_locals, reserved_c_names
+    from ukgen.errors import SpecError
+    from ukgen.spec import parse_spec
+
+    mini = ("version: 1\nname: coupled_carts\nparameters: {'%s': 0.5}\nsystem: {coordinates: [q0], M: [[1]]}\n"
+            "constraints: [{name: c0, servo: {h: q0, gain: 1}}]\n"
+            "controller: {kappa: 1, lambda: 0.1, k1: 1, k2: 0.1, alpha0: 1}\n"
+            "simulation: {initial: {q: [0.1], qd: [0]}}\n")
+    names = sorted(n for n in reserved_c_names("coupled_carts") | generated_locals()
+                   if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n))
+    accepted, rejected = [], []
+    for n in names:
+        try:
+            parse_spec(mini % n, "one.yaml")  # quoted: 'true' stays a name
+        except SpecError as exc:
+            assert repr(n) in str(exc) or n in str(exc), str(exc)
+            rejected.append(n)
+            continue
+        accepted.append(n)
+    for must in ("NAN", "INFINITY", "HUGE_VAL", "M_PI", "linux", "COUPLED_CARTS_NQ", "COUPLED_CARTS_ERRORS"):
+        assert must in rejected, must
+    base = SPEC.read_text()
+    accepted = [n for n in accepted if not re.search(rf"\b{n}\b", base)]  # not a name the spec already has
+    if accepted:
+        extra = "".join(f"  '{n}': 0.5\n" for n in accepted)
+        uses = " + ".join(f"{n}*s" for n in accepted)
+        spec = tmp_path / "all" / "coupled_carts.yaml"
+        spec.parent.mkdir()
+        spec.write_text(base.replace("  g: 1.0\n", "  g: 1.0\n" + extra).replace("G: [0, ks*s]", f"G: [0, ks*s + 1e-3*({uses})]"))
+        _check_builds(spec, tmp_path / "all", "coupled_carts")
+
+
+@pytest.mark.parametrize("name", SPEC_NAMES)
+def test_reserved_spec_names_are_rejected_or_compile(name, tmp_path):
+    """A spec named like a C header, a macro, a template local or '_': a SpecError naming it, or
+    C that compiles with -Werror (double and float) and a NumPy module that imports."""
+    from ukgen.errors import SpecError
+    from ukgen.spec import load_spec
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC.read_text().replace("name: coupled_carts", f"name: {name}"))
+    try:
+        load_spec(spec)
+    except SpecError as exc:
+        assert name in str(exc)
+        return
+    assert name not in ("_", "__x", "_X", "math", "stdint"), "must be rejected"
+    _check_builds(spec, tmp_path, name)
