@@ -251,3 +251,26 @@ def test_reserved_spec_names_are_rejected_or_compile(name, tmp_path):
         return
     assert name not in ("_", "__x", "_X", "math", "stdint"), "must be rejected"
     _check_builds(spec, tmp_path, name)
+
+
+def test_reserved_list_covers_the_generated_and_included_macros(tmp_path):
+    """Every macro the generated C defines (read from the generated files, CasADi backend too)
+    and every non-underscore macro gcc/clang define with <math.h>, <float.h>, <stdint.h> in C99
+    and GNU modes is in reserved_c_names (so the loader's check cannot lag behind the templates)."""
+    import re
+
+    from ukgen.build import build
+    from ukgen.emitters.reserved import reserved_c_names
+
+    folder, _ = build(SPEC, tmp_path / "u")
+    cfolder, _ = build(SPEC, tmp_path / "c", targets=("c",), backend="casadi")
+    text = "".join(p.read_text() for p in [*folder.glob("*.[ch]"), *cfolder.glob("*.[ch]")])
+    defined = set(re.findall(r"#define\s+(\w+)", text))
+    (tmp_path / "inc.c").write_text("#include <math.h>\n#include <float.h>\n#include <stdint.h>\n")
+    for cc, std in (("gcc", "c99"), ("gcc", "gnu99"), ("clang", "c99"), ("clang", "gnu11")):
+        if have(cc):
+            out = subprocess.run([cc, f"-std={std}", "-dM", "-E", str(tmp_path / "inc.c")], capture_output=True,
+                                 text=True, check=True).stdout
+            defined |= {m for m in re.findall(r"#define\s+(\w+)", out) if not m.startswith("_")}
+    missing = sorted(n for n in defined if not n.startswith("_") and n not in reserved_c_names("coupled_carts"))
+    assert not missing, missing
