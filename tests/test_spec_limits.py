@@ -145,3 +145,8 @@ def test_deep_yaml_is_located():
     assert time.monotonic() - start < 5
     block = "".join("  " * i + f"k{i}:\n" for i in range(1, 60))
     fails_fast("version: 1\n" + block, "k32:", None, "nested too deeply")
+
+
+def test_simulation_step_limit():
+    text = SYSTEM.replace("HHH", "q1").replace("simulation:\n", "simulation:\n  t_final: 1e300\n  dt: 1e-3\n")
+    fails_fast(text, "dt: 1e-3", "simulation.dt", f"at most {limits.MAX_SIMULATION_STEPS}")

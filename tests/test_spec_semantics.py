@@ -120,6 +120,8 @@ CASES = [
     # smaller list
     ("fullwidth-lookalike", system(h="q1 + \uff4d1"), ("\uff4d1", 0), "constraints[0].servo.h",
      "non-ASCII character"),
+    ("non-ascii-parameter-name", system().replace("  m: 1\n", "  m: 1\n  \uff4d2: 2\n"), ("\uff4d2", 0),
+     "parameters.\uff4d2", "non-ASCII character"),
     ("hash-in-quoted-expression", system(h="'q1 # + q2'"), ("# +", 0), "constraints[0].servo.h",
      "'#' is not allowed"),
     ("yaml-comment-eats-expression", system(h="q1 # + q2"), ("q1 #", 0), "constraints[0].servo.h",

@@ -41,3 +41,5 @@ MAX_NUMBER = 1e300
 #: :mod:`ukgen.budget`). The example specs need at most 660; measured builds (CPU time): a
 #: product of 20 factors ``(q1+i)`` 8 860 (8 s), of 30 factors 28 890 (37 s); 200 factors 8e6.
 MAX_DERIVATIVE_SIZE = 20_000
+#: Steps of a simulation (``simulation.t_final / simulation.dt``).
+MAX_SIMULATION_STEPS = 10_000_000

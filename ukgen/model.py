@@ -223,7 +223,8 @@ def _check_constants(spec: Spec) -> None:
             lo, hi = _num(cs.fields["lower"], env), _num(cs.fields["upper"], env)  # type: ignore[arg-type]
             tgt = cs.fields["target"]
             assert isinstance(tgt, Field)
-            top = 2 * math.log((hi * hi - lo * lo) / 2) if hi > lo >= 0 else math.inf
+            width = (hi * hi - lo * lo) / 2
+            top = 2 * math.log(width) if hi > lo >= 0 and 0 < width < math.inf else math.inf
             if _num(gain, env) > 0 and _num(tgt, env) > top:
                 warn(tgt.error(f"target {_num(tgt, env):g} is above the barrier's largest value "
                                f"{top:.4g} (at the band's centre): the band can never reach it"))

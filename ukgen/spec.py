@@ -14,7 +14,8 @@ from pathlib import Path
 from .emitters.reserved import reserved_name_reason, reserved_spec_name_reason
 from .errors import Location, SpecError
 from .expr import CONSTANTS, FUNCTIONS, Expr
-from .limits import MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS
+from .limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS,
+                     MAX_SIMULATION_STEPS)
 from .yamlnode import Node, _pos, load_yaml
 
 SCHEMA_VERSION = 1
@@ -389,6 +390,10 @@ class _SpecReader:
             sim.dt = m["dt"].number(positive=True)
         if sim.dt > sim.t_final:
             raise (m.get("dt") or node).error("dt is larger than t_final")
+        if sim.t_final / sim.dt > MAX_SIMULATION_STEPS:
+            raise (m.get("dt") or m.get("t_final") or node).error(
+                f"t_final / dt = {sim.t_final / sim.dt:.3g} steps: at most {MAX_SIMULATION_STEPS} "
+                "(see 'Limits' in the README)")
         if "initial" in m:
             im = m["initial"].mapping(required=["q"], optional=["qd"])
             n = len(self.Q)

@@ -177,6 +177,10 @@ class Node:
 
     def identifier(self, what: str = "name") -> str:
         s = self.string()
+        if not s.isascii():
+            bad = next(ch for ch in s if not ch.isascii())
+            raise self.error(f"{what} {s!r} is not a valid identifier: non-ASCII character {bad!r} "
+                             f"U+{ord(bad):04X} (names are ASCII letters, digits and '_')")
         if not IDENT.match(s) or s in C_KEYWORDS or keyword.iskeyword(s) or len(s) > 63:
             raise self.error(f"{what} {s!r} is not a valid identifier (letters, digits, '_'; not a C or Python keyword)")
         return s
