@@ -122,3 +122,16 @@ def test_cli_writes_file_and_stdout(tmp_path, capsys):
 
 def test_scaffold_is_deterministic():
     assert scaffold_formation(5, "grid", 3) == scaffold_formation(5, "grid", 3)
+
+
+def test_scaffold_refuses_what_the_loader_refuses(tmp_path, capsys):
+    """--robots beyond the loader's robot limit and a --name the loader refuses: exit 2, nothing written
+    (a scaffold that would not load is never produced)."""
+    from ukgen.limits import MAX_ROBOTS
+
+    out = tmp_path / "s.yaml"
+    assert main(["scaffold", "formation", "--robots", str(MAX_ROBOTS + 1), "-o", str(out)]) == 2
+    assert f"at most {MAX_ROBOTS} robots" in capsys.readouterr().err and not out.exists()
+    for name in ("int", "_"):
+        assert main(["scaffold", "formation", "--robots", "2", "--name", name, "-o", str(out)]) == 2
+        assert f"--name {name!r}" in capsys.readouterr().err and not out.exists()

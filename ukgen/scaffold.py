@@ -30,6 +30,7 @@ import sys
 
 from .cli import command, positive_int
 from .errors import UkgenError
+from .limits import MAX_ROBOTS
 from .fsutil import check_output_file, write_file
 
 TOPOLOGIES = ("chain", "ring", "grid")
@@ -57,6 +58,8 @@ def formation_layout(n_robots: int, topology: str, dim: int = 2
         raise UkgenError(f"dim must be 2 or 3, got {dim}")
     if n_robots < 2:
         raise UkgenError(f"a formation needs at least 2 robots, got {n_robots}")
+    if n_robots > MAX_ROBOTS:  # the spec loader's limit: a larger scaffold would not load
+        raise UkgenError(f"a formation has at most {MAX_ROBOTS} robots (see 'Limits' in the README), got {n_robots}")
     pos: list[list[float]] = []
     edges: list[tuple[int, int]] = []
     if topology == "chain":
