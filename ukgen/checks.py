@@ -80,6 +80,83 @@ def _plant_fields(d) -> list[tuple[list[sp.Expr], list[Field]]]:
 
 
 # ---------------------------------------------------------------------------
+_NUMPY = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
+          "atan2": np.arctan2, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "log": np.log,
+          "Abs": np.abs, "sign": np.sign}
+
+
+class _Evaluator:
+    """Evaluates SymPy expressions at one point in NumPy float64 (overflow is inf, a domain error
+    nan, never an exception), iteratively and memoised over the subexpressions all rows share:
+    linear in the size of the derivation, unlike printing it for ``lambdify``."""
+
+    def __init__(self, point: dict) -> None:
+        self.memo: dict[int, np.float64] = {}
+        self.point = point
+        self.keep: list[sp.Basic] = []  # keeps the ids in memo alive
+
+    def __call__(self, e: sp.Basic) -> np.float64:
+        memo = self.memo
+        stack = [(e, False)]
+        with np.errstate(all="ignore"):
+            while stack:
+                node, ready = stack.pop()
+                if id(node) in memo:
+                    continue
+                if node.is_Atom:
+                    memo[id(node)] = self._atom(node)
+                    self.keep.append(node)
+                    continue
+                if not ready:
+                    stack.append((node, True))
+                    stack.extend((a, False) for a in node.args)
+                    continue
+                args = [memo[id(a)] for a in node.args]
+                if node.is_Add:
+                    v = np.float64(0.0)
+                    for a in args:
+                        v = v + a
+                elif node.is_Mul:
+                    v = np.float64(1.0)
+                    for a in args:
+                        v = v * a
+                elif node.is_Pow:
+                    v = np.power(args[0], args[1])
+                else:
+                    fn = _NUMPY.get(type(node).__name__) or _NUMPY.get(getattr(node.func, "__name__", ""))
+                    if fn is None:
+                        raise _Unsupported(type(node).__name__)
+                    v = fn(*args)
+                memo[id(node)] = np.float64(v)
+                self.keep.append(node)
+        return memo[id(e)]
+
+    def _atom(self, node: sp.Basic) -> np.float64:
+        if node.is_Symbol:
+            return np.float64(self.point[node])
+        if node.is_Number or node.is_NumberSymbol:
+            try:
+                return np.float64(float(node))
+            except (OverflowError, TypeError, ValueError):
+                return np.float64(np.nan)
+        raise _Unsupported(type(node).__name__)
+
+
+class _Unsupported(Exception):
+    """A SymPy node the evaluator does not know: fall back to lambdify."""
+
+
+def _values(exprs: list[sp.Expr], syms: list[sp.Symbol], point: dict) -> list:
+    """``exprs`` at ``point`` (NumPy float64 semantics)."""
+    ev = _Evaluator(point)
+    try:
+        return [ev(e) for e in exprs]
+    except _Unsupported:
+        with np.errstate(all="ignore"):
+            return list(sp.lambdify(syms, exprs, "numpy")(*[np.float64(point[s]) for s in syms]))
+
+
+# ---------------------------------------------------------------------------
 def _check_rows(d) -> None:
     """Reject rows of A that are identically zero (or not finite symbolically)."""
     from .derivation import sample_state
@@ -97,10 +174,12 @@ def _check_rows(d) -> None:
                             cm.source.loc, cm.source.path)
     rng = random.Random(1234)
     syms = [d.t, *d.q, *d.qd, *d.params.values()]
-    with np.errstate(all="ignore"):
-        f = sp.lambdify(syms, rows, "numpy")
-        # NumPy scalars, not Python floats: an overflow (x**1e6) is inf, not an OverflowError
-        values = [f(*[np.float64(pt[s]) for s in syms]) for pt in (sample_state(d, rng) for _ in range(3))]
+    flat = [e for r in rows for e in r]
+    values = []
+    for pt in (sample_state(d, rng) for _ in range(3)):
+        # NumPy float64, not Python floats: an overflow (x**1e6) is inf, not an OverflowError
+        vals = iter(_values(flat, syms, pt))
+        values.append([[next(vals) for _ in r] for r in rows])
     for i, cm in enumerate(d.model.constraints):
         numerically_nonzero = any(abs(complex(v)) > 1e-300 for vals in values for v in vals[i] if v == v)
         if not numerically_nonzero and all(sp.simplify(e) == 0 for e in rows[i]):
@@ -183,9 +262,10 @@ def _check_initial_values(d) -> None:
         for f in fields:
             _value(f, env, "this expression")
     syms = [d.t, *d.q, *d.qd, *d.params.values()]
-    point = [np.float64(env[str(s)]) for s in syms]
-    with np.errstate(all="ignore"):
-        table = sp.lambdify(syms, [[*d.A.row(i), d.b[i], d.c[i]] for i in range(d.model.k)], "numpy")(*point)
+    point = {s: env[str(s)] for s in syms}
+    width = d.model.n + 2
+    flat = _values([e for i in range(d.model.k) for e in [*d.A.row(i), d.b[i], d.c[i]]], syms, point)
+    table = [flat[i * width:(i + 1) * width] for i in range(d.model.k)]
     for i, (cm, vals) in enumerate(zip(d.model.constraints, table)):
         for j, v in enumerate(vals):
             if not np.isfinite(complex(v)) or (isinstance(v, complex) and v.imag != 0):
