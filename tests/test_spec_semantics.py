@@ -242,3 +242,31 @@ def test_paper_spec_untouched():
     root = Path(__file__).resolve().parents[1]
     for path in sorted((root / "specs").glob("*.yaml")):
         ukgen.derive_file(path)
+
+
+def test_row_evaluator_matches_lambdify():
+    """The load-time checks' NumPy-float64 evaluator agrees with SymPy's lambdify on every example."""
+    import random
+
+    import numpy as np
+    import sympy as sp
+
+    from ukgen.checks import _Evaluator
+    from ukgen.derivation import sample_state
+
+    root = Path(__file__).resolve().parents[1]
+    for path in sorted((root / "specs").glob("*.yaml")):
+        d = ukgen.derive_file(path)
+        syms = [d.t, *d.q, *d.qd, *d.params.values()]
+        exprs = [*d.A, *d.b, *d.c, *d.phi_hat]
+        f = sp.lambdify(syms, exprs, "numpy")
+        rng = random.Random(7)
+        for _ in range(3):
+            pt = sample_state(d, rng)
+            ev = _Evaluator(pt)
+            ours = np.array([float(ev(e)) for e in exprs])
+            with np.errstate(all="ignore"):  # random states may lie outside a band: nan in both
+                ref = np.array(f(*[pt[s] for s in syms]), dtype=float)
+            ok = np.isfinite(ref)
+            assert np.array_equal(ok, np.isfinite(ours)), path
+            assert np.allclose(ours[ok], ref[ok], rtol=1e-12, atol=1e-12), path
