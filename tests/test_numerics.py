@@ -15,10 +15,9 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-import ukgen
 from conftest import ROOT
-from numerics_specs import (TOLS, arm3_spec, build_spec, cartpole_spec, crash_spec, decision, tau_bound,
-                            inv3_spec, two_rows_spec, write_spec)
+from numerics_specs import (TOLS, arm3_spec, build_spec, cartpole_spec, crash_spec, decision, inv3_spec,
+                            tau_bound, two_rows_spec, write_spec)
 from ukgen.casadi_check import relative_error, valid_states
 from ukgen.scaffold import scaffold_formation
 
@@ -47,6 +46,12 @@ def _spec_text(key: str) -> tuple[str, bool]:
         return arm3_spec(s, tag), s == 1.0
     if kind == "cartpole":
         return cartpole_spec(), True
+    if kind == "two_link_arm_circle":  # the example with its ee_x error function times s
+        text = (ROOT / "specs" / "two_link_arm_circle.yaml").read_text(encoding="utf-8")
+        h = "h: l1*cos(q1) + l2*cos(q1 + q2) - (xc + rc*cos(w*t)),"
+        assert text.count(h) == 1
+        text = text.replace(h, f"h: {s!r}*(l1*cos(q1) + l2*cos(q1 + q2) - (xc + rc*cos(w*t))),")
+        return text.replace("name: two_link_arm_circle", f"name: {tag}"), True
     if kind in ("r3", "r4"):
         return scaffold_formation(int(kind[1]), "ring", 2, kind), True
     raise KeyError(key)
@@ -136,6 +141,23 @@ def test_row_scale_invariance(make, precision, q, qd, t):
         if n0 is not None:
             tn, _, _, sn = b.npm.control(t, q, qd, [0.0])
             assert sn == n0[3] and relative_error(tn, n0[0]) <= tol
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_row_scale_invariance_on_an_example(make, precision):
+    """specs/two_link_arm_circle.yaml with its ee_x error function times 1e3: at 300 random valid
+    states (alpha_hat = 0) the same status and the same tau as the example itself."""
+    b0, b = make("two_link_arm_circle"), make("two_link_arm_circle:1000.0")
+    eps = 1e-16 if precision == "double" else 6e-8
+    tol0 = 1e-10 if precision == "double" else 1e-4
+    for t, q, qd in valid_states(b0.d, 300, 3):
+        if precision == "float":
+            t, q, qd = _f32(t, q, qd)
+        c0, c = (b0.cd, b.cd) if precision == "double" else (b0.cf, b.cf)
+        tol = max(tol0, 30 * eps * decision(b0, t, q, qd, precision)["kappa"])
+        t0, _, _, s0 = c0.control(t, q, qd, [0.0])
+        t1, _, _, s1 = c.control(t, q, qd, [0.0])
+        assert s1 == s0 and relative_error(t1, t0) <= tol, (q, qd, s0, s1, t0, t1)
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
@@ -242,18 +264,21 @@ def _sqrt85(e: float) -> float:
     return float(np.sqrt(8.5 + e))
 
 
-#: name -> (spec key, e -> (q, qd), alpha_hat): e -> 0 is the singular state
+#: name -> (spec key, e -> (q, qd), alpha_hat, q -> e): e -> 0 is the singular state
 PATHS = {
-    "arrival_centre": ("zhu_yang_2022", lambda e: ([4.0 + e, 2.0, 2.0, 2.5], [0.3, -0.2, 0.1, 0.4]), [5.0]),
-    "band_centre": ("zhu_yang_2022", lambda e: ([1.0, 5.0, 1.0 + _sqrt85(e), 5.0], [0.3, -0.2, 0.1, 0.4]), [5.0]),
-    "cartpole_band_centre": ("cartpole", lambda e: ([e, 0.1], [0.3, -0.2]), [1.0]),
-    "arm_parallel_rows": ("arm3:1.0", lambda e: ([0.7, e, 0.0], [0.3, -0.2, 0.5]), [1.0]),
+    "arrival_centre": ("zhu_yang_2022", lambda e: ([4.0 + e, 2.0, 2.5, 2.0], [0.3, -0.2, 0.1, 0.4]), [5.0],
+                       lambda q: q[0] - 4.0),
+    "band_centre": ("zhu_yang_2022", lambda e: ([1.0, 5.0, 1.0 + _sqrt85(e), 5.0], [0.3, -0.2, 0.1, 0.4]), [5.0],
+                    lambda q: (q[2] - q[0]) ** 2 + (q[3] - q[1]) ** 2 - 8.5),
+    "cartpole_band_centre": ("cartpole", lambda e: ([e, 0.1], [0.3, -0.2]), [1.0], lambda q: q[0]),
+    "arm_parallel_rows": ("arm3:1.0", lambda e: ([0.7, e, 0.0], [0.3, -0.2, 0.5]), [1.0], lambda q: q[1]),
 }
 
 
 @pytest.fixture(scope="module")
 def sweeps(make):
-    """``sweeps(path, precision)`` -> (states, {controller: (tau (N, n), status (N,))}), computed once.
+    """``sweeps(path, precision)`` -> (Built, alpha_hat, states, {controller: (tau (N, n), status (N,))},
+    decisions (numerics_specs.decision per state)), computed once.
 
     2000 points, geometric from e = 1 to 1e-12 (each of rho = COND_TOL and RANK_TOL is crossed),
     then e = 0; in float the inputs are rounded to float first and repeated states dropped."""
@@ -261,7 +286,7 @@ def sweeps(make):
 
     def get(path: str, precision: str):
         if (path, precision) not in cache:
-            key, state, alpha = PATHS[path]
+            key, state, alpha, _ = PATHS[path]
             b = make(key)
             states, seen = [], set()
             for e in [*np.geomspace(1.0, 1e-12, 2000), 0.0]:
@@ -280,7 +305,8 @@ def sweeps(make):
                 QD = np.array([s[1] for s in states]).T
                 tau, _, _, status = b.npm.control(0.3, Q, QD, alpha)
                 runs["NumPy"] = (tau.T, np.asarray(status))
-            cache[(path, precision)] = (b, alpha, states, runs)
+            decs = [decision(b, 0.3, q, qd, precision) for q, qd in states]
+            cache[(path, precision)] = (b, alpha, states, runs, decs)
         return cache[(path, precision)]
 
     return get
@@ -289,18 +315,31 @@ def sweeps(make):
 @pytest.mark.parametrize("precision", ["double", "float"])
 @pytest.mark.parametrize("path", sorted(PATHS))
 def test_continuity_into_singular_states(sweeps, path, precision):
-    """No step of tau is much larger than its neighbours: |dtau_i| <= 20 max(|dtau_i-1|,
-    |dtau_i+1|) + rounding noise (1e-9 double, 1e-2 float, of |tau|: float near rank loss keeps
-    ~eps_f / rho of the force), in the C and (double) the batched NumPy module; single == batched."""
-    b, alpha, states, runs = sweeps(path, precision)
+    """No jump: (a) no step of tau is much larger than its neighbours, |dtau_i| <= 20
+    max(|dtau_i-1|, |dtau_i+1|) + noise |tau|; (b) since a neighbour on a steep ramp can hide a
+    jump, near the thresholds (rho <= 10 COND_TOL) each step's change is also at most 10 times the
+    path's own relative change, |dtau_i| <= (10 |d ln e| + noise) |tau| (|tau| the largest within 5
+    steps): the exact force grows at most like 1/e (a singular value linear in e), damping only
+    flattens it. noise: rounding, 1e-9 double, 1e-2 float (float near rank loss keeps ~eps_f / rho
+    of the force). In the C and (double) the batched NumPy module; single == batched."""
+    b, alpha, states, runs, decs = sweeps(path, precision)
     noise = 1e-9 if precision == "double" else 1e-2
+    near = np.array([dec["rho2"] <= 10 * TOLS[precision][1] for dec in decs])
+    e = np.abs([PATHS[path][3](q) for q, _ in states])
+    with np.errstate(divide="ignore"):
+        dlog = np.abs(np.diff(np.log(e)))  # inf on the last step (e = 0): not tested by (b)
+    assert near.sum() >= 50
     for who, (tau, status) in runs.items():
         assert np.all(np.isfinite(tau)) and not np.any(status & ~(1 | 2 | 256)), who
         d = np.linalg.norm(np.diff(tau, axis=0), axis=1)
-        size = np.maximum(np.linalg.norm(tau[1:], axis=1), np.linalg.norm(tau[:-1], axis=1))
-        for i in range(1, len(d) - 1):
-            assert d[i] <= 20 * max(d[i - 1], d[i + 1]) + noise * size[i], (
-                who, i, states[i][0], states[i + 1][0], tau[i - 1:i + 3], status[i - 1:i + 3])
+        norm = np.linalg.norm(tau, axis=1)
+        for i in range(len(d)):
+            size = norm[max(0, i - 5):i + 7].max()
+            where = (who, i, states[i][0], states[i + 1][0], tau[max(0, i - 1):i + 3], status[max(0, i - 1):i + 3])
+            if 0 < i < len(d) - 1:
+                assert d[i] <= 20 * max(d[i - 1], d[i + 1]) + noise * size, where
+            if near[i] or near[i + 1]:
+                assert d[i] <= (10 * dlog[i] + noise) * size, where
     if precision == "double":
         np.testing.assert_allclose(runs["NumPy"][0], runs["C"][0], rtol=1e-9, atol=1e-9 * np.abs(runs["C"][0]).max())
         np.testing.assert_array_equal(runs["NumPy"][1], runs["C"][1])
@@ -315,12 +354,11 @@ def test_status_bits_follow_the_documented_rho(sweeps, path, precision):
     """Bits 1, 2 (regularised) set exactly where rho <= RANK_TOL, 256 where rho <= COND_TOL (or an
     S1 pivot is), rho recomputed by NumPy from the SymPy A (numerics_specs.decision); states within
     rounding of a threshold are skipped. Every regime is visited."""
-    b, _, states, runs = sweeps(path, precision)
+    b, _, states, runs, decs = sweeps(path, precision)
     rank_tol, cond_tol, _ = TOLS[precision]
     band = 1e-12 if precision == "double" else 1e-6  # absolute rounding of an equilibrated pivot
     seen = set()
-    for i, (q, qd) in enumerate(states):
-        dec = decision(b, 0.3, q, qd, precision)
+    for i, ((q, qd), dec) in enumerate(zip(states, decs)):
         close = [abs(dec[r] - tol) <= band + 1e-6 * tol for r in ("rho1", "rho2") for tol in (rank_tol, cond_tol)]
         if any(close):
             continue
@@ -335,7 +373,7 @@ def test_status_bits_follow_the_documented_rho(sweeps, path, precision):
 def test_bounded_near_singularity(sweeps, path, precision):
     """Where rho <= RANK_TOL / 2 (mu >= DAMPING / 2), ||tau|| obeys the bound derived from the
     documented damping (numerics_specs.tau_bound)."""
-    b, alpha, states, runs = sweeps(path, precision)
+    b, alpha, states, runs, _ = sweeps(path, precision)
     checked = 0
     for i, (q, qd) in enumerate(states):
         bound = tau_bound(b, 0.3, q, qd, alpha, precision)
