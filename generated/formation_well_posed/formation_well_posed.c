@@ -178,7 +178,6 @@ static int formation_well_posed_inputs_finite(formation_well_posed_real t, const
 int formation_well_posed_constraints(formation_well_posed_real t, const formation_well_posed_real q[], const formation_well_posed_real qd[], const formation_well_posed_params *p,
     formation_well_posed_real A[], formation_well_posed_real b[], formation_well_posed_real c[])
 {
-    formation_well_posed_real guard[FORMATION_WELL_POSED_NGUARD];
     int i, status = 0;
     (void)t;
     (void)qd;
@@ -189,6 +188,7 @@ int formation_well_posed_constraints(formation_well_posed_real t, const formatio
     if (!formation_well_posed_inputs_finite(t, q, qd, p)) {
         status = FORMATION_WELL_POSED_STATUS_NONFINITE_INPUT;
     } else {
+        formation_well_posed_real guard[FORMATION_WELL_POSED_NGUARD];
         const formation_well_posed_real w0 = q[0] - q[2];
         const formation_well_posed_real w1 = (p->r_min*p->r_min);
         const formation_well_posed_real w2 = -w1;

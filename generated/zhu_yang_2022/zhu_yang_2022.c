@@ -176,7 +176,6 @@ static int zhu_yang_2022_inputs_finite(zhu_yang_2022_real t, const zhu_yang_2022
 int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_params *p,
     zhu_yang_2022_real A[], zhu_yang_2022_real b[], zhu_yang_2022_real c[])
 {
-    zhu_yang_2022_real guard[ZHU_YANG_2022_NGUARD];
     int i, status = 0;
     (void)t;
     (void)qd;
@@ -187,6 +186,7 @@ int zhu_yang_2022_constraints(zhu_yang_2022_real t, const zhu_yang_2022_real q[]
     if (!zhu_yang_2022_inputs_finite(t, q, qd, p)) {
         status = ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     } else {
+        zhu_yang_2022_real guard[ZHU_YANG_2022_NGUARD];
         const zhu_yang_2022_real w0 = q[0] - q[2];
         const zhu_yang_2022_real w1 = (p->r_min*p->r_min);
         const zhu_yang_2022_real w2 = (w0*w0);
