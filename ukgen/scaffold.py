@@ -58,8 +58,6 @@ def formation_layout(n_robots: int, topology: str, dim: int = 2
         raise UkgenError(f"dim must be 2 or 3, got {dim}")
     if n_robots < 2:
         raise UkgenError(f"a formation needs at least 2 robots, got {n_robots}")
-    if n_robots > MAX_ROBOTS:  # the spec loader's limit: a larger scaffold would not load
-        raise UkgenError(f"a formation has at most {MAX_ROBOTS} robots (see 'Limits' in the README), got {n_robots}")
     pos: list[list[float]] = []
     edges: list[tuple[int, int]] = []
     if topology == "chain":
@@ -241,6 +239,9 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 @command("scaffold", "write a starting spec (a formation of N robots on a chain, ring or grid)")(_add)
 def _run(args: argparse.Namespace) -> int:
+    if args.robots > MAX_ROBOTS:  # the spec loader's limit: a larger scaffold would not load
+        raise UkgenError(f"--robots {args.robots}: a formation has at most {MAX_ROBOTS} robots "
+                         "(see 'Limits' in the README)")
     if args.out:
         check_output_file(args.out)
     text = scaffold_formation(args.robots, args.topology, args.dim, args.name)
