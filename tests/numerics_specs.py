@@ -7,7 +7,6 @@ parallel when the arm is stretched, and a cart-pole whose cart moves in a band.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -109,28 +108,28 @@ ARM_LENGTHS = (1.0, 0.8, 0.6)
 ARM_MASSES = (1.0, 1.0, 0.5)
 
 
-@functools.lru_cache(maxsize=None)
-def _arm_terms() -> tuple[tuple[tuple[str, ...], ...], tuple[str, ...], str, str]:
-    """M (3 x 3), G (3) and the end-effector position of the planar 3-link arm, as spec text."""
-    q = sp.symbols("q1 q2 q3")
-    l = sp.symbols("l1 l2 l3")
-    m = sp.symbols("m1 m2 m3")
-    g = sp.Symbol("g")
-    th = [q[0], q[0] + q[1], q[0] + q[1] + q[2]]
-    pos = []
-    for i in range(3):
-        pos.append(sp.Matrix([sum(l[a] * sp.cos(th[a]) for a in range(i + 1)),
-                              sum(l[a] * sp.sin(th[a]) for a in range(i + 1))]))
-    M = sp.zeros(3, 3)
-    V = sp.S.Zero
-    for i in range(3):
-        J = pos[i].jacobian(q)
-        M += m[i] * J.T * J
-        V += m[i] * g * pos[i][1]
-    M = M.applyfunc(lambda e: sp.trigsimp(sp.expand(e)))
-    G = [sp.diff(V, qi) for qi in q]
-    return (tuple(tuple(str(M[i, j]) for j in range(3)) for i in range(3)), tuple(str(e) for e in G),
-            str(pos[2][0]), str(pos[2][1]))
+def _arm_terms() -> tuple[list[list[str]], list[str], str, str]:
+    """M (3 x 3), G (3) and the end-effector position of the planar 3-link arm, as spec text:
+    p_i = sum_{a <= i} l_a (cos th_a, sin th_a), th_a = q1 + ... + qa; M = sum_i m_i J_i^T J_i,
+    i.e. M_jk = sum_{i >= max(j, k)} m_i sum_{a = j..i} sum_{b = k..i} l_a l_b cos(th_a - th_b);
+    G = grad of V = g sum_i m_i y_i."""
+    def th(a: int) -> str:
+        return " + ".join(f"q{c + 1}" for c in range(a + 1))
+
+    def rel(a: int, b: int) -> str:  # th_a - th_b
+        lo, hi = sorted((a, b))
+        return " + ".join(f"q{c + 1}" for c in range(lo + 1, hi + 1))
+
+    def term(a: int, b: int) -> str:
+        return f"l{a + 1}**2" if a == b else f"l{a + 1}*l{b + 1}*cos({rel(a, b)})"
+
+    M = [[" + ".join(f"m{i + 1}*({' + '.join(term(a, b) for a in range(j, i + 1) for b in range(k, i + 1))})"
+                     for i in range(max(j, k), 3)) for k in range(3)] for j in range(3)]
+    G = [" + ".join(f"m{i + 1}*g*({' + '.join(f'l{a + 1}*cos({th(a)})' for a in range(j, i + 1))})"
+                    for i in range(j, 3)) for j in range(3)]
+    px = " + ".join(f"l{a + 1}*cos({th(a)})" for a in range(3))
+    py = " + ".join(f"l{a + 1}*sin({th(a)})" for a in range(3))
+    return M, G, px, py
 
 
 def arm3_spec(s: float, name: str) -> str:
@@ -284,7 +283,7 @@ def decision(b: Built, t: float, q, qd, precision: str = "double") -> dict:
             "kappa": kappa}
 
 
-def tau_bound(b: Built, t: float, q, qd, alpha, precision: str = "double") -> float | None:
+def tau_bound(b: Built, t: float, q, qd, alpha, precision: str = "double", dec: dict | None = None) -> float | None:
     """An upper bound of ||tau|| where the documented regularisation is on (None elsewhere).
 
     With Ah = D A (D = 1/sqrt(den)) and the regularised solve refined twice (3 solves of
@@ -293,7 +292,7 @@ def tau_bound(b: Built, t: float, q, qd, alpha, precision: str = "double") -> fl
     sqrt(3 / mu): ||p2 + p3|| <= gain ||Mb|| sqrt(3/mu) ||D beta|| and, with B = Ah Mb^-1/2,
     ||p1|| <= ||Mb^1/2|| sqrt(3/m) ||D r||, r = b + A Mb^-1 (C qd + G + f), m = mu * scale."""
     rank_tol, _, damping = TOLS[precision]
-    dec = decision(b, t, q, qd, precision)
+    dec = dec or decision(b, t, q, qd, precision)
     if dec["rho2"] > rank_tol / 2:
         return None
     R = b.ref

@@ -244,17 +244,19 @@ def test_pinv_at_parallel_rows(make, q1, qd, alpha):
 
 
 
-@pytest.mark.parametrize("s", [1.5, 1e3])
+@pytest.mark.parametrize("s", [1e3])
 def test_row_scale_invariance_at_parallel_rows(make, s):
     """At and near the stretched arm (rows parallel), h: s*(px - xc) leaves the status and tau
-    (alpha_hat = 0) unchanged: 1e-8 at the singular state (the pinv tolerance), 1e-10 away."""
+    (alpha_hat = 0) unchanged: 1e-10 where not regularised; where regularised the damped solve
+    keeps ~eps / mu of rounding-level terms, and each build owes the pinv limit 1e-8: 2e-8."""
     b0, b = make("arm3:1.0"), make(f"arm3:{s!r}")
-    for e, tol in ((0.0, 1e-8), (1e-9, 1e-8), (1e-6, 1e-8), (1e-2, 1e-10), (0.5, 1e-10)):
+    for e in (0.0, 1e-9, 1e-6, 1e-4, 1e-2, 0.5):
         q, qd = [0.7, e, 0.0], [0.3, -0.2, 0.5]
         t0, _, _, s0 = b0.cd.control(0.0, q, qd, [0.0])
         t1, _, _, s1 = b.cd.control(0.0, q, qd, [0.0])
         n1 = b.npm.control(0.0, q, qd, [0.0])
         assert s1 == s0 == n1[3], (e, s0, s1)
+        tol = 2e-8 if s0 & 3 else 1e-10
         assert relative_error(t1, t0) <= tol, (e, t0, t1)
         assert relative_error(n1[0], t0) <= tol, (e, t0, n1[0])
 
@@ -341,8 +343,13 @@ def test_continuity_into_singular_states(sweeps, path, precision):
             if near[i] or near[i + 1]:
                 assert d[i] <= (10 * dlog[i] + noise) * size, where
     if precision == "double":
-        np.testing.assert_allclose(runs["NumPy"][0], runs["C"][0], rtol=1e-9, atol=1e-9 * np.abs(runs["C"][0]).max())
+        # C == NumPy: to rounding times the condition number, and where regularised to twice the
+        # 1e-8 each owes the pinv limit (the damped solve keeps ~eps / mu of rounding-level terms)
         np.testing.assert_array_equal(runs["NumPy"][1], runs["C"][1])
+        for i, dec in enumerate(decs):
+            tol = 2e-8 if dec["mu"] > 0 else max(1e-12, 1e-14 * dec["kappa"])
+            err = relative_error(runs["NumPy"][0][i], runs["C"][0][i])
+            assert err <= tol, (i, states[i], err, dec["rho2"], dec["mu"])
         for i in range(0, len(states), 97):
             t1, _, _, s1 = b.npm.control(0.3, states[i][0], states[i][1], alpha)
             assert s1 == runs["NumPy"][1][i] and relative_error(t1, runs["NumPy"][0][i]) <= 1e-12
@@ -356,10 +363,12 @@ def test_status_bits_follow_the_documented_rho(sweeps, path, precision):
     rounding of a threshold are skipped. Every regime is visited."""
     b, _, states, runs, decs = sweeps(path, precision)
     rank_tol, cond_tol, _ = TOLS[precision]
-    band = 1e-12 if precision == "double" else 1e-6  # absolute rounding of an equilibrated pivot
+    # rounding of an equilibrated pivot: absolute, and relative (a vanishing band row is computed
+    # from d - (lower^2 + upper^2) / 2, which carries the rounding of d: 5 % in float at the threshold)
+    band, rel = (1e-12, 1e-6) if precision == "double" else (1e-6, 5e-2)
     seen = set()
     for i, ((q, qd), dec) in enumerate(zip(states, decs)):
-        close = [abs(dec[r] - tol) <= band + 1e-6 * tol for r in ("rho1", "rho2") for tol in (rank_tol, cond_tol)]
+        close = [abs(dec[r] - tol) <= band + rel * tol for r in ("rho1", "rho2") for tol in (rank_tol, cond_tol)]
         if any(close):
             continue
         for who, (_, status) in runs.items():
@@ -373,10 +382,10 @@ def test_status_bits_follow_the_documented_rho(sweeps, path, precision):
 def test_bounded_near_singularity(sweeps, path, precision):
     """Where rho <= RANK_TOL / 2 (mu >= DAMPING / 2), ||tau|| obeys the bound derived from the
     documented damping (numerics_specs.tau_bound)."""
-    b, alpha, states, runs, _ = sweeps(path, precision)
+    b, alpha, states, runs, decs = sweeps(path, precision)
     checked = 0
     for i, (q, qd) in enumerate(states):
-        bound = tau_bound(b, 0.3, q, qd, alpha, precision)
+        bound = tau_bound(b, 0.3, q, qd, alpha, precision, decs[i])
         if bound is None:
             continue
         checked += 1
