@@ -1,9 +1,11 @@
 """Specs for tests/test_numerics.py (issue 13) and a one-derivation build of them.
 
-The specs are written here as YAML text: a 3-D system with two exactly dependent rows, the
-two-row system of issue 13 with a scalable row, a 3-link planar arm (point masses at the link
-ends, its mass matrix written out as sum_i m_i J_i^T J_i) whose end-effector rows become
-parallel when the arm is stretched, and a cart-pole whose cart moves in a band.
+The specs are written here as YAML text: a 3-D system with two exactly dependent rows, a 3-D
+system with a scalable row that vanishes at x = y = 0, the two-row system of issue 13 with a
+scalable row, a 3-link planar arm (point masses at the link ends, its mass matrix written out as
+sum_i m_i J_i^T J_i) whose end-effector rows become parallel when the arm is stretched, and a
+cart-pole whose cart moves in a band. ``decision`` and ``tau_bound`` recompute the documented
+rank decision and a bound of the force with NumPy, from the SymPy derivation.
 """
 from __future__ import annotations
 
@@ -205,6 +207,7 @@ class Built:
         self._abc = sp.lambdify([d.t, d.q, d.qd, [d.params[k] for k in names]], [d.A, d.M], "numpy")
 
     def Mb(self, t: float, q) -> np.ndarray:
+        """The nominal mass matrix from the SymPy derivation."""
         return np.array(self._abc(t, list(q), [0.0] * len(q), self._p)[1], dtype=float)
 
 

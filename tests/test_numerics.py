@@ -12,7 +12,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
@@ -200,9 +200,8 @@ def _vanished(key: str, make, u: list[float]):
     if key == "zhu_yang_2022":  # robot 1 exactly at its arrival centre
         return b, [p["xb1"], p["yb1"], 2.0 + 0.3 * u[0], 2.5 + 0.3 * u[1]], u[2:6]
     if key == "r3":  # the formation at its targets (inside every band), robot 2 exactly there
-        q = [p[f"{ax}t{i}"] + (0.0 if i == 2 else 0.3 * u[2 * i - 3 + j]) for i in (1, 2, 3)
-             for j, ax in enumerate("xy")]
-        return b, q, u[:6]
+        shift = [0.3 * u[0], 0.3 * u[1], 0.0, 0.0, 0.3 * u[2], 0.3 * u[3]]
+        return b, [p[f"{ax}t{i}"] + shift[2 * i - 2 + j] for i in (1, 2, 3) for j, ax in enumerate("xy")], u[:6]
     if key == "cartpole":  # band centre: d = x + 2.5 = (1 + 4) / 2
         return b, [0.0, 0.3 * u[0]], u[1:3]
     raise KeyError(key)
@@ -212,6 +211,8 @@ def _vanished(key: str, make, u: list[float]):
 @given(u=st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6), alpha=st.floats(0.0, 5.0))
 @pytest.mark.parametrize("key", ["zhu_yang_2022", "r3", "cartpole"])
 def test_pinv_at_a_vanished_row(make, key, u, alpha):
+    """Arrival row at its centre, band row at its centre: flagged, and tau (C and NumPy) within
+    1e-8 of the pinv of the equilibrated system (the zero row dropped)."""
     b, q, qd = _vanished(key, make, u)
     a = [alpha] * b.cd.NALPHA
     assert np.min(np.linalg.norm(b.A(0.4, q, qd), axis=1)) == 0.0
@@ -232,8 +233,7 @@ def test_pinv_at_parallel_rows(make, q1, qd, alpha):
     q = [q1, 0.0, 0.0]
     A = b.A(0.0, q, qd)
     sv = np.linalg.svd(A, compute_uv=False)
-    if np.min(np.linalg.norm(A, axis=1)) < 0.1 * sv[0]:
-        return  # q1 near a multiple of pi/2: a row nearly vanishes (the case above)
+    assume(np.min(np.linalg.norm(A, axis=1)) >= 0.1 * sv[0])  # q1 near k pi/2: a row nearly vanishes
     assert sv[1] <= 1e-15 * sv[0]
     tn, _, _, sn = b.npm.control(0.0, q, qd, [alpha])
     tc, _, _, sc = b.cd.control(0.0, q, qd, [alpha])
@@ -241,7 +241,6 @@ def test_pinv_at_parallel_rows(make, q1, qd, alpha):
     assert sn == sc and sc & 3 == 3
     assert relative_error(tr, tc) <= 1e-8, (tr, tc)
     assert relative_error(tr, tn) <= 1e-8, (tr, tn)
-
 
 
 @pytest.mark.parametrize("s", [1e3])
