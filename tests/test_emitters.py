@@ -61,7 +61,8 @@ def test_c_compiles_without_warnings(spec, cc, precision, generated, tmp_path):
 def test_c_numpy_sympy_agree(spec, generated):
     """>= 1000 states plus the 100 worst-conditioned of a larger draw.
 
-    C == NumPy to 1e-12 everywhere (same algorithm, different compilers). Against the SymPy/pinv
+    C == NumPy to 1e-12 at unflagged states (same algorithm, different compilers), 1e-8 where the
+    conditioning bits say rounding is amplified. Against the SymPy/pinv
     reference the bound is 1e-12 where cond(A A^T) <= 1e3, and cond * 1e-15 beyond: an
     ill-conditioned solve loses digits in any implementation, the reference's included.
     """
@@ -81,8 +82,12 @@ def test_c_numpy_sympy_agree(spec, generated):
         tn, bn, an, sn = npm.control(t, q, qd, a)
         tc, bc, ac, sc = cc.control(t, q, qd, a)
         assert sn == sc
-        worst_c_np = max(worst_c_np, relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
-        if sn & 3:  # a rank-loss fallback changes the solution by design; checked separately
+        err_c_np = max(relative_error(tn, tc), relative_error(bn, bc), relative_error(an, ac))
+        if sn & (3 | 256):  # regularised or ill conditioned: rounding amplified by up to 1/RANK_TOL
+            assert err_c_np <= 1e-8, (sn, err_c_np)
+        else:
+            worst_c_np = max(worst_c_np, err_c_np)
+        if sn & 3:  # the regularisation changes the solution by design; checked separately
             continue
         A = A_of(t, q, qd)
         cond = float(np.linalg.cond(A @ A.T))

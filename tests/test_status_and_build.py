@@ -49,14 +49,23 @@ def test_rank_loss_at_arrival_centre(paper):
 
 
 def test_near_singular_is_bounded(paper):
-    """1e-7 from the centre the exact pinv force explodes; the damped solve stays bounded and says so."""
+    """1e-9 from the centre (the row at ~3e-7 of its floor) the exact pinv force explodes; the
+    regularised solve stays bounded and says so. Where the equilibrated pivot lies between
+    RANK_TOL and COND_TOL the exact force is used, flagged ILL_CONDITIONED only."""
     npm, _, ref = paper
     p = npm.default_params()
-    q = [p["xb1"] + 1e-7, p["yb1"], 2.0, 2.5]
-    (tn, _, _, sn), _ = _both(paper, 0.3, q, [0.3, -0.2, 0.1, 0.4], [5.0])
-    tr, _, _ = ref.control(0.3, q, [0.3, -0.2, 0.1, 0.4], [5.0])
-    assert sn & npm.STATUS_RANK_LOSS_AAT
+    qd = [0.3, -0.2, 0.1, 0.4]
+    q = [p["xb1"] + 1e-9, p["yb1"], 2.0, 2.5]
+    (tn, _, _, sn), _ = _both(paper, 0.3, q, qd, [5.0])
+    tr, _, _ = ref.control(0.3, q, qd, [5.0])
+    assert sn & npm.STATUS_RANK_LOSS_AAT and sn & npm.STATUS_RANK_LOSS_AMA
     assert np.linalg.norm(tn) < 1e-3 * np.linalg.norm(tr)
+    # the arrival row is 2 (p - centre): its equilibrated diagonal is (2 e / ROW_SCALE)^2
+    e = 0.5 * npm.ROW_SCALE[1] * (npm.RANK_TOL * npm.COND_TOL) ** 0.25
+    q = [p["xb1"] + e, p["yb1"], 2.0, 2.5]
+    (tn, _, _, sn), _ = _both(paper, 0.3, q, qd, [5.0])
+    assert sn == npm.STATUS_ILL_CONDITIONED
+    assert relative_error(ref.control(0.3, q, qd, [5.0])[0], tn) < 1e-6
 
 
 def test_outside_band_and_nonfinite(paper):

@@ -90,8 +90,11 @@ static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_real 
 static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupled_carts_real den[], coupled_carts_real *mu, int flag, coupled_carts_real L[], coupled_carts_real x[])
 {
     coupled_carts_real sc[COUPLED_CARTS_NC];
+    coupled_carts_real rh[COUPLED_CARTS_NC];
+    coupled_carts_real dx[COUPLED_CARTS_NC];
     coupled_carts_real scale = 0;
-    int i, l, status = 0;
+    coupled_carts_real used;
+    int i, l, it, status = 0;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
         if (S[i * n + i] * sc[i] * sc[i] > scale) {
@@ -107,38 +110,60 @@ static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupl
         if (!(rho > COUPLED_CARTS_COND_TOL)) {
             status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
         }
-        if (*mu > 0) {
-            (void)coupled_carts_kfactor(n, S, sc, *mu, 0, L);
-            status |= flag;
+        used = *mu;
+        if (used > 0) {
+            (void)coupled_carts_kfactor(n, S, sc, used, 0, L);
         }
     } else {
-        coupled_carts_real m = *mu * scale;
-        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, m, 1, L);
-        if (!(rho > COUPLED_CARTS_RANK_TOL)) {
-            /* numerically singular although A A^T is not: Mb's conditioning */
-            m = (COUPLED_CARTS_DAMPING * scale > m) ? COUPLED_CARTS_DAMPING * scale : m;
-            (void)coupled_carts_kfactor(n, S, sc, m, 1, L);
+        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, *mu * scale, 1, L);
+        used = *mu * scale;
+        if (!(rho > 0)) {
+            /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
+             * damp it enough to succeed */
+            used = (COUPLED_CARTS_DAMPING * scale > used) ? COUPLED_CARTS_DAMPING * scale : used;
+            (void)coupled_carts_kfactor(n, S, sc, used, 1, L);
         }
         if (!(rho > COUPLED_CARTS_COND_TOL)) {
             status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
         }
-        if (m > 0) {
-            status |= flag;
-        }
+    }
+    if (used > 0) {
+        status |= flag;
     }
     for (i = 0; i < n; ++i) {
-        coupled_carts_real s = x[i] * sc[i];
-        for (l = 0; l < i; ++l) {
-            s -= L[i * n + l] * x[l];
-        }
-        x[i] = s / L[i * n + i];
+        rh[i] = x[i] * sc[i];
+        dx[i] = rh[i];
+        x[i] = 0;
     }
-    for (i = n - 1; i >= 0; --i) {
-        coupled_carts_real s = x[i];
-        for (l = i + 1; l < n; ++l) {
-            s -= L[l * n + i] * x[l];
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+     * Tikhonov) with it */
+    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+        if (it > 0) {
+            for (i = 0; i < n; ++i) {
+                coupled_carts_real s = rh[i];
+                for (l = 0; l < n; ++l) {
+                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                }
+                dx[i] = s;
+            }
         }
-        x[i] = s / L[i * n + i];
+        for (i = 0; i < n; ++i) {
+            coupled_carts_real s = dx[i];
+            for (l = 0; l < i; ++l) {
+                s -= L[i * n + l] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = n - 1; i >= 0; --i) {
+            coupled_carts_real s = dx[i];
+            for (l = i + 1; l < n; ++l) {
+                s -= L[l * n + i] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = 0; i < n; ++i) {
+            x[i] += dx[i];
+        }
     }
     for (i = 0; i < n; ++i) {
         x[i] *= sc[i];
@@ -294,7 +319,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real f2_r0 = (1.0/f2_d0);
         const coupled_carts_real f2_d1 = S2_1_1;
         const coupled_carts_real f2_r1 = (1.0/f2_d1);
-        if (COUPLED_CARTS_LIKELY(f2_d0 > COUPLED_CARTS_COND_TOL && f2_d1 > COUPLED_CARTS_COND_TOL)) {
+        if (COUPLED_CARTS_LIKELY(f2_d0 > (1.0/1048576.0)*COUPLED_CARTS_COND_TOL && f2_d1 > (1.0/1048576.0)*COUPLED_CARTS_COND_TOL)) {
             const coupled_carts_real f2_z0 = y_0;
             const coupled_carts_real f2_z1 = y_1;
             const coupled_carts_real f2_y1 = f2_r1*f2_z1;
@@ -309,8 +334,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             coupled_carts_real rb[COUPLED_CARTS_NC];
             Sb[0] = S2_0_0;
             Sb[3] = S2_1_1;
-            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
-            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
+            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
@@ -350,8 +375,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
-            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
+            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
             rb[0] = x_0;
             rb[1] = x_1;
             status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AMA, L1, rb);

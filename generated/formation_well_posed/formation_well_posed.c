@@ -96,8 +96,11 @@ static formation_well_posed_real formation_well_posed_kfactor(int n, const forma
 static int formation_well_posed_ksolve(int n, const formation_well_posed_real S[], const formation_well_posed_real den[], formation_well_posed_real *mu, int flag, formation_well_posed_real L[], formation_well_posed_real x[])
 {
     formation_well_posed_real sc[FORMATION_WELL_POSED_NC];
+    formation_well_posed_real rh[FORMATION_WELL_POSED_NC];
+    formation_well_posed_real dx[FORMATION_WELL_POSED_NC];
     formation_well_posed_real scale = 0;
-    int i, l, status = 0;
+    formation_well_posed_real used;
+    int i, l, it, status = 0;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
         if (S[i * n + i] * sc[i] * sc[i] > scale) {
@@ -113,38 +116,60 @@ static int formation_well_posed_ksolve(int n, const formation_well_posed_real S[
         if (!(rho > FORMATION_WELL_POSED_COND_TOL)) {
             status |= FORMATION_WELL_POSED_STATUS_ILL_CONDITIONED;
         }
-        if (*mu > 0) {
-            (void)formation_well_posed_kfactor(n, S, sc, *mu, 0, L);
-            status |= flag;
+        used = *mu;
+        if (used > 0) {
+            (void)formation_well_posed_kfactor(n, S, sc, used, 0, L);
         }
     } else {
-        formation_well_posed_real m = *mu * scale;
-        const formation_well_posed_real rho = formation_well_posed_kfactor(n, S, sc, m, 1, L);
-        if (!(rho > FORMATION_WELL_POSED_RANK_TOL)) {
-            /* numerically singular although A A^T is not: Mb's conditioning */
-            m = (FORMATION_WELL_POSED_DAMPING * scale > m) ? FORMATION_WELL_POSED_DAMPING * scale : m;
-            (void)formation_well_posed_kfactor(n, S, sc, m, 1, L);
+        const formation_well_posed_real rho = formation_well_posed_kfactor(n, S, sc, *mu * scale, 1, L);
+        used = *mu * scale;
+        if (!(rho > 0)) {
+            /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
+             * damp it enough to succeed */
+            used = (FORMATION_WELL_POSED_DAMPING * scale > used) ? FORMATION_WELL_POSED_DAMPING * scale : used;
+            (void)formation_well_posed_kfactor(n, S, sc, used, 1, L);
         }
         if (!(rho > FORMATION_WELL_POSED_COND_TOL)) {
             status |= FORMATION_WELL_POSED_STATUS_ILL_CONDITIONED;
         }
-        if (m > 0) {
-            status |= flag;
-        }
+    }
+    if (used > 0) {
+        status |= flag;
     }
     for (i = 0; i < n; ++i) {
-        formation_well_posed_real s = x[i] * sc[i];
-        for (l = 0; l < i; ++l) {
-            s -= L[i * n + l] * x[l];
-        }
-        x[i] = s / L[i * n + i];
+        rh[i] = x[i] * sc[i];
+        dx[i] = rh[i];
+        x[i] = 0;
     }
-    for (i = n - 1; i >= 0; --i) {
-        formation_well_posed_real s = x[i];
-        for (l = i + 1; l < n; ++l) {
-            s -= L[l * n + i] * x[l];
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+     * Tikhonov) with it */
+    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+        if (it > 0) {
+            for (i = 0; i < n; ++i) {
+                formation_well_posed_real s = rh[i];
+                for (l = 0; l < n; ++l) {
+                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                }
+                dx[i] = s;
+            }
         }
-        x[i] = s / L[i * n + i];
+        for (i = 0; i < n; ++i) {
+            formation_well_posed_real s = dx[i];
+            for (l = 0; l < i; ++l) {
+                s -= L[i * n + l] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = n - 1; i >= 0; --i) {
+            formation_well_posed_real s = dx[i];
+            for (l = i + 1; l < n; ++l) {
+                s -= L[l * n + i] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = 0; i < n; ++i) {
+            x[i] += dx[i];
+        }
     }
     for (i = 0; i < n; ++i) {
         x[i] *= sc[i];
@@ -374,7 +399,7 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
         const formation_well_posed_real f2_L2_1 = S2_2_0*f2_r1;
         const formation_well_posed_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
         const formation_well_posed_real f2_r2 = (1.0/f2_d2);
-        if (FORMATION_WELL_POSED_LIKELY(f2_d0 > 64*FORMATION_WELL_POSED_COND_TOL && f2_d1 > 64*FORMATION_WELL_POSED_COND_TOL && f2_d2 > FORMATION_WELL_POSED_COND_TOL && f2_d2 > FORMATION_WELL_POSED_COND_TOL*S2_0_0)) {
+        if (FORMATION_WELL_POSED_LIKELY(f2_d0 > (1.0/16384.0)*FORMATION_WELL_POSED_COND_TOL && f2_d1 > (1.0/16384.0)*FORMATION_WELL_POSED_COND_TOL && f2_d2 > (1.0/1048576.0)*FORMATION_WELL_POSED_COND_TOL && f2_d2 > FORMATION_WELL_POSED_COND_TOL*S2_0_0)) {
             const formation_well_posed_real f2_z0 = y_1;
             const formation_well_posed_real f2_z1 = y_2;
             const formation_well_posed_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
@@ -395,9 +420,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             Sb[6] = S2_1_0;
             Sb[7] = S2_2_0;
             Sb[8] = S2_0_0;
-            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
-            db[1] = (S2_2_2 > 64.0) ? S2_2_2 : 64.0;
-            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
+            db[1] = (S2_2_2 > 6.103515625e-05) ? S2_2_2 : 6.103515625e-05;
+            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
             rb[0] = y_1;
             rb[1] = y_2;
             rb[2] = y_0;
@@ -444,9 +469,9 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
             Sb[6] = S1_1_0;
             Sb[7] = S1_2_0;
             Sb[8] = S1_0_0;
-            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
-            db[1] = (S2_2_2 > 64.0) ? S2_2_2 : 64.0;
-            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
+            db[1] = (S2_2_2 > 6.103515625e-05) ? S2_2_2 : 6.103515625e-05;
+            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;

@@ -90,8 +90,11 @@ static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_lin
 static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[], const two_link_arm_circle_real den[], two_link_arm_circle_real *mu, int flag, two_link_arm_circle_real L[], two_link_arm_circle_real x[])
 {
     two_link_arm_circle_real sc[TWO_LINK_ARM_CIRCLE_NC];
+    two_link_arm_circle_real rh[TWO_LINK_ARM_CIRCLE_NC];
+    two_link_arm_circle_real dx[TWO_LINK_ARM_CIRCLE_NC];
     two_link_arm_circle_real scale = 0;
-    int i, l, status = 0;
+    two_link_arm_circle_real used;
+    int i, l, it, status = 0;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
         if (S[i * n + i] * sc[i] * sc[i] > scale) {
@@ -107,38 +110,60 @@ static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[],
         if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
             status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
         }
-        if (*mu > 0) {
-            (void)two_link_arm_circle_kfactor(n, S, sc, *mu, 0, L);
-            status |= flag;
+        used = *mu;
+        if (used > 0) {
+            (void)two_link_arm_circle_kfactor(n, S, sc, used, 0, L);
         }
     } else {
-        two_link_arm_circle_real m = *mu * scale;
-        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, m, 1, L);
-        if (!(rho > TWO_LINK_ARM_CIRCLE_RANK_TOL)) {
-            /* numerically singular although A A^T is not: Mb's conditioning */
-            m = (TWO_LINK_ARM_CIRCLE_DAMPING * scale > m) ? TWO_LINK_ARM_CIRCLE_DAMPING * scale : m;
-            (void)two_link_arm_circle_kfactor(n, S, sc, m, 1, L);
+        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, *mu * scale, 1, L);
+        used = *mu * scale;
+        if (!(rho > 0)) {
+            /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
+             * damp it enough to succeed */
+            used = (TWO_LINK_ARM_CIRCLE_DAMPING * scale > used) ? TWO_LINK_ARM_CIRCLE_DAMPING * scale : used;
+            (void)two_link_arm_circle_kfactor(n, S, sc, used, 1, L);
         }
         if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
             status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
         }
-        if (m > 0) {
-            status |= flag;
-        }
+    }
+    if (used > 0) {
+        status |= flag;
     }
     for (i = 0; i < n; ++i) {
-        two_link_arm_circle_real s = x[i] * sc[i];
-        for (l = 0; l < i; ++l) {
-            s -= L[i * n + l] * x[l];
-        }
-        x[i] = s / L[i * n + i];
+        rh[i] = x[i] * sc[i];
+        dx[i] = rh[i];
+        x[i] = 0;
     }
-    for (i = n - 1; i >= 0; --i) {
-        two_link_arm_circle_real s = x[i];
-        for (l = i + 1; l < n; ++l) {
-            s -= L[l * n + i] * x[l];
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+     * Tikhonov) with it */
+    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+        if (it > 0) {
+            for (i = 0; i < n; ++i) {
+                two_link_arm_circle_real s = rh[i];
+                for (l = 0; l < n; ++l) {
+                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                }
+                dx[i] = s;
+            }
         }
-        x[i] = s / L[i * n + i];
+        for (i = 0; i < n; ++i) {
+            two_link_arm_circle_real s = dx[i];
+            for (l = 0; l < i; ++l) {
+                s -= L[i * n + l] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = n - 1; i >= 0; --i) {
+            two_link_arm_circle_real s = dx[i];
+            for (l = i + 1; l < n; ++l) {
+                s -= L[l * n + i] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = 0; i < n; ++i) {
+            x[i] += dx[i];
+        }
     }
     for (i = 0; i < n; ++i) {
         x[i] *= sc[i];
@@ -342,7 +367,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
         const two_link_arm_circle_real f2_d1 = S2_1_1 - S2_1_0*f2_L1_0;
         const two_link_arm_circle_real f2_r1 = (1.0/f2_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(f2_d0 > TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S2_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(f2_d0 > (1.0/1048576.0)*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > (1.0/1048576.0)*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S2_1_1)) {
             const two_link_arm_circle_real f2_z0 = y_0;
             const two_link_arm_circle_real f2_z1 = y_1 - f2_L1_0*f2_z0;
             const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
@@ -358,8 +383,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S2_0_0;
             Sb[2] = S2_1_0;
             Sb[3] = S2_1_1;
-            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
-            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
+            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
@@ -399,8 +424,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            db[0] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
-            db[1] = (S2_1_1 > 1.0) ? S2_1_1 : 1.0;
+            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
             rb[0] = x_0;
             rb[1] = x_1;
             status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA, L1, rb);

@@ -94,8 +94,11 @@ static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_real 
 static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_yang_2022_real den[], zhu_yang_2022_real *mu, int flag, zhu_yang_2022_real L[], zhu_yang_2022_real x[])
 {
     zhu_yang_2022_real sc[ZHU_YANG_2022_NC];
+    zhu_yang_2022_real rh[ZHU_YANG_2022_NC];
+    zhu_yang_2022_real dx[ZHU_YANG_2022_NC];
     zhu_yang_2022_real scale = 0;
-    int i, l, status = 0;
+    zhu_yang_2022_real used;
+    int i, l, it, status = 0;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
         if (S[i * n + i] * sc[i] * sc[i] > scale) {
@@ -111,38 +114,60 @@ static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_y
         if (!(rho > ZHU_YANG_2022_COND_TOL)) {
             status |= ZHU_YANG_2022_STATUS_ILL_CONDITIONED;
         }
-        if (*mu > 0) {
-            (void)zhu_yang_2022_kfactor(n, S, sc, *mu, 0, L);
-            status |= flag;
+        used = *mu;
+        if (used > 0) {
+            (void)zhu_yang_2022_kfactor(n, S, sc, used, 0, L);
         }
     } else {
-        zhu_yang_2022_real m = *mu * scale;
-        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, S, sc, m, 1, L);
-        if (!(rho > ZHU_YANG_2022_RANK_TOL)) {
-            /* numerically singular although A A^T is not: Mb's conditioning */
-            m = (ZHU_YANG_2022_DAMPING * scale > m) ? ZHU_YANG_2022_DAMPING * scale : m;
-            (void)zhu_yang_2022_kfactor(n, S, sc, m, 1, L);
+        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, S, sc, *mu * scale, 1, L);
+        used = *mu * scale;
+        if (!(rho > 0)) {
+            /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
+             * damp it enough to succeed */
+            used = (ZHU_YANG_2022_DAMPING * scale > used) ? ZHU_YANG_2022_DAMPING * scale : used;
+            (void)zhu_yang_2022_kfactor(n, S, sc, used, 1, L);
         }
         if (!(rho > ZHU_YANG_2022_COND_TOL)) {
             status |= ZHU_YANG_2022_STATUS_ILL_CONDITIONED;
         }
-        if (m > 0) {
-            status |= flag;
-        }
+    }
+    if (used > 0) {
+        status |= flag;
     }
     for (i = 0; i < n; ++i) {
-        zhu_yang_2022_real s = x[i] * sc[i];
-        for (l = 0; l < i; ++l) {
-            s -= L[i * n + l] * x[l];
-        }
-        x[i] = s / L[i * n + i];
+        rh[i] = x[i] * sc[i];
+        dx[i] = rh[i];
+        x[i] = 0;
     }
-    for (i = n - 1; i >= 0; --i) {
-        zhu_yang_2022_real s = x[i];
-        for (l = i + 1; l < n; ++l) {
-            s -= L[l * n + i] * x[l];
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+     * Tikhonov) with it */
+    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+        if (it > 0) {
+            for (i = 0; i < n; ++i) {
+                zhu_yang_2022_real s = rh[i];
+                for (l = 0; l < n; ++l) {
+                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                }
+                dx[i] = s;
+            }
         }
-        x[i] = s / L[i * n + i];
+        for (i = 0; i < n; ++i) {
+            zhu_yang_2022_real s = dx[i];
+            for (l = 0; l < i; ++l) {
+                s -= L[i * n + l] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = n - 1; i >= 0; --i) {
+            zhu_yang_2022_real s = dx[i];
+            for (l = i + 1; l < n; ++l) {
+                s -= L[l * n + i] * dx[l];
+            }
+            dx[i] = s / L[i * n + i];
+        }
+        for (i = 0; i < n; ++i) {
+            x[i] += dx[i];
+        }
     }
     for (i = 0; i < n; ++i) {
         x[i] *= sc[i];
@@ -360,7 +385,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         const zhu_yang_2022_real f2_L2_1 = S2_2_0*f2_r1;
         const zhu_yang_2022_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
         const zhu_yang_2022_real f2_r2 = (1.0/f2_d2);
-        if (ZHU_YANG_2022_LIKELY(f2_d0 > 64*ZHU_YANG_2022_COND_TOL && f2_d1 > 16*ZHU_YANG_2022_COND_TOL && f2_d2 > ZHU_YANG_2022_COND_TOL && f2_d2 > ZHU_YANG_2022_COND_TOL*S2_0_0)) {
+        if (ZHU_YANG_2022_LIKELY(f2_d0 > (1.0/16384.0)*ZHU_YANG_2022_COND_TOL && f2_d1 > (1.0/65536.0)*ZHU_YANG_2022_COND_TOL && f2_d2 > (1.0/1048576.0)*ZHU_YANG_2022_COND_TOL && f2_d2 > ZHU_YANG_2022_COND_TOL*S2_0_0)) {
             const zhu_yang_2022_real f2_z0 = y_1;
             const zhu_yang_2022_real f2_z1 = y_2;
             const zhu_yang_2022_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
@@ -381,9 +406,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[6] = S2_1_0;
             Sb[7] = S2_2_0;
             Sb[8] = S2_0_0;
-            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
-            db[1] = (S2_2_2 > 16.0) ? S2_2_2 : 16.0;
-            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
+            db[1] = (S2_2_2 > 1.52587890625e-05) ? S2_2_2 : 1.52587890625e-05;
+            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
             rb[0] = y_1;
             rb[1] = y_2;
             rb[2] = y_0;
@@ -430,9 +455,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[6] = S1_1_0;
             Sb[7] = S1_2_0;
             Sb[8] = S1_0_0;
-            db[0] = (S2_1_1 > 64.0) ? S2_1_1 : 64.0;
-            db[1] = (S2_2_2 > 16.0) ? S2_2_2 : 16.0;
-            db[2] = (S2_0_0 > 1.0) ? S2_0_0 : 1.0;
+            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
+            db[1] = (S2_2_2 > 1.52587890625e-05) ? S2_2_2 : 1.52587890625e-05;
+            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;

@@ -82,6 +82,12 @@ class _BalancedSums:
 class CPrinter(_NumberLiterals, _NameTable, _BalancedSums, C99CodePrinter):
     """C99 printer; ``precision='float'`` prints ``sinf``, ``1.0F`` and so on."""
 
+    def _print_BooleanTrue(self, expr) -> str:  # noqa: N802 - C99 without stdbool.h
+        return "1"
+
+    def _print_BooleanFalse(self, expr) -> str:  # noqa: N802
+        return "0"
+
     def __init__(self, names: Mapping[sp.Symbol, str], precision: str = "double") -> None:
         alias = float32 if precision == "float" else float64
         super().__init__({"type_aliases": {real: alias}, "strict": True, "order": "none"})
@@ -160,6 +166,15 @@ class NumpyPrinter(_NumberLiterals, _NameTable, _BalancedSums, NumPyPrinter):
     def __init__(self, names: Mapping[sp.Symbol, str]) -> None:
         super().__init__({"fully_qualified_modules": True, "strict": True, "order": "none"})
         self._names = names
+
+    def _print_And(self, expr) -> str:  # noqa: N802
+        """Nested numpy.logical_and: operands may mix scalars and (B,) arrays (a constant row of A),
+        which numpy.logical_and.reduce of a tuple cannot stack."""
+        args = [self._print(a) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = f"numpy.logical_and({out}, {a})"
+        return out
 
     def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:  # noqa: N802
         if expr.exp == sp.Rational(1, 3):  # the C's cbrt: the real cube root, also of a negative base
