@@ -60,7 +60,7 @@ def test_every_named_case_exists():
     for f in ("tests/test_spec_semantics.py", "tests/test_spec_errors.py"):
         ids |= set(re.findall(r'^    \("([\w-]+)",', (ROOT / f).read_text(encoding="utf-8"), re.M))
     named = set()
-    for m in re.finditer(r"\bcases? ((?:`[\w-]+`(?:,\s*|\s+and\s+)?)+)", text):
+    for m in re.finditer(r"\bcases?\s+((?:`[\w-]+`(?:,\s*|\s+and\s+)?)+)", text):
         named |= set(re.findall(r"`([\w-]+)`", m.group(1)))
     assert len(named) > 20
     assert named <= ids, f"unknown case ids in docs/security.md: {sorted(named - ids)}"
