@@ -40,6 +40,10 @@ typedef double coupled_carts_real;
 #define COUPLED_CARTS_RANK_TOL 2.5e-7
 #define COUPLED_CARTS_DAMPING 1e-6
 #define COUPLED_CARTS_COND_TOL 1e-6
+/* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
+ *   follow: 0.0009765625
+ *   settle: 0.0009765625
+ */
 
 typedef struct {
     coupled_carts_real m1;

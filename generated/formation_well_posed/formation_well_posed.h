@@ -40,6 +40,11 @@ typedef double formation_well_posed_real;
 #define FORMATION_WELL_POSED_RANK_TOL 2.5e-7
 #define FORMATION_WELL_POSED_DAMPING 1e-6
 #define FORMATION_WELL_POSED_COND_TOL 1e-6
+/* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
+ *   spacing: 0.0009765625
+ *   arrive_r1: 0.0078125
+ *   arrive_r2: 0.0078125
+ */
 
 typedef struct {
     formation_well_posed_real m1;

@@ -40,6 +40,11 @@ typedef double zhu_yang_2022_real;
 #define ZHU_YANG_2022_RANK_TOL 2.5e-7
 #define ZHU_YANG_2022_DAMPING 1e-6
 #define ZHU_YANG_2022_COND_TOL 1e-6
+/* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
+ *   spacing: 0.0009765625
+ *   arrive_r1: 0.0078125
+ *   arrive_r2: 0.00390625
+ */
 
 typedef struct {
     zhu_yang_2022_real m1;
