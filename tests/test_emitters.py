@@ -237,7 +237,9 @@ def test_complex_constant_is_a_clear_error(tmp_path):
         build(spec, tmp_path)
     assert "complex.yaml:" in str(exc.value) and "constraints[0].servo" in str(exc.value)
     spec.write_text(base.replace("G: [0, ks*s]", "G: [0, ks*s + sqrt(-1)]"))
-    with pytest.raises(UkgenError, match="complex.yaml: the constant I is not a finite real number"):
+    # since the load-time initial-state checks (tests/test_spec_semantics.py) this is caught at its line
+    with pytest.raises(UkgenError, match=r"complex.yaml(: the constant I is not a finite real number|"
+                                         r":\d+:\d+: system\.G\[1\]: .*outside its domain)"):
         build(spec, tmp_path)
 
 
