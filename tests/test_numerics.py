@@ -199,8 +199,9 @@ def _vanished(key: str, make, u: list[float]):
     p = b.npm.default_params()
     if key == "zhu_yang_2022":  # robot 1 exactly at its arrival centre
         return b, [p["xb1"], p["yb1"], 2.0 + 0.3 * u[0], 2.5 + 0.3 * u[1]], u[2:6]
-    if key == "r3":  # the formation at its targets (inside every band), robot 2 exactly there
-        shift = [0.3 * u[0], 0.3 * u[1], 0.0, 0.0, 0.3 * u[2], 0.3 * u[3]]
+    if key == "r3":  # the formation at its targets (inside every band), robot 2 exactly there and
+        # robots 1, 3 from 0.05 to 0.25 away from theirs (their rows healthy, not vanishing)
+        shift = [0.15 + 0.1 * u[0], 0.15 + 0.1 * u[1], 0.0, 0.0, 0.15 + 0.1 * u[2], 0.15 + 0.1 * u[3]]
         return b, [p[f"{ax}t{i}"] + shift[2 * i - 2 + j] for i in (1, 2, 3) for j, ax in enumerate("xy")], u[:6]
     if key == "cartpole":  # band centre: d = x + 2.5 = (1 + 4) / 2
         return b, [0.0, 0.3 * u[0]], u[1:3]
