@@ -3,7 +3,7 @@
 Both solves, ``S2 = A A^T`` (for p2, p3) and ``S1 = A Mb^-1 A^T`` (for p1), work on the
 *row-equilibrated* system: row ``i`` of ``A`` (and of ``b``, ``c``, ``beta``) is divided by
 ``sqrt(den_i)``, ``den_i = max(||A_i||^2, ROW_SCALE_i^2)``. ``ROW_SCALE_i`` is VANISH = 1e-3 times the row's
-typical norm (a power of two fixed at build time, :func:`row_scales`), so every row but a
+typical norm (6 significant digits, fixed at build time, :func:`row_scales`), so every row but a
 vanishing one has unit length whatever the scale of its error function, and a row that *vanishes* (a band row
 at the band's centre, an arrival row at the target's centre) keeps its true, shrinking length.
 Every decision is then taken on the equilibrated ``S2`` alone, once per call, and shared by
@@ -13,10 +13,10 @@ both solves:
   (1 for orthogonal healthy rows, 0 for dependent or vanished rows);
 * ``rho <= RANK_TOL``: both systems are regularised, ``S^ + mu I`` with
   ``mu = DAMPING * (1 - rho / RANK_TOL)`` (times the largest diagonal of the equilibrated S1
-  for p1), refined once (iterated Tikhonov): continuous in the state (mu is 0 at the
+  for p1), refined twice (iterated Tikhonov): continuous in the state (mu is 0 at the
   threshold), bounded (``mu = DAMPING`` at an exactly singular state: multipliers at most
-  ``2 ||r^|| / mu``) and, at an exactly singular state, the Moore-Penrose solution of the
-  equilibrated system up to ``(mu / lambda_min+)^2``. Status
+  ``3 ||r^|| / mu``) and, at an exactly singular state, the Moore-Penrose solution of the
+  equilibrated system up to ``(mu / lambda_min+)^3``. Status
   bits RANK_LOSS_AAT and RANK_LOSS_AMA;
 * ``rho <= COND_TOL`` (or an S1 pivot at or below ``COND_TOL`` times its diagonal): status bit
   ILL_CONDITIONED, the accuracy promised for status 0 cannot be guaranteed.
@@ -36,18 +36,16 @@ import sympy as sp
 RANK_TOL = {"double": "2.5e-7", "float": "2.5e-4"}
 #: Tikhonov damping at an exactly singular state, 4 x RANK_TOL: mu = DAMPING (1 - rho / RANK_TOL)
 #: then changes the force at most ~4 times as fast as rho changes (no jump at the threshold).
-#: The regularised solve is refined once (iterated Tikhonov), so its bias against the
-#: pseudo-inverse is (mu / lambda)^2 while a direction that is singular only to rounding
-#: (sigma^2 ~ 1e-15) keeps at most ~2 sigma^2 / mu of its weight
+#: The regularised solve is refined twice (iterated Tikhonov), so its bias against the
+#: pseudo-inverse is (mu / lambda)^3 while a direction that is singular only to rounding
+#: (sigma^2 ~ 1e-15) keeps at most ~3 sigma^2 / mu of its weight
 DAMPING = {"double": "1e-6", "float": "1e-3"}
 COND_TOL = {"double": "1e-6", "float": "1e-2"}
 
 #: a row is equilibrated to unit length unless it is shorter than VANISH times its typical norm:
-#: only such vanishing rows keep a (shrinking) weight, and the power-of-two rounding of ROW_SCALE
-#: touches nothing else
+#: only such vanishing rows keep a (shrinking) weight
 VANISH = 1e-3
-#: power-of-two exponents of ROW_SCALE are clamped to this range, so ROW_SCALE^2 is a normal
-#: float and the printed constants are exact
+#: ROW_SCALE is clamped to [2^-50, 2^50], so ROW_SCALE^2 is a normal float
 MAX_SCALE_EXPONENT = 50
 #: states sampled to estimate a row's typical norm
 SAMPLES = 64
@@ -56,7 +54,7 @@ SAMPLES = 64
 def row_scales(derivation: "object") -> list[float]:
     """The floor of each row's equilibration scale: VANISH times its typical norm (the median of
     ``||A_i||`` over seeded states around the spec's initial state, inside every band, at the
-    nominal parameters), rounded to a power of two (so the constant does not depend on the last
+    nominal parameters), to 6 significant digits (so the constant does not depend on the last
     bits of a libm). A row that is zero at every sampled state gets 1."""
     d = derivation
     m = d.model  # type: ignore[attr-defined]
@@ -91,6 +89,8 @@ def row_scales(derivation: "object") -> list[float]:
         if not vals:
             out.append(1.0)
             continue
-        e = round(math.log2(VANISH * statistics.median(vals)))
-        out.append(2.0 ** max(-MAX_SCALE_EXPONENT, min(MAX_SCALE_EXPONENT, e)))
+        # 6 significant digits: the printed constant does not depend on a libm's last bits, and a
+        # constraint scaled by s (a decimal factor) gets exactly s times the floor
+        v = float(f"{VANISH * statistics.median(vals):.6g}")
+        out.append(min(max(v, 2.0 ** -MAX_SCALE_EXPONENT), 2.0 ** MAX_SCALE_EXPONENT))
     return out

@@ -52,8 +52,8 @@ def _entry(S: dict[tuple[int, int], sp.Symbol], i: int, j: int) -> sp.Expr:
 
 
 def _exact(v: float) -> sp.Expr:
-    """A power of two (or any float) as an exact SymPy number: an integer where it is one."""
-    return sp.Integer(int(v)) if float(v).is_integer() else sp.Rational(v)
+    """A float constant as a SymPy number: an integer where it is one, else a Float of its repr."""
+    return sp.Integer(int(v)) if float(v).is_integer() else sp.Float(repr(float(v)), 17)
 
 
 def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:

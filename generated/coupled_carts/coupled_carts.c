@@ -135,9 +135,9 @@ static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupl
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
-    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+    for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
                 coupled_carts_real s = rh[i];
@@ -319,7 +319,7 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
         const coupled_carts_real f2_r0 = (1.0/f2_d0);
         const coupled_carts_real f2_d1 = S2_1_1;
         const coupled_carts_real f2_r1 = (1.0/f2_d1);
-        if (COUPLED_CARTS_LIKELY(f2_d0 > (1.0/1048576.0)*COUPLED_CARTS_COND_TOL && f2_d1 > (1.0/1048576.0)*COUPLED_CARTS_COND_TOL)) {
+        if (COUPLED_CARTS_LIKELY(f2_d0 > 1e-06*COUPLED_CARTS_COND_TOL && f2_d1 > 1e-06*COUPLED_CARTS_COND_TOL)) {
             const coupled_carts_real f2_z0 = y_0;
             const coupled_carts_real f2_z1 = y_1;
             const coupled_carts_real f2_y1 = f2_r1*f2_z1;
@@ -334,8 +334,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             coupled_carts_real rb[COUPLED_CARTS_NC];
             Sb[0] = S2_0_0;
             Sb[3] = S2_1_1;
-            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
-            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
+            db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
+            db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
@@ -375,8 +375,8 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
-            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
+            db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
+            db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             rb[0] = x_0;
             rb[1] = x_1;
             status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AMA, L1, rb);

@@ -41,8 +41,8 @@ typedef double coupled_carts_real;
 #define COUPLED_CARTS_DAMPING 1e-6
 #define COUPLED_CARTS_COND_TOL 1e-6
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
- *   follow: 0.0009765625
- *   settle: 0.0009765625
+ *   follow: 0.001
+ *   settle: 0.001
  */
 
 typedef struct {

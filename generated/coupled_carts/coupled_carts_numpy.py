@@ -29,7 +29,7 @@ RANK_TOL = 2.5e-7
 DAMPING = 1e-6
 COND_TOL = 1e-6
 #: typical norm of each constraint row (the floor of its equilibration scale)
-ROW_SCALE = (0.0009765625, 0.0009765625, )
+ROW_SCALE = (0.001, 0.001, )
 
 
 #: the types _control_floats converts (numpy.bool_, str, complex: the batched code decides)
@@ -175,10 +175,11 @@ def _ksolve(S, den, mu, rhs):
         reg = used > 0
     rh = rhs * sc
     x = _solve(L, rh)
-    if reg.any():  # iterated Tikhonov: one refinement where regularised
+    if reg.any():  # iterated Tikhonov: two refinements where regularised
         n = S.shape[0]
         Se = numpy.array([[S[max(i, l), min(i, l)] for l in range(n)] for i in range(n)]) * sc[:, None, :] * sc[None, :, :]
-        x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
+        for _ in range(2):
+            x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
@@ -340,7 +341,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
         f2_r0 = (1/(f2_d0))
         f2_d1 = S2_1_1
         f2_r1 = (1/(f2_d1))
-        if not ((f2_d0 > (1/1048576)*COND_TOL) and (f2_d1 > (1/1048576)*COND_TOL)):
+        if not ((f2_d0 > 1e-06*COND_TOL) and (f2_d1 > 1e-06*COND_TOL)):
             return None
         f2_z0 = y_0
         f2_z1 = y_1
@@ -446,11 +447,11 @@ def control(t, q, qd, alpha_hat, params=None):
         f2_y0 = f2_r0*f2_z0
         y_0 = f2_y0
         y_1 = f2_y1
-        ok = numpy.broadcast_to(numpy.logical_and(numpy.greater(f2_d0, (1/1048576)*COND_TOL), numpy.greater(f2_d1, (1/1048576)*COND_TOL)), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and(numpy.greater(f2_d0, 1e-06*COND_TOL), numpy.greater(f2_d1, 1e-06*COND_TOL)), (B,))
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 9.5367431640625e-07, S2_0_0, 9.5367431640625e-07), numpy.where(S2_1_1 > 9.5367431640625e-07, S2_1_1, 9.5367431640625e-07), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), None, rhs)
             y_0 = numpy.where(ok, y_0, routine[0])
             y_1 = numpy.where(ok, y_1, routine[1])
             mu = numpy.where(ok, 0.0, mu_r)
@@ -470,7 +471,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.greater(f1_d1, COND_TOL*S1_1_1), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 9.5367431640625e-07, S2_0_0, 9.5367431640625e-07), numpy.where(S2_1_1 > 9.5367431640625e-07, S2_1_1, 9.5367431640625e-07), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), mu, rhs)
             x_0 = numpy.where(ok, x_0, routine[0])
             x_1 = numpy.where(ok, x_1, routine[1])
             reg1, ill1 = ~ok & reg_r, ~ok & ill_r

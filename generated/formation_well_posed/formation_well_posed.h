@@ -41,9 +41,9 @@ typedef double formation_well_posed_real;
 #define FORMATION_WELL_POSED_DAMPING 1e-6
 #define FORMATION_WELL_POSED_COND_TOL 1e-6
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
- *   spacing: 0.0009765625
- *   arrive_r1: 0.0078125
- *   arrive_r2: 0.0078125
+ *   spacing: 0.00071193
+ *   arrive_r1: 0.00799582
+ *   arrive_r2: 0.00603033
  */
 
 typedef struct {

@@ -135,9 +135,9 @@ static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[],
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
-    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+    for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
                 two_link_arm_circle_real s = rh[i];
@@ -367,7 +367,7 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
         const two_link_arm_circle_real f2_L1_0 = S2_1_0*f2_r0;
         const two_link_arm_circle_real f2_d1 = S2_1_1 - S2_1_0*f2_L1_0;
         const two_link_arm_circle_real f2_r1 = (1.0/f2_d1);
-        if (TWO_LINK_ARM_CIRCLE_LIKELY(f2_d0 > (1.0/1048576.0)*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > (1.0/1048576.0)*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S2_1_1)) {
+        if (TWO_LINK_ARM_CIRCLE_LIKELY(f2_d0 > 8.45303715216e-07*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > 1.7767290435999997e-06*TWO_LINK_ARM_CIRCLE_COND_TOL && f2_d1 > TWO_LINK_ARM_CIRCLE_COND_TOL*S2_1_1)) {
             const two_link_arm_circle_real f2_z0 = y_0;
             const two_link_arm_circle_real f2_z1 = y_1 - f2_L1_0*f2_z0;
             const two_link_arm_circle_real f2_y1 = f2_r1*f2_z1;
@@ -383,8 +383,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S2_0_0;
             Sb[2] = S2_1_0;
             Sb[3] = S2_1_1;
-            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
-            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
+            db[0] = (S2_0_0 > 8.45303715216e-07) ? S2_0_0 : 8.45303715216e-07;
+            db[1] = (S2_1_1 > 1.7767290435999997e-06) ? S2_1_1 : 1.7767290435999997e-06;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
@@ -424,8 +424,8 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             Sb[0] = S1_0_0;
             Sb[2] = S1_1_0;
             Sb[3] = S1_1_1;
-            db[0] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
-            db[1] = (S2_1_1 > 9.5367431640625e-07) ? S2_1_1 : 9.5367431640625e-07;
+            db[0] = (S2_0_0 > 8.45303715216e-07) ? S2_0_0 : 8.45303715216e-07;
+            db[1] = (S2_1_1 > 1.7767290435999997e-06) ? S2_1_1 : 1.7767290435999997e-06;
             rb[0] = x_0;
             rb[1] = x_1;
             status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA, L1, rb);

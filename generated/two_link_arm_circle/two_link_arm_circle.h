@@ -41,8 +41,8 @@ typedef double two_link_arm_circle_real;
 #define TWO_LINK_ARM_CIRCLE_DAMPING 1e-6
 #define TWO_LINK_ARM_CIRCLE_COND_TOL 1e-6
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
- *   ee_x: 0.0009765625
- *   ee_y: 0.0009765625
+ *   ee_x: 0.000919404
+ *   ee_y: 0.00133294
  */
 
 typedef struct {

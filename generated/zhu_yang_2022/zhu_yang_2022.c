@@ -139,9 +139,9 @@ static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_y
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, twice (iterated
+    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
-    for (it = 0; it < ((used > 0) ? 2 : 1); ++it) {
+    for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
                 zhu_yang_2022_real s = rh[i];
@@ -385,7 +385,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
         const zhu_yang_2022_real f2_L2_1 = S2_2_0*f2_r1;
         const zhu_yang_2022_real f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1);
         const zhu_yang_2022_real f2_r2 = (1.0/f2_d2);
-        if (ZHU_YANG_2022_LIKELY(f2_d0 > (1.0/16384.0)*ZHU_YANG_2022_COND_TOL && f2_d1 > (1.0/65536.0)*ZHU_YANG_2022_COND_TOL && f2_d2 > (1.0/1048576.0)*ZHU_YANG_2022_COND_TOL && f2_d2 > ZHU_YANG_2022_COND_TOL*S2_0_0)) {
+        if (ZHU_YANG_2022_LIKELY(f2_d0 > 6.80296689601e-05*ZHU_YANG_2022_COND_TOL && f2_d1 > 2.1193132960000003e-05*ZHU_YANG_2022_COND_TOL && f2_d2 > 5.068443249000001e-07*ZHU_YANG_2022_COND_TOL && f2_d2 > ZHU_YANG_2022_COND_TOL*S2_0_0)) {
             const zhu_yang_2022_real f2_z0 = y_1;
             const zhu_yang_2022_real f2_z1 = y_2;
             const zhu_yang_2022_real f2_z2 = y_0 - (f2_L2_0*f2_z0 + f2_L2_1*f2_z1);
@@ -406,9 +406,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[6] = S2_1_0;
             Sb[7] = S2_2_0;
             Sb[8] = S2_0_0;
-            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
-            db[1] = (S2_2_2 > 1.52587890625e-05) ? S2_2_2 : 1.52587890625e-05;
-            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[0] = (S2_1_1 > 6.80296689601e-05) ? S2_1_1 : 6.80296689601e-05;
+            db[1] = (S2_2_2 > 2.1193132960000003e-05) ? S2_2_2 : 2.1193132960000003e-05;
+            db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
             rb[0] = y_1;
             rb[1] = y_2;
             rb[2] = y_0;
@@ -455,9 +455,9 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             Sb[6] = S1_1_0;
             Sb[7] = S1_2_0;
             Sb[8] = S1_0_0;
-            db[0] = (S2_1_1 > 6.103515625e-05) ? S2_1_1 : 6.103515625e-05;
-            db[1] = (S2_2_2 > 1.52587890625e-05) ? S2_2_2 : 1.52587890625e-05;
-            db[2] = (S2_0_0 > 9.5367431640625e-07) ? S2_0_0 : 9.5367431640625e-07;
+            db[0] = (S2_1_1 > 6.80296689601e-05) ? S2_1_1 : 6.80296689601e-05;
+            db[1] = (S2_2_2 > 2.1193132960000003e-05) ? S2_2_2 : 2.1193132960000003e-05;
+            db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;

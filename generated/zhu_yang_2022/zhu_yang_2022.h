@@ -41,9 +41,9 @@ typedef double zhu_yang_2022_real;
 #define ZHU_YANG_2022_DAMPING 1e-6
 #define ZHU_YANG_2022_COND_TOL 1e-6
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
- *   spacing: 0.0009765625
- *   arrive_r1: 0.0078125
- *   arrive_r2: 0.00390625
+ *   spacing: 0.00071193
+ *   arrive_r1: 0.00824801
+ *   arrive_r2: 0.0046036
  */
 
 typedef struct {

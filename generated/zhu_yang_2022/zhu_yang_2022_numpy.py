@@ -29,7 +29,7 @@ RANK_TOL = 2.5e-7
 DAMPING = 1e-6
 COND_TOL = 1e-6
 #: typical norm of each constraint row (the floor of its equilibration scale)
-ROW_SCALE = (0.0009765625, 0.0078125, 0.00390625, )
+ROW_SCALE = (0.00071193, 0.00824801, 0.0046036, )
 
 
 #: the types _control_floats converts (numpy.bool_, str, complex: the batched code decides)
@@ -179,10 +179,11 @@ def _ksolve(S, den, mu, rhs):
         reg = used > 0
     rh = rhs * sc
     x = _solve(L, rh)
-    if reg.any():  # iterated Tikhonov: one refinement where regularised
+    if reg.any():  # iterated Tikhonov: two refinements where regularised
         n = S.shape[0]
         Se = numpy.array([[S[max(i, l), min(i, l)] for l in range(n)] for i in range(n)]) * sc[:, None, :] * sc[None, :, :]
-        x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
+        for _ in range(2):
+            x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
@@ -415,7 +416,7 @@ def _control_floats(t, q, qd, alpha_hat, params):
         f2_L2_1 = S2_2_0*f2_r1
         f2_d2 = S2_0_0 - (S2_1_0*f2_L2_0 + S2_2_0*f2_L2_1)
         f2_r2 = (1/(f2_d2))
-        if not ((f2_d0 > (1/16384)*COND_TOL) and (f2_d1 > (1/65536)*COND_TOL) and (f2_d2 > (1/1048576)*COND_TOL) and (f2_d2 > COND_TOL*S2_0_0)):
+        if not ((f2_d0 > 6.80296689601e-05*COND_TOL) and (f2_d1 > 2.1193132960000003e-05*COND_TOL) and (f2_d2 > 5.068443249000001e-07*COND_TOL) and (f2_d2 > COND_TOL*S2_0_0)):
             return None
         f2_z0 = y_1
         f2_z1 = y_2
@@ -561,11 +562,11 @@ def control(t, q, qd, alpha_hat, params=None):
         y_1 = f2_y0
         y_2 = f2_y1
         y_0 = f2_y2
-        ok = numpy.broadcast_to(numpy.logical_and(numpy.logical_and(numpy.logical_and(numpy.greater(f2_d0, (1/16384)*COND_TOL), numpy.greater(f2_d1, (1/65536)*COND_TOL)), numpy.greater(f2_d2, (1/1048576)*COND_TOL)), numpy.greater(f2_d2, COND_TOL*S2_0_0)), (B,))
+        ok = numpy.broadcast_to(numpy.logical_and(numpy.logical_and(numpy.logical_and(numpy.greater(f2_d0, 6.80296689601e-05*COND_TOL), numpy.greater(f2_d1, 2.1193132960000003e-05*COND_TOL)), numpy.greater(f2_d2, 5.068443249000001e-07*COND_TOL)), numpy.greater(f2_d2, COND_TOL*S2_0_0)), (B,))
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_1_0), (2, 1, S2_2_0), (2, 2, S2_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.103515625e-05, S2_1_1, 6.103515625e-05), numpy.where(S2_2_2 > 1.52587890625e-05, S2_2_2, 1.52587890625e-05), numpy.where(S2_0_0 > 9.5367431640625e-07, S2_0_0, 9.5367431640625e-07), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_1_0), (2, 1, S2_2_0), (2, 2, S2_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), None, rhs)
             y_1 = numpy.where(ok, y_1, routine[0])
             y_2 = numpy.where(ok, y_2, routine[1])
             y_0 = numpy.where(ok, y_0, routine[2])
@@ -592,7 +593,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.greater(f1_d2, COND_TOL*S1_0_0), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_1_0), (2, 1, S1_2_0), (2, 2, S1_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.103515625e-05, S2_1_1, 6.103515625e-05), numpy.where(S2_2_2 > 1.52587890625e-05, S2_2_2, 1.52587890625e-05), numpy.where(S2_0_0 > 9.5367431640625e-07, S2_0_0, 9.5367431640625e-07), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_1_0), (2, 1, S1_2_0), (2, 2, S1_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), mu, rhs)
             x_1 = numpy.where(ok, x_1, routine[0])
             x_2 = numpy.where(ok, x_2, routine[1])
             x_0 = numpy.where(ok, x_0, routine[2])
