@@ -343,11 +343,12 @@ def test_continuity_into_singular_states(sweeps, path, precision):
             if near[i] or near[i + 1]:
                 assert d[i] <= (10 * dlog[i] + noise) * size, where
     if precision == "double":
-        # C == NumPy: to rounding times the condition number, and where regularised to twice the
-        # 1e-8 each owes the pinv limit (the damped solve keeps ~eps / mu of rounding-level terms)
+        # C == NumPy: to rounding times the condition number; where regularised, a direction
+        # singular to within sigma keeps the weight ~2 sigma / mu, so the two roundings of A
+        # (sigma ~ eps) differ by ~2 eps / mu = 2e-10 of ||r^||, up to ~100 ||x^|| here: 1e-7
         np.testing.assert_array_equal(runs["NumPy"][1], runs["C"][1])
         for i, dec in enumerate(decs):
-            tol = 2e-8 if dec["mu"] > 0 else max(1e-12, 1e-14 * dec["kappa"])
+            tol = 1e-7 if dec["mu"] > 0 else max(1e-12, 1e-14 * dec["kappa"])
             err = relative_error(runs["NumPy"][0][i], runs["C"][0][i])
             assert err <= tol, (i, states[i], err, dec["rho2"], dec["mu"])
         for i in range(0, len(states), 97):
