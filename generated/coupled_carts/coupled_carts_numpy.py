@@ -183,6 +183,23 @@ def _ksolve(S, den, mu, rhs):
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
+def _on_columns(ok, S, den, mu, rhs):
+    """_ksolve on the batch columns where the straight-line test failed (usually few), as full-size
+    results: (x, mu, regularised, ill), zeros where ok."""
+    idx = numpy.flatnonzero(~ok)
+    B = ok.shape[0]
+    x, m, reg, ill = _ksolve(S[:, :, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
+    X = numpy.zeros((rhs.shape[0], B))
+    X[:, idx] = x
+    M = numpy.zeros(B)
+    M[idx] = m
+    R = numpy.zeros(B, dtype=bool)
+    R[idx] = reg
+    ILL = numpy.zeros(B, dtype=bool)
+    ILL[idx] = ill
+    return X, M, R, ILL
+
+
 def constraints(t, q, qd, params=None):
     """(A, b, c, status) as in the C function coupled_carts_constraints: A (NC, NQ[, B]), b and c
     (NC[, B]) of A q' = c and A q'' = b; all three are zero where status has NONFINITE_INPUT
@@ -451,7 +468,7 @@ def control(t, q, qd, alpha_hat, params=None):
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S2_0_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), None, rhs)
             y_0 = numpy.where(ok, y_0, routine[0])
             y_1 = numpy.where(ok, y_1, routine[1])
             mu = numpy.where(ok, 0.0, mu_r)
@@ -471,7 +488,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.greater(f1_d1, COND_TOL*S1_1_1), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), ], B), mu, rhs)
             x_0 = numpy.where(ok, x_0, routine[0])
             x_1 = numpy.where(ok, x_1, routine[1])
             reg1, ill1 = ~ok & reg_r, ~ok & ill_r

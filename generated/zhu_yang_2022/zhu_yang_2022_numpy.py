@@ -187,6 +187,23 @@ def _ksolve(S, den, mu, rhs):
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
+def _on_columns(ok, S, den, mu, rhs):
+    """_ksolve on the batch columns where the straight-line test failed (usually few), as full-size
+    results: (x, mu, regularised, ill), zeros where ok."""
+    idx = numpy.flatnonzero(~ok)
+    B = ok.shape[0]
+    x, m, reg, ill = _ksolve(S[:, :, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
+    X = numpy.zeros((rhs.shape[0], B))
+    X[:, idx] = x
+    M = numpy.zeros(B)
+    M[idx] = m
+    R = numpy.zeros(B, dtype=bool)
+    R[idx] = reg
+    ILL = numpy.zeros(B, dtype=bool)
+    ILL[idx] = ill
+    return X, M, R, ILL
+
+
 def constraints(t, q, qd, params=None):
     """(A, b, c, status) as in the C function zhu_yang_2022_constraints: A (NC, NQ[, B]), b and c
     (NC[, B]) of A q' = c and A q'' = b; all three are zero where status has NONFINITE_INPUT
@@ -566,7 +583,7 @@ def control(t, q, qd, alpha_hat, params=None):
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_1_0), (2, 1, S2_2_0), (2, 2, S2_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_1_0), (2, 1, S2_2_0), (2, 2, S2_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), None, rhs)
             y_1 = numpy.where(ok, y_1, routine[0])
             y_2 = numpy.where(ok, y_2, routine[1])
             y_0 = numpy.where(ok, y_0, routine[2])
@@ -593,7 +610,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.greater(f1_d2, COND_TOL*S1_0_0), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _ksolve(_lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_1_0), (2, 1, S1_2_0), (2, 2, S1_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_1_0), (2, 1, S1_2_0), (2, 2, S1_0_0), ], B), _stack([numpy.where(S2_1_1 > 6.80296689601e-05, S2_1_1, 6.80296689601e-05), numpy.where(S2_2_2 > 2.1193132960000003e-05, S2_2_2, 2.1193132960000003e-05), numpy.where(S2_0_0 > 5.068443249000001e-07, S2_0_0, 5.068443249000001e-07), ], B), mu, rhs)
             x_1 = numpy.where(ok, x_1, routine[0])
             x_2 = numpy.where(ok, x_2, routine[1])
             x_0 = numpy.where(ok, x_0, routine[2])
