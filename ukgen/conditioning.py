@@ -33,13 +33,13 @@ import statistics
 import sympy as sp
 
 #: per precision, as C literals (without the float suffix)
-RANK_TOL = {"double": "2.5e-7", "float": "2.5e-4"}
+RANK_TOL = {"double": "5e-7", "float": "2.5e-4"}
 #: Tikhonov damping at an exactly singular state, 4 x RANK_TOL: mu = DAMPING (1 - rho / RANK_TOL)
 #: then changes the force at most ~4 times as fast as rho changes (no jump at the threshold).
 #: The regularised solve is refined twice (iterated Tikhonov), so its bias against the
 #: pseudo-inverse is (mu / lambda)^3 while a direction that is singular only to rounding
 #: (sigma^2 ~ 1e-15) keeps at most ~3 sigma^2 / mu of its weight
-DAMPING = {"double": "1e-6", "float": "1e-3"}
+DAMPING = {"double": "2e-6", "float": "1e-3"}
 COND_TOL = {"double": "1e-6", "float": "1e-2"}
 
 #: a row is equilibrated to unit length unless it is shorter than VANISH times its typical norm:

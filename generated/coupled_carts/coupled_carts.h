@@ -37,8 +37,8 @@ typedef double coupled_carts_real;
  * regularises both with mu I, mu = DAMPING (1 - rho / RANK_TOL) (bits RANK_LOSS_AAT, RANK_LOSS_AMA);
  * rho <= COND_TOL, or a pivot of A Mb^-1 A^T at or below COND_TOL times its diagonal, sets
  * ILL_CONDITIONED. */
-#define COUPLED_CARTS_RANK_TOL 2.5e-7
-#define COUPLED_CARTS_DAMPING 1e-6
+#define COUPLED_CARTS_RANK_TOL 5e-7
+#define COUPLED_CARTS_DAMPING 2e-6
 #define COUPLED_CARTS_COND_TOL 1e-6
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   follow: 0.001

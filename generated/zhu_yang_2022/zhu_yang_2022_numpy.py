@@ -25,8 +25,8 @@ STATUS_OUTSIDE_DOMAIN = 16  # the state is outside a band (a barrier is undefine
 STATUS_NONFINITE_OUTPUT = 32  # a computed value was not finite: outputs are zero
 STATUS_ILL_CONDITIONED = 256  # the equilibrated k x k systems were ill conditioned: the promised accuracy of tau is not guaranteed (outputs valid)
 _ERRORS = STATUS_MASS_NOT_PD | STATUS_NONFINITE_INPUT | STATUS_OUTSIDE_DOMAIN | STATUS_NONFINITE_OUTPUT
-RANK_TOL = 2.5e-7
-DAMPING = 1e-6
+RANK_TOL = 5e-7
+DAMPING = 2e-6
 COND_TOL = 1e-6
 #: typical norm of each constraint row (the floor of its equilibration scale)
 ROW_SCALE = (0.00071193, 0.00824801, 0.0046036, )
