@@ -368,3 +368,19 @@ def test_embed_keep_is_published_without_following_symlinks(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     rc, err = _run(["embed-check", str(_spec(tmp_path)), "--keep", str(tmp_path / "afile")], capsys)
     assert rc == 2 and "--keep folder" in err and "not a folder" in err
+
+
+def test_recursion_after_the_derivation_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    """A RecursionError in a stage after the derivation (the loader and the derivation report their
+    own at the expression's line): exit 2 naming the spec, not an internal error."""
+    import ukgen.emitters.c
+
+    def deep(plan, precision="double"):
+        raise RecursionError("maximum recursion depth exceeded")
+
+    monkeypatch.setattr(ukgen.emitters.c, "emit_c", deep)
+    spec = Path(__file__).resolve().parents[1] / "specs" / "zhu_yang_2022.yaml"
+    code = main(["build", str(spec), "-o", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "nested too deeply" in err and "zhu_yang_2022.yaml" in err and "internal error" not in err

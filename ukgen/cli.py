@@ -141,6 +141,12 @@ def _main(argv: Sequence[str] | None) -> int:
         except (OSError, ValueError):
             pass
         return 1
+    except RecursionError:  # SymPy or a printer on an expression deeper than its stack allows
+        spec = next((a for a in (argv if argv is not None else sys.argv[1:]) if str(a).endswith((".yaml", ".yml"))), "")
+        print(f"ukgen: error: {spec + ': ' if spec else ''}an expression is nested too deeply to process "
+              f"(Python's recursion limit was reached in SymPy or a printer): simplify or split it",
+              file=sys.stderr)
+        return 2
     except OSError as exc:  # a path the checks did not foresee: still the path and the reason, exit 2
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"ukgen: error: {where}{exc.strerror or exc}", file=sys.stderr)
