@@ -300,6 +300,10 @@ def test_sigint_at_several_moments(built, tmp_path):
         assert "Traceback" not in err, err
         if proc.returncode == 130:
             assert err.strip() == "ukgen: interrupted"
+        elif proc.returncode == -signal.SIGINT:
+            # the build had finished: the signal reached the interpreter's own shutdown, after
+            # main() returned, where Python has restored the default action (outside ukgen's reach)
+            assert "wrote" in out or err == "", (out, err)
         else:
             assert proc.returncode == 0, err
         seen.append(proc.returncode)
