@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from . import __version__
+from .conditioning import row_scales
 from .derivation import Derivation
 from .kernel import Kernel, count_ops, cse
-from .conditioning import COND_TOL, DAMPING, RANK_TOL, row_scales  # noqa: F401 (tolerances, per precision)
 from .linalg import SolveProgram, fill_reducing_order, permute, solve_program
 
 #: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
@@ -112,7 +112,7 @@ class Plan:
     tail: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
     mass_rep: list[int] = field(default_factory=list)
-    #: typical norm of each row of A (a power of two): the floor of its equilibration scale
+    #: ROW_SCALE of each row of A (VANISH times its typical norm): the floor of its equilibration scale
     row_scale: list[float] = field(default_factory=list)
 
     def den_entries(self, kind: str) -> list[tuple[sp.Symbol, float]]:

@@ -12,7 +12,8 @@ from typing import Callable
 
 import sympy as sp
 
-from ..controller import COND_TOL, DAMPING, RANK_TOL, STATUS_FLAGS, Plan, parse_ref, ref
+from ..conditioning import COND_TOL, DAMPING, RANK_TOL
+from ..controller import STATUS_FLAGS, Plan, parse_ref, ref
 from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import balanced_sum, c_literal, make_printer
 

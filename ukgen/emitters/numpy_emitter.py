@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..controller import COND_TOL, DAMPING, RANK_TOL, STATUS_FLAGS, Plan, ref
+from ..conditioning import COND_TOL, DAMPING, RANK_TOL
+from ..controller import STATUS_FLAGS, Plan, ref
 from .common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
 from .printers import make_printer
 
