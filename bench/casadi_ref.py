@@ -1,6 +1,6 @@
 """CasADi controllers for the benchmark.
 
-The controller is ukgen's CasADi backend formulation (``ukgen.emitters.casadi_backend``);
+The controller is ukgen's CasADi backend formulation (``ukgen.codegen.casadi_backend``);
 this module adds the variant with CasADi's own common-subexpression elimination
 (``Function`` option ``cse=True``), a stronger baseline than the backend's default. The C
 entry point has the signature of ``NAME_control`` with its own parameter struct.
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ukgen.emitters.casadi_backend import casadi_controller
+from ukgen.codegen.casadi_backend import casadi_controller
 
 GAINS = ("kappa", "lambda", "k1", "k2")
 

@@ -51,7 +51,7 @@ class NaiveController:
 
 
 def naive_controller(d) -> NaiveController:
-    """Eqs. 16-23 from a :class:`ukgen.derivation.Derivation`, fully symbolic."""
+    """Eqs. 16-23 from a :class:`ukgen.symbolic.derivation.Derivation`, fully symbolic."""
     A, b, c, M, C, G, f = d.A, d.b, d.c, d.M, d.C, d.G, d.f
     qd = sp.Matrix(d.qd)
     gains = [sp.Symbol(f"gain_{g}") for g in GAINS]
@@ -98,8 +98,8 @@ def c_source(nc: NaiveController, func: str, header: str, params_type: str, use_
 
 
 def op_count(exprs) -> int:
-    """Operations as ukgen counts them (``ukgen.kernel.count_ops``)."""
-    from ukgen.kernel import count_ops
+    """Operations as ukgen counts them (``ukgen.synthesis.kernel.count_ops``)."""
+    from ukgen.synthesis.kernel import count_ops
 
     return int(sum(count_ops(e) for e in exprs))
 

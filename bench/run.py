@@ -58,7 +58,7 @@ def param_values(model) -> dict[str, float]:
 
 def states_for(d, count: int, seed: int = 7) -> list:
     """``count`` valid states (t, q, qd, alpha_hat); alpha_hat varied around alpha0."""
-    from ukgen.casadi_check import valid_states
+    from ukgen.symbolic.casadi_check import valid_states
 
     base = valid_states(d, count, seed)
     if not base:
@@ -101,10 +101,10 @@ def verdict(ok: bool) -> str:
 # implementations of one spec
 # ---------------------------------------------------------------------------
 def spec_impls(path: Path, idx: int, workdir: Path, extra: bool, report: dict) -> list[cbench.CImpl]:
-    from ukgen.build import generate_files, plan_for
-    from ukgen.derivation import derive
-    from ukgen.model import build_model
-    from ukgen.spec import load_spec
+    from ukgen.codegen.build import generate_files, plan_for
+    from ukgen.symbolic.derivation import derive
+    from ukgen.symbolic.model import build_model
+    from ukgen.spec.loader import load_spec
 
     spec = load_spec(path)
     model = build_model(spec)
@@ -146,7 +146,7 @@ def spec_impls(path: Path, idx: int, workdir: Path, extra: bool, report: dict) -
     cfiles = generate_files(path, backend="casadi")
     add("casadi", "CasADi C (ukgen --backend casadi)", "double", f"{name}_casadi_control", f"{name}_casadi.h",
         f"{name}_casadi_params", cfiles)
-    info["casadi_source"] = "ukgen.build.generate_files(spec, backend='casadi')"
+    info["casadi_source"] = "ukgen.codegen.build.generate_files(spec, backend='casadi')"
     fn = casadi_ref.controller_function(model, f"{name}_cas_count")
     info["casadi_instructions"] = fn.n_instructions()
     info["casadi_ops"] = casadi_ref.arithmetic_ops(fn)
@@ -194,7 +194,7 @@ def spec_impls(path: Path, idx: int, workdir: Path, extra: bool, report: dict) -
 
 def check_table(impls: list[cbench.CImpl], checks: dict) -> tuple[str, dict]:
     """Max norm-wise relative difference of tau against the group's ukgen C (double)."""
-    from ukgen.casadi_check import relative_error
+    from ukgen.symbolic.casadi_check import relative_error
 
     rows, errs = [], {}
     by_group: dict[str, list[cbench.CImpl]] = {}
@@ -354,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     emit(f"Naive SymPy for {paper_name}: {pinfo['naive_tree_ops']:,} ops as one tree (no CSE), "
          f"{pinfo['ops_sympy_cse']:,} after sympy.cse; built in {pinfo['naive_build_seconds']:.1f} s, "
          f"C file {pinfo['sympy_cse_c_bytes']:,} B with CSE, {pinfo['sympy_nocse_c_bytes']:,} B without.")
-    emit("ukgen ops: `ukgen.build.plan_for(spec).op_count()` (straight-line kernel, sparse products, the "
+    emit("ukgen ops: `ukgen.codegen.build.plan_for(spec).op_count()` (straight-line kernel, sparse products, the "
          "written-out k x k solves and tau, after CSE; the looped fallback routine is not counted). CasADi ops: SX "
          "instructions of the controller Function other than input, output and constant "
          "(`n_instructions()` counts those too). Naive SymPy: ukgen's op counter on the sympy.cse output.")
@@ -362,8 +362,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # ---- Python -------------------------------------------------------------
     log("timing Python")
-    from ukgen.build import generate_files
-    from ukgen.runtime import load_numpy_module
+    from ukgen.codegen.build import generate_files
+    from ukgen.codegen.runtime import load_numpy_module
 
     pyfiles = generate_files(PAPER, targets=("numpy",))
     pydir = workdir / "py"
@@ -424,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         emit(f"- {verdict(ok)}  {label}: {measured}")
     emit()
     if args.json:
-        from ukgen.fsutil import write_file  # atomic, never through a symlink
+        from ukgen.core.fsutil import write_file  # atomic, never through a symlink
 
         write_file(args.json, json.dumps(_jsonable(report), indent=1))
         log(f"wrote {args.json}")
@@ -434,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _check_python(mod, f, pvals, states, report) -> None:
-    from ukgen.casadi_check import relative_error
+    from ukgen.symbolic.casadi_check import relative_error
 
     worst = 0.0
     for t, q, qd, a in states:
@@ -447,7 +447,7 @@ def _check_python(mod, f, pvals, states, report) -> None:
 
 
 def _scaling(robots: list[int], args, workdir: Path, rounds: int, target_ms: float, report: dict, emit) -> None:
-    from ukgen.scaffold import scaffold_formation
+    from ukgen.spec.scaffold import scaffold_formation
 
     sdir = workdir / "scaling"
     sdir.mkdir(parents=True, exist_ok=True)
@@ -461,7 +461,7 @@ def _scaling(robots: list[int], args, workdir: Path, rounds: int, target_ms: flo
         log(f"ukgen build {label}")
         b = scaling.measure_build(p, sdir / "gen")
         st = scaling.stage_times(p)
-        from ukgen.spec import load_spec
+        from ukgen.spec.loader import load_spec
 
         name = load_spec(p).name
         cfile = sdir / "gen" / name / f"{name}.c"
@@ -471,9 +471,9 @@ def _scaling(robots: list[int], args, workdir: Path, rounds: int, target_ms: flo
                       "ops": int(m.group(1)) if m else None, "k": st["k"], "n": st["n"]}
     # per-call time of the scaled controllers, all in one program
     impls: list[cbench.CImpl] = []
-    from ukgen.build import generate_files
-    from ukgen.model import build_model
-    from ukgen.spec import load_spec
+    from ukgen.codegen.build import generate_files
+    from ukgen.symbolic.model import build_model
+    from ukgen.spec.loader import load_spec
 
     rng = random.Random(5)
     for j, (label, p) in enumerate(rows_in):

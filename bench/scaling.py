@@ -27,12 +27,12 @@ print(json.dumps({"rc": res.returncode, "wall": wall, "maxrss_kb": ru.ru_maxrss,
 _STAGES = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from ukgen.spec import load_spec
-from ukgen.model import build_model
-from ukgen.derivation import derive
-from ukgen.controller import synthesize
-from ukgen.emitters.c import emit_c
-from ukgen.emitters.numpy_emitter import emit_numpy
+from ukgen.spec.loader import load_spec
+from ukgen.symbolic.model import build_model
+from ukgen.symbolic.derivation import derive
+from ukgen.synthesis.controller import synthesize
+from ukgen.codegen.c import emit_c
+from ukgen.codegen.numpy_emitter import emit_numpy
 T = {"import": time.perf_counter() - t0}
 def lap(name, fn, *a):
     t = time.perf_counter(); out = fn(*a); T[name] = time.perf_counter() - t; return out
@@ -53,7 +53,7 @@ def ukgen_command() -> list[str]:
     if exe.exists():
         return [str(exe)]
     found = shutil.which("ukgen")
-    return [found] if found else [sys.executable, "-m", "ukgen.cli"]
+    return [found] if found else [sys.executable, "-m", "ukgen"]
 
 
 def measure_build(spec: Path, out_dir: Path) -> dict:
@@ -76,7 +76,7 @@ def profile_build(spec: Path, top: int = 25) -> str:
     """cProfile of the in-process pipeline (generate_files), the top functions by cumulative and own time."""
     code = (
         "import cProfile, io, pstats, sys\n"
-        "from ukgen.build import generate_files\n"
+        "from ukgen.codegen.build import generate_files\n"
         "pr = cProfile.Profile(); pr.enable(); generate_files(sys.argv[1]); pr.disable()\n"
         "for key in ('cumulative', 'tottime'):\n"
         "    s = io.StringIO(); pstats.Stats(pr, stream=s).sort_stats(key).print_stats(int(sys.argv[2]))\n"

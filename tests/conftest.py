@@ -23,7 +23,7 @@ def have(tool: str) -> bool:
 @pytest.fixture(scope="session")
 def generated(tmp_path_factory):
     """``generated(spec_path, precision='double', backend='ukgen') -> folder`` with the files written."""
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     cache: dict[tuple, Path] = {}
 

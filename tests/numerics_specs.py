@@ -17,14 +17,14 @@ import numpy as np
 import sympy as sp
 
 from reference_controller import ReferenceController
-from ukgen import conditioning
-from ukgen.controller import synthesize
-from ukgen.derivation import derive
-from ukgen.emitters.c import emit_c
-from ukgen.emitters.numpy_emitter import emit_numpy
-from ukgen.model import build_model
-from ukgen.runtime import CController, load_numpy_module
-from ukgen.spec import load_spec
+from ukgen.synthesis import conditioning
+from ukgen.synthesis.controller import synthesize
+from ukgen.symbolic.derivation import derive
+from ukgen.codegen.c import emit_c
+from ukgen.codegen.numpy_emitter import emit_numpy
+from ukgen.symbolic.model import build_model
+from ukgen.codegen.runtime import CController, load_numpy_module
+from ukgen.spec.loader import load_spec
 
 
 def _controller(kappa: float = 5, lam: float = 0.1) -> str:
@@ -239,7 +239,7 @@ def write_spec(text: str, folder: Path, name: str) -> Path:
     return path
 
 
-#: the documented tolerances of the k x k solves (ukgen/conditioning.py): RANK_TOL, COND_TOL, DAMPING
+#: the documented tolerances of the k x k solves (ukgen/synthesis/conditioning.py): RANK_TOL, COND_TOL, DAMPING
 TOLS = {p: (float(conditioning.RANK_TOL[p]), float(conditioning.COND_TOL[p]), float(conditioning.DAMPING[p]))
         for p in ("double", "float")}
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from ukgen import fsutil
-from ukgen.cli import main
+from ukgen.core import fsutil
+from ukgen.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """\
@@ -288,7 +288,7 @@ def test_sigint_at_several_moments(built, tmp_path):
     for delay in (0.3, 0.7, 1.2, 1.8, 2.6, 4.0):
         gen = tmp_path / f"gen{delay}"
         _old_set(gen / "tiny")
-        code = ("import sys; sys.stdout.write('start\\n'); sys.stdout.flush(); from ukgen.cli import main; "
+        code = ("import sys; sys.stdout.write('start\\n'); sys.stdout.flush(); from ukgen.cli.main import main; "
                 f"sys.exit(main(['build', {str(spec)!r}, '-o', {str(gen)!r}]))")
         proc = subprocess.Popen([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -319,7 +319,7 @@ def test_interrupt_while_importing(tmp_path):
             "    def find_spec(self, name, path=None, target=None):\n"
             "        if name == 'sympy': raise KeyboardInterrupt\n"
             "sys.meta_path.insert(0, Boom())\n"
-            "from ukgen.cli import main\n"
+            "from ukgen.cli.main import main\n"
             f"sys.exit(main(['build', {str(_spec(tmp_path))!r}, '-o', {str(tmp_path / 'gen')!r}]))\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
@@ -377,12 +377,12 @@ def test_embed_keep_is_published_without_following_symlinks(tmp_path, capsys):
 def test_recursion_after_the_derivation_is_a_clear_error(tmp_path, capsys, monkeypatch):
     """A RecursionError in a stage after the derivation (the loader and the derivation report their
     own at the expression's line): exit 2 naming the spec, not an internal error."""
-    import ukgen.emitters.c
+    import ukgen.codegen.c
 
     def deep(plan, precision="double"):
         raise RecursionError("maximum recursion depth exceeded")
 
-    monkeypatch.setattr(ukgen.emitters.c, "emit_c", deep)
+    monkeypatch.setattr(ukgen.codegen.c, "emit_c", deep)
     spec = Path(__file__).resolve().parents[1] / "specs" / "zhu_yang_2022.yaml"
     code = main(["build", str(spec), "-o", str(tmp_path)])
     err = capsys.readouterr().err

@@ -14,8 +14,8 @@ import sympy as sp
 from sympy.parsing.sympy_parser import parse_expr
 
 import ukgen
-from ukgen.casadi_check import check_against_casadi
-from ukgen.cli import main as cli_main
+from ukgen.symbolic.casadi_check import check_against_casadi
+from ukgen.cli.main import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC_FILES = sorted((ROOT / "specs").glob("*.yaml"))
@@ -246,10 +246,10 @@ def test_text_and_latex_formats(fmt, derivations, inline_files):
 
 
 def test_cli_subprocess_json_and_check(inline_files):
-    """The real entry point: ``python -m ukgen.cli derive --check`` exits 0, json goes to stdout."""
+    """The real entry point: ``python -m ukgen derive --check`` exits 0, json goes to stdout."""
     spec = ROOT / "specs" / "zhu_yang_2022.yaml"
     arm = inline_files["arm_circle"]
-    procs = [subprocess.Popen([sys.executable, "-m", "ukgen.cli", "derive", str(s), "--check", "--format", "json",
+    procs = [subprocess.Popen([sys.executable, "-m", "ukgen", "derive", str(s), "--check", "--format", "json",
                                "--states", "300"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for s in (spec, arm)]
     for s, proc in zip((spec, arm), procs):

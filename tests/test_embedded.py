@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import ukgen
-from ukgen.casadi_check import valid_states
-from ukgen.embed_support.testprog import parse_output, rounded, generate_test_program
+from ukgen.symbolic.casadi_check import valid_states
+from ukgen.embedded.support.testprog import parse_output, rounded, generate_test_program
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "specs" / "zhu_yang_2022.yaml"
@@ -39,7 +39,7 @@ def need(*tools: str) -> None:
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} not found: install the Debian package {PACKAGES[tool]}")
     if "arm-none-eabi-gcc" in tools:
-        from ukgen.embed_build import CPU_FLAGS
+        from ukgen.embedded.build import CPU_FLAGS
 
         libm = subprocess.run(["arm-none-eabi-gcc", *CPU_FLAGS, "-print-file-name=libm.a"],
                               capture_output=True, text=True).stdout.strip()
@@ -60,7 +60,7 @@ def states():
 @pytest.fixture(scope="module")
 def sources(tmp_path_factory):
     """precision -> folder with the generated NAME.c / NAME.h."""
-    from ukgen.build import generate_files
+    from ukgen.codegen.build import generate_files
 
     cache: dict[str, Path] = {}
 
@@ -82,7 +82,7 @@ def files_of(folder: Path) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def host(sources):
     """precision -> the generated C compiled on the host (ctypes)."""
-    from ukgen.runtime import CController
+    from ukgen.codegen.runtime import CController
 
     cache: dict[str, CController] = {}
 
@@ -113,7 +113,7 @@ def test_qemu_agrees_with_host_double(precision, states, sources, host):
     build (same flag, same tau), which shows the difference is float precision, not the target.
     """
     need(*ARM, "qemu-system-arm")
-    from ukgen.embed_build import run_on_qemu
+    from ukgen.embedded.build import run_on_qemu
 
     out = run_on_qemu(None, precision, states, files=files_of(sources(precision)))
     assert out.states == len(states)
@@ -148,8 +148,8 @@ def test_qemu_agrees_with_host_double(precision, states, sources, host):
 
 def test_float_image_has_no_double_helpers(states, sources, tmp_path):
     need(*ARM)
-    from ukgen.embed import embed_check
-    from ukgen.embed_build import build_image
+    from ukgen.embedded.check import embed_check
+    from ukgen.embedded.build import build_image
 
     image = build_image(files_of(sources("float")), "float", states[:2], tmp_path / "img")
     syms = subprocess.run(["arm-none-eabi-nm", str(image.elf)], capture_output=True, text=True, check=True).stdout
@@ -208,7 +208,7 @@ def test_sanitizers_clean(precision, states, sources, host, tmp_path):
 
 def test_embed_check_cli_table(capsys):
     need(*ARM, "qemu-system-arm")
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     rc = main(["embed-check", str(SPEC), "--states", "4"])
     out = capsys.readouterr().out
@@ -221,7 +221,7 @@ def test_embed_check_cli_table(capsys):
 
 def test_embed_check_cli_json_double(capsys):
     need(*ARM, "qemu-system-arm")
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     rc = main(["embed-check", str(SPEC), "--precision", "double", "--json", "--states", "4"])
     rep = json.loads(capsys.readouterr().out)
@@ -236,8 +236,8 @@ def test_embed_check_cli_json_double(capsys):
 
 
 def test_missing_toolchain_is_a_clear_error(monkeypatch, capsys):
-    import ukgen.embed_build as embed_build
-    from ukgen.cli import main
+    import ukgen.embedded.build as embed_build
+    from ukgen.cli.main import main
 
     real_which = shutil.which
     monkeypatch.setattr(embed_build.shutil, "which",
@@ -253,7 +253,7 @@ def test_missing_toolchain_is_a_clear_error(monkeypatch, capsys):
 
 
 def test_disassembly_call_graph_and_frames():
-    from ukgen.embed_analysis import _worst, parse_disassembly
+    from ukgen.embedded.analysis import _worst, parse_disassembly
 
     listing = """
 00000100 <f>:
@@ -287,7 +287,7 @@ def test_disassembly_call_graph_and_frames():
 
 
 def test_op_count_of_c_source():
-    from ukgen.embed_opcount import count_ops
+    from ukgen.embedded.opcount import count_ops
 
     src = """
     #include <math.h>

@@ -14,8 +14,8 @@ import pytest
 import ukgen
 from conftest import ROOT, SPECS, have, spec_ids
 from reference_controller import ReferenceController
-from ukgen.casadi_check import relative_error, valid_states
-from ukgen.runtime import CController, load_numpy_module
+from ukgen.symbolic.casadi_check import relative_error, valid_states
+from ukgen.codegen.runtime import CController, load_numpy_module
 
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 
@@ -195,7 +195,7 @@ def test_numpy_plain_float_path_powers(tmp_path):
     beyond 2^24, constants as correctly rounded literals); the plain-float path prints powers as
     the C does (pow with the exponent p/q, cbrt, sqrt), so it is bit-identical to the C; the
     batched NumPy code agrees to rounding."""
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
         "h: x - a*sin(w*t)",
@@ -227,8 +227,8 @@ def test_complex_constant_is_a_clear_error(tmp_path):
     """sqrt(-4) parses and differentiates, but no C or NumPy code can hold it: in a constraint a
     spec error at its line, elsewhere an error naming the spec file and the constant, never C
     that does not compile."""
-    from ukgen.build import build
-    from ukgen.errors import SpecError, UkgenError
+    from ukgen.codegen.build import build
+    from ukgen.core.errors import SpecError, UkgenError
 
     base = (ROOT / "specs" / "coupled_carts.yaml").read_text()
     spec = tmp_path / "complex.yaml"
@@ -271,7 +271,7 @@ def test_numpy_plain_float_path_declines_on_division_by_zero(generated):
 
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
 def test_constraints_function_matches_sympy(spec, generated):
-    from ukgen.casadi_check import sympy_abc_function
+    from ukgen.symbolic.casadi_check import sympy_abc_function
 
     d = ukgen.derive_file(spec)
     folder = generated(spec)
@@ -310,8 +310,8 @@ def test_casadi_backend_agrees(spec, generated):
 @pytest.mark.parametrize("robots,topology", [(3, "ring"), (5, "chain")])
 def test_large_k_ldl_path(robots, topology, tmp_path):
     """Larger formations (k > 3, fill-reducing order with real pivots to reduce): C == NumPy == pinv reference."""
-    from ukgen.build import build
-    from ukgen.scaffold import scaffold_formation
+    from ukgen.codegen.build import build
+    from ukgen.spec.scaffold import scaffold_formation
 
     spec = tmp_path / "s.yaml"
     spec.write_text(scaffold_formation(robots, topology, 2, "big"))
@@ -367,7 +367,7 @@ simulation: {initial: {q: [0.1, 0.2, 0.7, 0.9], qd: [0, 0, 0, 0]}}
 
 def test_runtime_mass_path(tmp_path):
     """A 4 x 4 configuration-dependent Mb is factored at run time: C == NumPy == pinv reference."""
-    from ukgen.build import build, plan_for
+    from ukgen.codegen.build import build, plan_for
 
     spec = tmp_path / "coupled4.yaml"
     spec.write_text(RUNTIME_MASS_SPEC)
@@ -417,7 +417,7 @@ controller: {kappa: 20, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 2}
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_coordinates_without_constraints(precision, tmp_path):
     """Coordinates no constraint touches leave no unused locals (-Werror) and get no force."""
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     spec = tmp_path / "drones3.yaml"
     spec.write_text(UNTOUCHED_SPEC)

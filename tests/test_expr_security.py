@@ -13,10 +13,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ukgen
-from ukgen.derivation import SympyBackend
-from ukgen.errors import SpecError
-from ukgen.expr import ExprError, lower, parse
-from ukgen.numeric import evaluate
+from ukgen.symbolic.derivation import SympyBackend
+from ukgen.core.errors import SpecError
+from ukgen.spec.expr import ExprError, lower
+from ukgen.spec.parser import parse
+from ukgen.spec.numeric import evaluate
 
 MARKER = Path("/tmp/PWNED_x")
 NAMES = ["x1", "y1", "m"]

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 import ukgen
-import ukgen.linalg
+import ukgen.synthesis.linalg
 from conftest import ROOT
 from reference_controller import ReferenceController
-from ukgen.build import build
-from ukgen.casadi_check import relative_error, valid_states
-from ukgen.runtime import CController, load_numpy_module
-from ukgen.scaffold import scaffold_formation
+from ukgen.codegen.build import build
+from ukgen.symbolic.casadi_check import relative_error, valid_states
+from ukgen.codegen.runtime import CController, load_numpy_module
+from ukgen.spec.scaffold import scaffold_formation
 
 PAPER = ROOT / "specs" / "zhu_yang_2022.yaml"
 
@@ -96,7 +96,7 @@ def test_routine_only_build(which, tmp_path, monkeypatch):
     else:
         spec = tmp_path / "chain3.yaml"
         spec.write_text(scaffold_formation(3, "chain", 2, "chain3"))
-    monkeypatch.setattr(ukgen.linalg, "MAX_STATEMENTS", 0)
+    monkeypatch.setattr(ukgen.synthesis.linalg, "MAX_STATEMENTS", 0)
     d = ukgen.derive_file(spec)
     folder, _ = build(spec, tmp_path / "gen")
     c_file = next(folder.glob("*.c"))

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
 import ukgen
-from ukgen.errors import UkgenError
+from ukgen.core.errors import UkgenError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = (ROOT / "specs" / "zhu_yang_2022.yaml").read_text()

@@ -108,9 +108,9 @@ def test_werror_clean_over_generated_specs(case, tmp_path):
     """Every (M kind, rows) case builds and its C compiles with -Werror -Wextra -Wpedantic -Wshadow,
     gcc and clang, double and float (-Wdouble-promotion -Wfloat-conversion); the NumPy module
     compiles as Python."""
-    from ukgen.build import plan_for
-    from ukgen.emitters.c import emit_c
-    from ukgen.emitters.numpy_emitter import emit_numpy
+    from ukgen.codegen.build import plan_for
+    from ukgen.codegen.c import emit_c
+    from ukgen.codegen.numpy_emitter import emit_numpy
 
     text = dict(CASES)[case]
     spec = tmp_path / "g.yaml"
@@ -165,7 +165,7 @@ def test_constraints_zero_outputs_on_zeroing_bits(case, generated):
     """C (double and float) and NumPy give the same status for each state; A, b and c are zero
     whenever a zeroing bit is set, and finite otherwise. The expected bits come from the band's
     definition and IEEE overflow, not from the code."""
-    from ukgen.runtime import CController, load_numpy_module
+    from ukgen.codegen.runtime import CController, load_numpy_module
 
     _, t, q, qd, params, expected = case
     folder = generated(FORMATION)
@@ -189,7 +189,7 @@ def test_constraints_zero_outputs_on_zeroing_bits(case, generated):
 
 def test_constraints_batch_equals_single_states(generated):
     """The batched NumPy constraints() gives, per column, the single-state status and outputs."""
-    from ukgen.runtime import load_numpy_module
+    from ukgen.codegen.runtime import load_numpy_module
 
     npm = load_numpy_module(generated(FORMATION) / "formation_well_posed_numpy.py")
     states = [s for s in FORMATION_STATES if s[4] is None]
@@ -211,7 +211,7 @@ def test_constraints_batch_equals_single_states(generated):
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_step_rejects_bad_dt_and_nonfinite_updates(precision, generated):
-    from ukgen.runtime import CController
+    from ukgen.codegen.runtime import CController
 
     cc = CController(generated(CARTS, precision) / "coupled_carts.c")
     t, q, qd = 0.3, [0.2, 0.1], [5.0, -3.0]
@@ -275,7 +275,7 @@ BAD_INPUTS = [
 
 @pytest.mark.parametrize("case", BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
 def test_numpy_api_rejects_bad_inputs_with_value_error(case, generated):
-    from ukgen.runtime import load_numpy_module
+    from ukgen.codegen.runtime import load_numpy_module
 
     npm = load_numpy_module(generated(CARTS) / "coupled_carts_numpy.py")
     _, t, q, qd, alpha, params = case
@@ -288,7 +288,7 @@ def test_numpy_api_rejects_bad_inputs_with_value_error(case, generated):
 
 def test_numpy_api_accepts_plain_numbers(generated):
     """Ints, NumPy float32/int arrays, 0-d arrays and length-1 t all give the float answer."""
-    from ukgen.runtime import load_numpy_module
+    from ukgen.codegen.runtime import load_numpy_module
 
     npm = load_numpy_module(generated(CARTS) / "coupled_carts_numpy.py")
     ref = npm.control(0.0, [0.25, 0.5], [0.0, 0.0], [1.0, 1.0])
@@ -310,8 +310,8 @@ def test_float_literals_out_of_range(tmp_path):
     """A constant that rounds to zero in float (1e-50, a nominal value 1e-60) is printed as 0.0F,
     which is what the compiler makes of it, without the -Woverflow error; one beyond FLT_MAX
     (1e300, as a constant or a nominal value) is a clear build error for float and fine in double."""
-    from ukgen.build import build
-    from ukgen.errors import UkgenError
+    from ukgen.codegen.build import build
+    from ukgen.core.errors import UkgenError
 
     base = CARTS.read_text()
     tiny = base.replace("  g: 1.0\n", "  g: 1.0\n  tiny: 1e-60\n").replace("G: [0, ks*s]", "G: [0, ks*s + 1e-50*s + tiny*s]")

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from conftest import ROOT, have
 from ukgen import __version__
-from ukgen.emitters.common import _COMMENT_SAFE, c_string, comment_text, identifier, py_string
+from ukgen.codegen.common import _COMMENT_SAFE, c_string, comment_text, identifier, py_string
 
 HOSTILE = [
     'x""";__import__("os").system("touch PWNED");"""',
@@ -66,7 +66,7 @@ def _import_in_subprocess(module: Path, cwd: Path) -> dict:
 def test_hostile_spec_file_name_is_not_executed(tmp_path):
     """The issue's file name (and one with newlines, one with a trigraph and backslashes) through ``build`` for every
     target and backend: importing the module creates no file; every C file compiles with -Werror."""
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     names = ['x""";__import__("os").system("touch PWNED");""".yaml', "n\nimport os;os.system('touch PWNED')\n.yaml",
              "c ??= *\\ x; {{ a }} \u00e9 \\.yaml"]  # no '/' in a file name: '*/' is tested below
@@ -90,9 +90,9 @@ def test_hostile_names_through_every_emitter(precision, tmp_path):
     """Coordinate and constraint names and the file name set to hostile strings after the loader
     (as if it let them through): the C compiles with -Werror, the NumPy module imports without side
     effects and its COORDINATES and CONSTRAINTS are exactly those strings."""
-    from ukgen.build import plan_for
-    from ukgen.emitters.c import emit_c
-    from ukgen.emitters.numpy_emitter import emit_numpy
+    from ukgen.codegen.build import plan_for
+    from ukgen.codegen.c import emit_c
+    from ukgen.codegen.numpy_emitter import emit_numpy
 
     plan = plan_for(SPEC)
     coords = [HOSTILE[j % len(HOSTILE)] for j in range(plan.n)]
@@ -110,9 +110,9 @@ def test_hostile_names_through_every_emitter(precision, tmp_path):
 
 def test_casadi_backend_with_hostile_file_name(tmp_path):
     """The CasADi backend's comment holds the (escaped) file name; its C compiles with -Werror."""
-    from ukgen.emitters.casadi_backend import emit_casadi
-    from ukgen.model import build_model
-    from ukgen.spec import load_spec
+    from ukgen.codegen.casadi_backend import emit_casadi
+    from ukgen.symbolic.model import build_model
+    from ukgen.spec.loader import load_spec
 
     model = build_model(load_spec(SPEC))
     model.spec = dataclasses.replace(model.spec, file="".join(HOSTILE))
@@ -124,9 +124,9 @@ def test_casadi_backend_with_hostile_file_name(tmp_path):
 def test_code_names_must_be_identifiers():
     """A parameter or spec name printed as code that is not an identifier stops the emitter
     (the loader rejects such names first; this is the emitters' own check)."""
-    from ukgen.build import plan_for
-    from ukgen.emitters.c import emit_c
-    from ukgen.emitters.numpy_emitter import emit_numpy
+    from ukgen.codegen.build import plan_for
+    from ukgen.codegen.c import emit_c
+    from ukgen.codegen.numpy_emitter import emit_numpy
 
     for bad in ('m"; import os #', "a */ b", "x\ny", "é", ""):
         plan = plan_for(SPEC)
@@ -188,9 +188,9 @@ SPEC_NAMES = ["_", "__x", "_X", "math", "stdint", "linux", "NAN", "tau", "p", "n
 
 def _check_builds(spec: Path, out: Path, name: str) -> None:
     """One plan, emitted in double and float (compiled with -Werror) and as NumPy (imported)."""
-    from ukgen.build import plan_for
-    from ukgen.emitters.c import emit_c
-    from ukgen.emitters.numpy_emitter import emit_numpy
+    from ukgen.codegen.build import plan_for
+    from ukgen.codegen.c import emit_c
+    from ukgen.codegen.numpy_emitter import emit_numpy
 
     plan = plan_for(spec)
     for precision in ("double", "float"):
@@ -210,9 +210,9 @@ def test_reserved_parameter_names_are_rejected_or_compile(tmp_path):
     float and a NumPy module that imports."""
     import re
 
-    from ukgen.emitters.reserved import generated_locals, reserved_c_names
-    from ukgen.errors import SpecError
-    from ukgen.spec import parse_spec
+    from ukgen.spec.reserved import generated_locals, reserved_c_names
+    from ukgen.core.errors import SpecError
+    from ukgen.spec.loader import parse_spec
 
     mini = ("version: 1\nname: coupled_carts\nparameters: {'%s': 0.5}\nsystem: {coordinates: [q0], M: [[1]]}\n"
             "constraints: [{name: c0, servo: {h: q0, gain: 1}}]\n"
@@ -246,8 +246,8 @@ def test_reserved_parameter_names_are_rejected_or_compile(tmp_path):
 def test_reserved_spec_names_are_rejected_or_compile(name, tmp_path):
     """A spec named like a C header, a macro, a template local or '_': a SpecError naming it, or
     C that compiles with -Werror (double and float) and a NumPy module that imports."""
-    from ukgen.errors import SpecError
-    from ukgen.spec import load_spec
+    from ukgen.core.errors import SpecError
+    from ukgen.spec.loader import load_spec
 
     spec = tmp_path / "s.yaml"
     spec.write_text(SPEC.read_text().replace("name: coupled_carts", f"name: {name}"))
@@ -266,8 +266,8 @@ def test_reserved_list_covers_the_generated_and_included_macros(tmp_path):
     and GNU modes is in reserved_c_names (so the loader's check cannot lag behind the templates)."""
     import re
 
-    from ukgen.build import build
-    from ukgen.emitters.reserved import reserved_c_names
+    from ukgen.codegen.build import build
+    from ukgen.spec.reserved import reserved_c_names
 
     folder, _ = build(SPEC, tmp_path / "u")
     cfolder, _ = build(SPEC, tmp_path / "c", targets=("c",), backend="casadi")

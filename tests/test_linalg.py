@@ -1,12 +1,12 @@
-"""The straight-line k x k solves (ukgen/linalg.py) against NumPy: order, fill-in, rank test, result."""
+"""The straight-line k x k solves (ukgen/synthesis/linalg.py) against NumPy: order, fill-in, rank test, result."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import sympy as sp
 
-from ukgen import conditioning
-from ukgen.linalg import COND_TOL, fill_reducing_order, solve_program
+from ukgen.synthesis import conditioning
+from ukgen.synthesis.linalg import COND_TOL, fill_reducing_order, solve_program
 
 TOLS = {COND_TOL: float(conditioning.COND_TOL["double"])}
 

@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from conftest import ROOT
 from numerics_specs import (TOLS, arm3_spec, build_spec, cartpole_spec, crash_spec, decision, inv3_spec,
                             tau_bound, two_rows_spec, write_spec)
-from ukgen.casadi_check import relative_error, valid_states
-from ukgen.scaffold import scaffold_formation
+from ukgen.symbolic.casadi_check import relative_error, valid_states
+from ukgen.spec.scaffold import scaffold_formation
 
 #: derandomized (reproducible in CI), no shrinking (a failure reports the first failing example)
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,

@@ -9,7 +9,7 @@ import random
 import pytest
 import sympy as sp
 
-from ukgen.emitters.printers import balanced_sum, make_printer
+from ukgen.codegen.printers import balanced_sum, make_printer
 
 SYMS = sp.symbols("a0:12", real=True)
 NAMES = {s: s.name for s in SYMS}

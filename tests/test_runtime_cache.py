@@ -1,4 +1,4 @@
-"""The per-user compile cache of ukgen.runtime: nothing from a shared or foreign folder is ever loaded."""
+"""The per-user compile cache of ukgen.codegen.runtime: nothing from a shared or foreign folder is ever loaded."""
 from __future__ import annotations
 
 import ctypes
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from ukgen import runtime
-from ukgen.runtime import CacheError, cache_dir, compile_shared, load_shared
+from ukgen.codegen import runtime
+from ukgen.codegen.runtime import CacheError, cache_dir, compile_shared, load_shared
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 

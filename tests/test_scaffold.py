@@ -9,17 +9,17 @@ import subprocess
 import numpy as np
 import pytest
 
-from ukgen.casadi_check import check_against_casadi
-from ukgen.cli import main
-from ukgen.controller import synthesize
-from ukgen.derivation import derive
-from ukgen.emitters.c import emit_c
-from ukgen.emitters.numpy_emitter import emit_numpy
-from ukgen.errors import UkgenError
-from ukgen.model import build_model
-from ukgen.runtime import load_numpy_module
-from ukgen.scaffold import formation_layout, scaffold_formation
-from ukgen.spec import parse_spec
+from ukgen.symbolic.casadi_check import check_against_casadi
+from ukgen.cli.main import main
+from ukgen.synthesis.controller import synthesize
+from ukgen.symbolic.derivation import derive
+from ukgen.codegen.c import emit_c
+from ukgen.codegen.numpy_emitter import emit_numpy
+from ukgen.core.errors import UkgenError
+from ukgen.symbolic.model import build_model
+from ukgen.codegen.runtime import load_numpy_module
+from ukgen.spec.scaffold import formation_layout, scaffold_formation
+from ukgen.spec.loader import parse_spec
 
 CASES = list(itertools.product((2, 3, 5), ("chain", "ring", "grid"), (2, 3)))
 
@@ -127,7 +127,7 @@ def test_scaffold_is_deterministic():
 def test_scaffold_refuses_what_the_loader_refuses(tmp_path, capsys):
     """--robots beyond the loader's robot limit and a --name the loader refuses: exit 2, nothing written
     (a scaffold that would not load is never produced)."""
-    from ukgen.limits import MAX_ROBOTS
+    from ukgen.core.limits import MAX_ROBOTS
 
     out = tmp_path / "s.yaml"
     assert main(["scaffold", "formation", "--robots", str(MAX_ROBOTS + 1), "-o", str(out)]) == 2

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 import ukgen
-from ukgen import limits
-from ukgen.errors import SpecError
+from ukgen.core import limits
+from ukgen.core.errors import SpecError
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "security.md"

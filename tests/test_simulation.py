@@ -1,4 +1,4 @@
-"""Closed-loop simulation (ukgen.simulation, `ukgen simulate`): properties, not timings.
+"""Closed-loop simulation (ukgen.sim.simulation, `ukgen simulate`): properties, not timings.
 
 Short horizons and coarse steps keep the whole file well under a minute; the C
 controller is used where speed matters (it is bit-for-bit the NumPy one, see
@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ukgen.errors import ToolchainError, UkgenError
-from ukgen.simulation import ZeroController, drop_constraints, simulate
+from ukgen.core.errors import ToolchainError, UkgenError
+from ukgen.sim.simulation import ZeroController, drop_constraints, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "specs" / "zhu_yang_2022.yaml"
@@ -213,7 +213,7 @@ def test_zero_controller_shapes():
 
 
 def test_cli_writes_files(tmp_path):
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     out = tmp_path / "out"
     rc = main(["simulate", str(PAPER), "--controller", "c", "--t-final", "0.5", "--dt", "0.01", "--out", str(out)])
@@ -237,7 +237,7 @@ def test_cli_writes_files(tmp_path):
 
 
 def test_cli_strict_fails_on_events(tmp_path, capsys):
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     spec = _write(tmp_path, "singular.yaml", SINGULAR)
     out = tmp_path / "o"
@@ -247,7 +247,7 @@ def test_cli_strict_fails_on_events(tmp_path, capsys):
 
 
 def test_cli_unknown_drop_is_a_clean_error(tmp_path, capsys):
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     assert main(["simulate", str(PAPER), "--drop", "bogus", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
@@ -255,9 +255,9 @@ def test_cli_unknown_drop_is_a_clean_error(tmp_path, capsys):
 
 
 def test_missing_compiler_is_a_toolchain_error(monkeypatch):
-    import ukgen.runtime
+    import ukgen.codegen.runtime
 
     monkeypatch.delenv("CC", raising=False)
-    monkeypatch.setattr(ukgen.runtime.shutil, "which", lambda name: None)
+    monkeypatch.setattr(ukgen.codegen.runtime.shutil, "which", lambda name: None)
     with pytest.raises(ToolchainError, match="no C compiler"):
         simulate(PAPER, controller="c", t_final=0.1, progress=False)

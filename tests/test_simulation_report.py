@@ -47,7 +47,7 @@ def run(tmp_path_factory):
     import contextlib
     import io
 
-    from ukgen.cli import build_parser, main
+    from ukgen.cli.main import build_parser, main
 
     build_parser()  # imports the commands' modules: wall_time_total_s counts from the command's start, after imports
     tmp = tmp_path_factory.mktemp("report")

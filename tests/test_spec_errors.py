@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import ukgen
-from ukgen.errors import SpecError, UkgenError
+from ukgen.core.errors import SpecError, UkgenError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -319,7 +319,7 @@ def test_cli_reports_spec_errors(tmp_path):
         folder = tmp_path / cid
         folder.mkdir()
         (folder / "x.yaml").write_text(by_id[cid][1])
-        procs.append((cid, subprocess.Popen([sys.executable, "-m", "ukgen.cli", "derive", "x.yaml"], cwd=folder,
+        procs.append((cid, subprocess.Popen([sys.executable, "-m", "ukgen", "derive", "x.yaml"], cwd=folder,
                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
     for cid, proc in procs:
         out, err = proc.communicate(timeout=120)

@@ -1,4 +1,4 @@
-"""Size limits (ukgen/limits.py): each oversized spec fails fast, at its line, with a clear message;
+"""Size limits (ukgen/core/limits.py): each oversized spec fails fast, at its line, with a clear message;
 what the limits must still allow (1024 robots, the example specs) is allowed."""
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 import ukgen
-from ukgen import limits
-from ukgen.budget import derivative_size
-from ukgen.errors import SpecError
-from ukgen.expr import parse
-from ukgen.scaffold import scaffold_formation
+from ukgen.core import limits
+from ukgen.symbolic.budget import derivative_size
+from ukgen.core.errors import SpecError
+from ukgen.spec.parser import parse
+from ukgen.spec.scaffold import scaffold_formation
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 import ukgen
-from ukgen.emitters.reserved import reserved_c_names
-from ukgen.errors import SpecError
+from ukgen.spec.reserved import reserved_c_names
+from ukgen.core.errors import SpecError
 
 SYSTEM = """\
 version: 1
@@ -225,7 +225,7 @@ def test_cli_exit_code_2(tmp_path):
         folder = tmp_path / cid
         folder.mkdir()
         (folder / "x.yaml").write_bytes(by_id[cid][1].encode())
-        procs.append((cid, subprocess.Popen([sys.executable, "-m", "ukgen.cli", "derive", "x.yaml"], cwd=folder,
+        procs.append((cid, subprocess.Popen([sys.executable, "-m", "ukgen", "derive", "x.yaml"], cwd=folder,
                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
     for cid, proc in procs:
         out, err = proc.communicate(timeout=300)
@@ -251,8 +251,8 @@ def test_row_evaluator_matches_lambdify():
     import numpy as np
     import sympy as sp
 
-    from ukgen.checks import _Evaluator
-    from ukgen.derivation import sample_state
+    from ukgen.symbolic.checks import _Evaluator
+    from ukgen.symbolic.checks import sample_state
 
     root = Path(__file__).resolve().parents[1]
     for path in sorted((root / "specs").glob("*.yaml")):

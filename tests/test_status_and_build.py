@@ -11,9 +11,9 @@ import pytest
 import ukgen
 from conftest import ROOT, SPECS, spec_ids
 from reference_controller import ReferenceController
-from ukgen.build import generate_files
-from ukgen.casadi_check import relative_error
-from ukgen.runtime import CController, load_numpy_module
+from ukgen.codegen.build import generate_files
+from ukgen.symbolic.casadi_check import relative_error
+from ukgen.codegen.runtime import CController, load_numpy_module
 
 PAPER = ROOT / "specs" / "zhu_yang_2022.yaml"
 
@@ -106,7 +106,7 @@ def test_output_is_deterministic(spec):
 
 def test_generated_folder_is_up_to_date():
     """generated/ is committed; this fails when a spec or the generator changed without `ukgen build`."""
-    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "--check", *map(str, SPECS)],
+    res = subprocess.run([sys.executable, "-m", "ukgen", "build", "--check", *map(str, SPECS)],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-3000:]
     for spec in SPECS:
@@ -114,12 +114,12 @@ def test_generated_folder_is_up_to_date():
 
 
 def test_check_detects_stale(tmp_path):
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     folder, _ = build(PAPER, tmp_path)
     c_file = folder / "zhu_yang_2022.c"
     c_file.write_text(c_file.read_text() + "/* edited */\n")
-    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "--check", "-o", str(tmp_path), str(PAPER)],
+    res = subprocess.run([sys.executable, "-m", "ukgen", "build", "--check", "-o", str(tmp_path), str(PAPER)],
                          capture_output=True, text=True)
     assert res.returncode == 1
     assert "stale" in res.stderr and "edited" in res.stderr
@@ -138,8 +138,8 @@ def test_wheel_ships_templates(tmp_path):
     res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
                          capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    code = ("import ukgen, ukgen.build; assert ukgen.__file__.startswith(%r); "
-            "print(sorted(ukgen.build.generate_files(%r)))") % (str(target), str(PAPER))
+    code = ("import ukgen, ukgen.codegen.build; assert ukgen.__file__.startswith(%r); "
+            "print(sorted(ukgen.codegen.build.generate_files(%r)))") % (str(target), str(PAPER))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                          env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
     assert res.returncode == 0, res.stderr
@@ -149,7 +149,7 @@ def test_wheel_ships_templates(tmp_path):
 def test_cli_bad_spec_exits_cleanly(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(PAPER.read_text().replace("upper: R_max", "upper: Rr"))
-    res = subprocess.run([sys.executable, "-m", "ukgen.cli", "build", "-o", str(tmp_path), str(bad)],
+    res = subprocess.run([sys.executable, "-m", "ukgen", "build", "-o", str(tmp_path), str(bad)],
                          capture_output=True, text=True)
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
@@ -175,8 +175,8 @@ def test_readme_quick_start_matches_ci():
 def test_nonsmooth_functions(tmp_path):
     """abs, sign, min, max in constraints: derivatives exist almost everywhere, code compiles,
     SymPy agrees with CasADi (fabs/fmin/fmax there) and C agrees with NumPy."""
-    from ukgen.build import build
-    from ukgen.casadi_check import check_against_casadi, valid_states
+    from ukgen.codegen.build import build
+    from ukgen.symbolic.casadi_check import check_against_casadi, valid_states
 
     text = (ROOT / "specs" / "coupled_carts.yaml").read_text().replace(
         "h: x - a*sin(w*t)", "h: 'max(x, 0.1*x) + 0.01*sign(s) + 0.1*abs(s) - min(a, 2*a)*sin(w*t)'")
@@ -202,7 +202,7 @@ def test_symbolic_mass_inverse_checks_definiteness(generated):
     folder = generated(spec)
     npm = load_numpy_module(folder / "coupled_carts_numpy.py")
     cc = CController(folder / "coupled_carts.c")
-    from ukgen.build import plan_for
+    from ukgen.codegen.build import plan_for
 
     assert plan_for(spec).mass_mode == "symbolic"
     args = (0.3, [0.2, 0.1], [0.0, 0.0], [1.0, 1.0], {"m2": -0.5})

@@ -8,9 +8,9 @@ import sympy as sp
 
 import ukgen
 from conftest import ROOT, SPECS, spec_ids
-from ukgen.build import plan_for
-from ukgen.controller import parse_ref, signed_duplicates
-from ukgen.kernel import count_ops
+from ukgen.codegen.build import plan_for
+from ukgen.synthesis.controller import parse_ref, signed_duplicates
+from ukgen.synthesis.kernel import count_ops
 
 
 def _nz(A: sp.Matrix) -> list[tuple[int, int]]:
@@ -70,7 +70,7 @@ def test_count_ops_counts_as_printed():
 def test_kernel_order_is_valid_and_calls_come_first(spec):
     """Kernel temporaries are defined before use, and every libm call (clobbering all FP
     registers) comes before any temporary that no call needs."""
-    from ukgen.kernel import is_call
+    from ukgen.synthesis.kernel import is_call
 
     kernel = plan_for(spec).control_kernel
     defined: set[sp.Symbol] = set()
@@ -93,7 +93,7 @@ def test_kernel_order_is_valid_and_calls_come_first(spec):
 
 def test_two_link_arm_calls_are_hoisted():
     """The two-link arm's sin/cos calls are all at the top of the kernel."""
-    from ukgen.kernel import is_call
+    from ukgen.synthesis.kernel import is_call
 
     kernel = plan_for(ROOT / "specs" / "two_link_arm_circle.yaml").control_kernel
     kinds = [is_call(e) for _, e in kernel.temps]
@@ -133,10 +133,10 @@ def test_spec_names_like_temporaries(tmp_path):
     temporaries) or gain, nb, phi, robust (locals of the emitted tail) keep their meaning: C and NumPy agree with the independent reference controller,
     and the call inside the power base (sin(w1) + h1_dot)**2 is hoisted too."""
     from reference_controller import ReferenceController
-    from ukgen.build import build
-    from ukgen.casadi_check import relative_error, valid_states
-    from ukgen.kernel import is_call
-    from ukgen.runtime import CController, load_numpy_module
+    from ukgen.codegen.build import build
+    from ukgen.symbolic.casadi_check import relative_error, valid_states
+    from ukgen.synthesis.kernel import is_call
+    from ukgen.codegen.runtime import CController, load_numpy_module
 
     spec = tmp_path / "clash.yaml"
     spec.write_text(NAMES_LIKE_TEMPORARIES)
@@ -164,7 +164,7 @@ def test_repeated_leading_minors_are_tested_once(tmp_path):
     local and one test (a repeated one used to leave an unused C local, an error under -Werror)."""
     import subprocess
 
-    from ukgen.build import build
+    from ukgen.codegen.build import build
 
     text = """\
 version: 1
@@ -200,7 +200,7 @@ def test_angle_sums_use_the_parts():
     theorems when those are computed anyway: the same values (to rounding), fewer libm calls."""
     import math
 
-    from ukgen.kernel import _angle_sums
+    from ukgen.synthesis.kernel import _angle_sums
 
     q1, q2, q3, t = sp.symbols("q1 q2 q3 t")
     exprs = [sp.sin(q1) + sp.cos(q2) * sp.sin(q3), sp.cos(q1 + q2) * t, sp.sin(q1 + q2 + q3), sp.sin(t + q1 ** 2)]

@@ -1,6 +1,6 @@
 """``python -m ukgen``."""
 import sys
 
-from .cli import main
+from ukgen.cli.main import main
 
 sys.exit(main())

@@ -5,7 +5,7 @@ Used by tests/test_fuzz.py; also runnable by hand for a longer campaign:
     .venv/bin/python tests/fuzz/driver.py specs/zhu_yang_2022.yaml --precision float --seconds 600
 
 Seeds (written fresh into the corpus folder on every run) encode, as raw records: valid states
-(``ukgen.casadi_check.valid_states``), states a few ulps on both sides of a band edge (bisection
+(``ukgen.symbolic.casadi_check.valid_states``), states a few ulps on both sides of a band edge (bisection
 between a valid state and one the NumPy module reports OUTSIDE_DOMAIN) and states near rank loss of
 ``A`` (a Nelder-Mead search for the smallest singular value ratio, then bisection to the edge of the
 RANK_LOSS bits). libFuzzer mutates them; the harness's own selectors add the dictionary values.
@@ -45,7 +45,7 @@ def sources(spec: Path, precision: str, workdir: Path) -> tuple[Path, str]:
     name = spec.stem
     if precision == "double":
         return ROOT / "generated" / name, name
-    from ukgen.cli import main
+    from ukgen.cli.main import main
 
     out = workdir / f"gen-{precision}"
     rc = main(["build", str(spec), "--precision", precision, "--target", "c", "-o", str(out)])
@@ -99,7 +99,7 @@ class _Model:
     """The spec's NumPy module at nominal parameters: status of a state and A's conditioning."""
 
     def __init__(self, spec: Path) -> None:
-        from ukgen.runtime import load_numpy_module
+        from ukgen.codegen.runtime import load_numpy_module
 
         self.mod = load_numpy_module(ROOT / "generated" / spec.stem / f"{spec.stem}_numpy.py")
         self.alpha = np.asarray(self.mod.default_alpha(), dtype=float)
@@ -141,7 +141,7 @@ def seed_values(spec: Path, count: int = 8, seed: int = 1) -> list[list[float]]:
     from scipy.optimize import minimize
 
     from ukgen import derive_file
-    from ukgen.casadi_check import valid_states
+    from ukgen.symbolic.casadi_check import valid_states
 
     m = _Model(spec)
     rng = np.random.default_rng(seed)

@@ -1,0 +1,1 @@
+"""Stage 7, analyses over whole specs (room for `ukgen check` and `ukgen sweep`)."""

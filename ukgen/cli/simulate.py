@@ -1,0 +1,67 @@
+"""``ukgen simulate``: closed-loop simulation of a spec's true plant with its generated controller."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ukgen.cli.main import command, positive_float
+from ukgen.core.fsutil import check_output_dir, staged_folder
+from ukgen.sim.report import summary_lines, write_outputs
+from ukgen.spec.loader import load_spec
+from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS, simulate
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="spec file (YAML)")
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="numpy",
+                   help="which generated controller drives the plant: the NumPy module or the C (compiled with "
+                        "the system compiler); default numpy")
+    p.add_argument("--t-final", type=positive_float, default=None, help="horizon in s (default: the spec's simulation.t_final)")
+    p.add_argument("--dt", type=positive_float, default=None,
+                   help="control period / output step in s (default: the spec's simulation.dt)")
+    p.add_argument("--integrator", choices=list(INTEGRATORS), default="rk4",
+                   help="rk4: fixed step, control held over each step (zero-order hold); rk45: scipy adaptive, "
+                        "controller evaluated inside the right-hand side (default rk4)")
+    p.add_argument("--drop", nargs="+", action="extend", default=[], metavar="NAME",
+                   help="remove these constraints before generating the controller (all of them: tau = 0)")
+    p.add_argument("--out", default=None, help="output folder (default out/<name>/)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when any event happened or the run did not complete")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the comparison run without constraints (tau = 0) used in distance.png and paths.png")
+    p.add_argument("--no-plots", action="store_true", help="write only trajectory.csv and summary.json")
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+@command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
+def _run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
+    if args.out:
+        check_output_dir(args.out)  # before the run, not after it
+    else:
+        check_output_dir(Path("out") / load_spec(args.spec).name)
+    res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
+                   integrator=args.integrator, drop=args.drop)
+    compare = None
+    wants_compare = res.constraints and (res.bands or res.robots)
+    if wants_compare and not args.no_compare:
+        compare = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
+                           integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
+    out = Path(args.out) if args.out else Path("out") / res.name
+    check_output_dir(out)
+    with staged_folder(out) as stage:  # all files appear together (or none), never through a symlink
+        staged = write_outputs(res, stage, compare, plots=not args.no_plots, started=started)
+    files = {key: out / path.name for key, path in staged.items()}
+    s = res.summary
+    print("\n".join(summary_lines(s, args.spec)))
+    print(f"  wrote {', '.join(str(p) for p in files.values())}")
+    if args.strict and (s["events"] or not res.completed):
+        print(f"ukgen: simulate --strict: {len(s['events'])} event(s)"
+              f"{'' if res.completed else ', run did not complete'}", file=sys.stderr)
+        return 1
+    return 0

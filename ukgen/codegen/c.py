@@ -1,0 +1,173 @@
+"""C99 emitter: ``NAME.h`` and ``NAME.c`` from a controller plan.
+
+In ``NAME_control`` every intermediate (entries of A, b, c, Mb^-1, the k x k
+products, LDL^T factors) is a ``const`` local, so the compiler keeps them in
+registers; arrays exist only for the outputs, the right-hand sides the looped
+fallback overwrites, and (for a configuration-dependent ``Mb``) the run-time
+factorisation.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import sympy as sp
+
+from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
+from ukgen.synthesis.controller import STATUS_FLAGS, Plan, parse_ref, ref
+from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from ukgen.codegen.printers import balanced_sum, c_literal, make_printer
+
+_MATH = ["sqrt", "fabs"]
+#: arrays kept as arrays inside NAME_control (all other placeholders become locals)
+_CONTROL_ARRAYS = {"Z"}
+
+
+def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
+    """Return ``{'NAME.h': text, 'NAME.c': text}``."""
+    check_identifiers([plan.name, *plan.param_names, *plan.gains])
+    n, k = plan.n, plan.k
+    runtime_mass = plan.mass_mode == "runtime"
+
+    def scalar(kind: str, x: object) -> str:
+        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p->{x}", "alpha": f"alpha_hat[{x}]",
+                "const": f"{plan.name.upper()}_{x}"}[kind]
+
+    def flat(kind: str, idx: tuple[int, ...]) -> str:
+        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n, "z": n}
+        if kind in ("mass", "minv") and plan.mass_mode == "diag":
+            return f"{kind}[{idx[0]}]"
+        if len(idx) == 2:
+            return f"{kind}[{idx[0] * rowlen[kind] + idx[1]}]"
+        return f"{kind}[{idx[0]}]"
+
+    def local(kind: str, idx: tuple[int, ...]) -> str:
+        if kind in _CONTROL_ARRAYS or (runtime_mass and kind == "mass"):
+            return flat(kind, idx)
+        return "_".join([kind, *map(str, idx)])
+
+    ck, kk = plan.control_kernel, plan.constraints_kernel
+    temps = [s for s, _ in ck.temps] + [s for s, _ in kk.temps]
+    abc_names = name_table(plan, scalar, flat, temps)
+    names = name_table(plan, scalar, local, temps)
+    doprint = make_printer("c", names, precision)
+    abc_print = make_printer("c", abc_names, precision)
+    real = f"{plan.name}_real"
+    decl = "const " + real + " {lhs} = {rhs};"
+    assign = "{lhs} = {rhs};"
+
+    # Locals assigned more than once (the right-hand sides x, y that the solves overwrite, in the
+    # straight-line code or by the looped routine's copy-back) are declared mutable; every other
+    # local is const. First occurrence declares, later ones assign.
+    stmts_all = ck.outputs + plan.pre + [st for prog in plan.fast.values() if prog for st in prog.factor + prog.solve]
+    seen: dict[sp.Symbol, int] = {}
+    for lhs, _ in stmts_all + plan.post + plan.tail:
+        seen[lhs] = seen.get(lhs, 0) + 1
+    for i in range(k):  # the looped routine always writes its solution back into x and y
+        for rhs in ("x", "y"):
+            seen[ref(rhs, i)] = seen.get(ref(rhs, i), 0) + 1
+    declared: set[sp.Symbol] = set()
+
+    def mixed(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
+        """Declare locals, assign array elements and re-assigned locals."""
+        out = []
+        for lhs, rhs in stmts:
+            r = parse_ref(lhs)
+            is_array = r is not None and (r[0] in _CONTROL_ARRAYS or (runtime_mass and r[0] == "mass"))
+            if is_array or lhs in declared:
+                fmt = assign
+            else:
+                fmt = (real + " {lhs} = {rhs};") if seen.get(lhs, 0) > 1 else decl
+                declared.add(lhs)
+            out.append(fmt.format(lhs=names[lhs], rhs=doprint(rhs)))
+        return out
+
+    betas = [names[ref("beta", i)] for i in range(k)]
+    lit = "F" if precision == "float" else ""
+    suffix = "f" if precision == "float" else ""
+    ctx = dict(
+        name=plan.name, NAME=plan.name.upper(), n=n, k=k, nalpha=plan.nalpha,
+        real_type="float" if precision == "float" else "double", precision=precision,
+        comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256), flags=STATUS_FLAGS,
+        nguard=plan.nguard, mass_mode=plan.mass_mode,
+        rank_tol=RANK_TOL[precision] + lit, cond_tol=COND_TOL[precision] + lit,
+        damping=DAMPING[precision] + lit, row_scale=[_literal(v, precision) for v in plan.row_scale],
+        den={S: [(names[s2], _literal(f, precision)) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
+        fn={f: f + suffix for f in _MATH},
+        params=plan.param_names, gains=plan.gains,
+        defaults={kname: _literal(v, precision, f"the nominal value of {kname!r}") for kname, v in plan.defaults.items()},
+        alpha0=[_literal(v, precision, "alpha0") for v in plan.alpha0],
+        ctrl_temps=print_statements(ck.temps, names, doprint, decl),
+        ctrl_out=mixed(ck.outputs),
+        abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
+        abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
+        stages=_stages(plan, mixed),
+        fast=fast_paths(plan, mixed, doprint),
+        guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
+        masses=_distinct(plan, mass_checks(plan), names),
+        ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
+        rhs_names={S: [names[ref(x, i)] for i in plan.order[S]] for S, x in (("S1", "x"), ("S2", "y"))},
+        tail=mixed(plan.tail),
+        stores=_interleaved_stores(n, betas, plan.nalpha),
+        pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
+        zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
+        + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
+        coordinates=plan.coordinates, constraint_names=plan.constraints,
+        op_count=plan.op_count(),
+        # plain sums: non-finite if any term is (or on overflow, which the emitted code re-tests)
+        input_sum=balanced_sum(["t", *[f"q[{j}]" for j in range(n)], *[f"qd[{j}]" for j in range(n)],
+                                *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]),
+        output_sum=balanced_sum([f"tau_{j}" for j in range(n)] + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]),
+        **tail_sums(plan, names),
+    )
+    env = environment()
+    return {
+        f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
+        f"{plan.name}.c": env.get_template("c/NAME.c.jinja").render(**ctx),
+    }
+
+
+def _interleaved_stores(n: int, betas: list[str], nalpha: int) -> list[str]:
+    """``tau[0] = ...; beta[0] = ...; alpha_hat_dot[0] = ...; tau[1] = ...`` in turn."""
+    columns = [[f"tau[{j}] = tau_{j};" for j in range(n)], [f"beta[{i}] = {b};" for i, b in enumerate(betas)],
+               [f"alpha_hat_dot[{a}] = alpha_hat_dot_{a};" for a in range(nalpha)]]
+    return [col[r] for r in range(max(map(len, columns))) for col in columns if r < len(col)]
+
+
+def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]) -> dict[str, dict]:
+    """The sparse products around the two solves, in the order that keeps the fewest values live:
+    everything but S1, solve S2, u and v; then S1, solve S1, p1 (S1 reuses S2's products). With a
+    diagonal Mb there is no u, v or p1: tau comes from x and y directly (``Plan.tail``)."""
+    def kind(lhs: sp.Symbol) -> str:
+        r = parse_ref(lhs)
+        return r[0] if r is not None else ""
+
+    return {
+        "S2": {"before_comment": "beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)",
+               "before": mixed([st for st in plan.pre if kind(st[0]) != "S1"]),
+               "after_comment": "u = A^T y, v = Mb u (sparse)",
+               "after": mixed([st for st in plan.post if kind(st[0]) != "p1"])},
+        "S1": {"before_comment": "S1 = A Mb^-1 A^T (sparse)",
+               "before": mixed([st for st in plan.pre if kind(st[0]) == "S1"]),
+               "after_comment": "p1 = A^T x (sparse)",
+               "after": mixed([st for st in plan.post if kind(st[0]) == "p1"])},
+    }
+
+
+def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
+    """Locals of ``targets`` for range checks, one per distinct kernel value (no repeated tests)."""
+    rhs = dict(plan.control_kernel.outputs)
+    first: dict[sp.Expr, str] = {}
+    for t in targets:
+        first.setdefault(rhs[t], names[t])
+    return list(first.values())
+
+
+def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
+    """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback
+    (in the elimination order)."""
+    return sorted((i * plan.k + l, names[s]) for (i, l), s in plan.permuted_entries(S))
+
+
+def _literal(v: float, precision: str, what: str = "the constant") -> str:
+    """A nominal value, alpha0 or tolerance as a C literal (``repr`` of a float always has '.' or 'e')."""
+    return c_literal(v, precision, what)

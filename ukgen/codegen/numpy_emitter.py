@@ -1,0 +1,91 @@
+"""NumPy emitter: ``NAME_numpy.py``, batched on a trailing axis, same semantics as the C."""
+from __future__ import annotations
+
+import sympy as sp
+
+from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
+from ukgen.synthesis.controller import STATUS_FLAGS, Plan, ref
+from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from ukgen.codegen.printers import make_printer
+
+
+def emit_numpy(plan: Plan) -> dict[str, str]:
+    """Return ``{'NAME_numpy.py': text}``."""
+    check_identifiers([plan.name, *plan.param_names, *plan.gains])
+
+    def scalar(kind: str, x: object) -> str:
+        return {"t": "t", "q": f"q[{x}]", "qd": f"qd[{x}]", "param": f"p_{x}", "alpha": f"alpha_hat[{x}]",
+                "const": str(x)}[kind]
+
+    def array(kind: str, idx: tuple[int, ...]) -> str:
+        if kind in ("mass", "minv") and plan.mass_mode == "diag":
+            return f"{kind}[{idx[0]}]"
+        return f"{kind}[{', '.join(map(str, idx))}]"
+
+    def local(kind: str, idx: tuple[int, ...]) -> str:
+        """In control() every intermediate is a local (B,) array or scalar; only Z stays an array."""
+        return array(kind, idx) if kind == "Z" else "_".join([kind, *map(str, idx)])
+
+    ck, kk = plan.control_kernel, plan.constraints_kernel
+    n, k = plan.n, plan.k
+    temps = [s for s, _ in ck.temps] + [s for s, _ in kk.temps]
+    abc_names = name_table(plan, scalar, array, temps)
+    abc_print = make_printer("numpy", abc_names)
+    names = name_table(plan, scalar, local, temps)
+    numpy_print = make_printer("numpy", names)
+
+    def doprint(e: sp.Basic) -> str:
+        """A constant is a NumPy float: the batched code never computes in plain Python floats,
+        whose 1/0 and 0**-1 raise instead of giving inf (a constant row of A made control() raise)."""
+        return numpy_print(e) if e.free_symbols or isinstance(e, sp.logic.boolalg.Boolean) else f"numpy.float64({numpy_print(e)})"
+    fmt = "{lhs} = {rhs}"
+
+    def nm(kind: str, *idx: int) -> str:
+        return names[ref(kind, *idx)]
+    mprint = make_printer("python", names)
+
+    def floats(stmts: list[tuple[sp.Symbol, sp.Expr]]) -> list[str]:
+        return print_statements(stmts, names, mprint, fmt)
+    ctx = dict(
+        plan=plan, name=plan.name, n=plan.n, k=plan.k, nalpha=plan.nalpha, comment=header_comment(plan.version, plan.spec_file, plan.spec_sha256),
+        flags=STATUS_FLAGS, nguard=plan.nguard, mass_mode=plan.mass_mode,
+        rank_tol=RANK_TOL["double"], cond_tol=COND_TOL["double"], damping=DAMPING["double"],
+        row_scale=[repr(float(v)) for v in plan.row_scale],
+        den={S: [(names[s2], repr(float(f))) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
+        params=plan.param_names, gains=plan.gains,
+        defaults={kname: repr(float(v)) for kname, v in plan.defaults.items()},
+        alpha0=[repr(float(v)) for v in plan.alpha0],
+        coordinates=plan.coordinates, constraint_names=plan.constraints,
+        ctrl_temps=print_statements(ck.temps, names, doprint, fmt),
+        ctrl_out=print_statements(ck.outputs, names, doprint, fmt),
+        abc_temps=print_statements(kk.temps, abc_names, abc_print, fmt),
+        abc_out=print_statements(kk.outputs, abc_names, abc_print, fmt),
+        guards=[nm("guard", g) for g in range(plan.nguard)],
+        masses=[names[m] for m in mass_checks(plan)],
+        mass_entries=[(i, j, nm("mass", i, j)) for i in range(n) for j in range(i + 1)
+                      if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
+        zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
+        + [[(j, nm("w", j)) for j in range(n)]] if plan.mass_mode == "runtime" else [],
+        entries={S: sorted((i, l, names[e]) for (i, l), e in plan.permuted_entries(S)) for S in ("S1", "S2")},
+        xs=[nm("x", i) for i in plan.order["S1"]], ys=[nm("y", i) for i in plan.order["S2"]],
+        betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
+        tail=print_statements(plan.tail, names, doprint, fmt),
+        pre=print_statements(plan.pre, names, doprint, fmt),
+        post=print_statements(plan.post, names, doprint, fmt),
+        fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
+        **tail_sums(plan, names),
+        scalar=_floats_path_possible(plan),
+    )
+    if ctx["scalar"]:
+        ctx.update(s_ctrl=floats(ck.temps + ck.outputs), s_pre=floats(plan.pre), s_post=floats(plan.post),
+                   s_tail=floats(plan.tail), s_fast=fast_paths(plan, floats, mprint))
+    return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
+
+
+def _floats_path_possible(plan: Plan) -> bool:
+    """The one-state plain-float path needs straight-line solves, no run-time Mb factorisation,
+    and no min, max or sign, whose Python versions treat NaN differently from NumPy's."""
+    if plan.mass_mode == "runtime" or any(prog is None for prog in plan.fast.values()):
+        return False
+    stmts = plan.control_kernel.temps + plan.control_kernel.outputs + plan.pre + plan.post + plan.tail
+    return not any(e.has(sp.Min, sp.Max, sp.sign) for _, e in stmts)

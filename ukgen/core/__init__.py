@@ -1,0 +1,1 @@
+"""Shared by every stage: errors, resource limits, atomic file writes, the version."""

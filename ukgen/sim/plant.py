@@ -1,0 +1,40 @@
+"""The true plant of a spec: nominal dynamics plus the spec's uncertainty, at nominal parameter values."""
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+from ukgen.symbolic.derivation import Derivation
+
+
+class Plant:
+    """``q'' = (Mb + dM)^-1 (tau - (Cb + dC) q' - Gb - dG - fb - df)`` at nominal parameter values."""
+
+    def __init__(self, d: Derivation) -> None:
+        self.n = d.model.n
+        subs = {d.params[k]: v for k, v in d.model.parameters.items()}
+        Mt = (d.M + d.dM).subs(subs)
+        Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).subs(subs)
+        args = [d.t, *d.q, *d.qd]
+        self._M = sp.lambdify(args, Mt, "numpy", cse=True)
+        self._F = sp.lambdify(args, Ft, "numpy", cse=True)
+        self._Minv = None
+        if not Mt.free_symbols:  # constant true mass matrix: factor once
+            M0 = np.array(Mt.tolist(), dtype=float)
+            if np.all(np.isfinite(M0)) and np.linalg.matrix_rank(M0) == self.n:
+                self._Minv = np.linalg.inv(M0)
+
+    def mass(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return np.asarray(self._M(t, *q, *qd), dtype=float).reshape(self.n, self.n)
+
+    def accel(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The true acceleration; NaN when the true mass matrix is singular or a value is not finite."""
+        with np.errstate(all="ignore"):
+            F = np.asarray(self._F(t, *q, *qd), dtype=float).reshape(self.n)
+            if self._Minv is not None:
+                return self._Minv @ (tau - F)
+            M = self.mass(t, q, qd)
+            try:
+                return np.linalg.solve(M, tau - F)
+            except np.linalg.LinAlgError:
+                return np.full(self.n, np.nan)

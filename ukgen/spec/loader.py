@@ -1,0 +1,439 @@
+"""Stage 1: the YAML spec language, parsed and checked into plain dataclasses.
+
+Everything here is syntax and names: which keys exist, which symbols an
+expression may use, sizes of lists. Mathematical checks (symmetry of M, rank,
+initial state inside a band) happen in :mod:`ukgen.symbolic.model`.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ukgen.spec.reserved import reserved_name_reason, reserved_spec_name_reason
+from ukgen.core.errors import Location, SpecError
+from ukgen.spec.expr import CONSTANTS, FUNCTIONS, Expr
+from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS,
+                     MAX_SIMULATION_STEPS)
+from ukgen.spec.yamlnode import Node, _pos, load_yaml
+
+SCHEMA_VERSION = 1
+TIME = "t"
+VEL_SUFFIX = "_dot"
+#: Names that parameters and coordinates may not take.
+RESERVED = {TIME, "E", "I", "S", "N", "O", "Q", "oo", "zoo", "nan", "kappa", "lambda", "k1", "k2",
+            "alpha0", "gamma", "beta"} | set(FUNCTIONS) | set(CONSTANTS)
+#: Names the generated code gives its own symbols (array placeholders like ``A__0__1``, the
+#: straight-line solves' ``f1_d0``, ``f2_L2_1`` ..., the tolerances): a spec name may not look like them.
+GENERATED_PREFIXES = ("f1_", "f2_")
+GENERATED_NAMES = {"RANK_TOL", "FAST_RANK_TOL", "ZERO_TOL", "COND_TOL"}
+CONSTRAINT_KINDS = ("velocity", "servo", "arrival", "band")
+
+
+def velocity_name(coord: str) -> str:
+    """The documented naming rule: the velocity of coordinate ``x1`` is ``x1_dot``."""
+    return coord + VEL_SUFFIX
+
+
+@dataclass
+class Field:
+    """A parsed expression and where it was written."""
+
+    expr: Expr
+    loc: Location
+    path: str
+
+    def error(self, message: str) -> SpecError:
+        return SpecError(message, self.loc, self.path)
+
+
+@dataclass
+class Robot:
+    name: str
+    mass: Field
+    damping: Field
+    position: list[float]
+    velocity: list[float]
+
+
+@dataclass
+class ConstraintSpec:
+    """One entry of ``constraints``; ``fields`` holds the kind's parsed values."""
+
+    name: str
+    kind: str
+    fields: dict[str, object]
+    loc: Location
+    path: str
+
+
+@dataclass
+class ControllerSpec:
+    kappa: float
+    lam: float
+    k1: float
+    k2: float
+    alpha0: list[float]
+    phi_hat: list[Field]
+
+
+@dataclass
+class SimulationSpec:
+    t_final: float = 10.0
+    dt: float = 1e-3
+    q0: list[float] | None = None
+    qd0: list[float] | None = None
+
+
+@dataclass
+class Spec:
+    """A whole spec, every expression parsed, names checked."""
+
+    file: str
+    sha256: str
+    name: str
+    description: str
+    version: int
+    parameters: dict[str, float]
+    coordinates: list[str]
+    M: list[list[Field]]
+    C: list[list[Field]]
+    G: list[Field]
+    f: list[Field]
+    uncertainty: dict[str, list]  # 'dM','dC' -> matrices of Field, 'dG','df' -> vectors
+    constraints: list[ConstraintSpec]
+    controller: ControllerSpec
+    simulation: SimulationSpec
+    robots: list[Robot] | None = None
+    dim: int | None = None
+    text: str = field(default="", repr=False, compare=False)  # the YAML source, newlines as \n
+
+    @property
+    def velocities(self) -> list[str]:
+        return [velocity_name(c) for c in self.coordinates]
+
+    @property
+    def n(self) -> int:
+        return len(self.coordinates)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check a spec file (at most :data:`ukgen.core.limits.MAX_FILE_BYTES`, UTF-8)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise SpecError(f"cannot read spec: larger than {MAX_FILE_BYTES} bytes (see 'Limits' in the README)",
+                        Location(str(path)))
+    return parse_spec(decode_spec(raw, str(path)), str(path), raw=raw)
+
+
+def decode_spec(raw: bytes, filename: str) -> str:
+    """The text of a spec file's bytes: UTF-8, newlines as ``\\n`` (an invalid byte is a located error)."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        head = raw[:exc.start].decode("utf-8", errors="replace")
+        line, col = head.count("\n") + 1, len(head) - (head.rfind("\n") + 1) + 1
+        raise SpecError(f"cannot read spec: not UTF-8 (byte 0x{raw[exc.start]:02x})",
+                        Location(filename, line, col)) from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def parse_spec(text: str, filename: str = "<spec>", raw: bytes | None = None) -> Spec:
+    """Parse spec text (``filename`` is used in error messages). ``raw``: the file's bytes, whose
+    sha256 the generated headers carry (default: the UTF-8 encoding of ``text``)."""
+    if len(text) > MAX_FILE_BYTES:
+        raise SpecError(f"spec larger than {MAX_FILE_BYTES} characters (see 'Limits' in the README)",
+                        Location(filename))
+    root = load_yaml(text, filename)
+    spec = _SpecReader(root, raw if raw is not None else text.encode("utf-8")).read()
+    spec.text = text
+    return spec
+
+
+class _SpecReader:
+    def __init__(self, root: Node, raw: bytes) -> None:
+        self.root = root
+        self.sha = hashlib.sha256(raw).hexdigest()
+        self.taken: dict[str, str] = {}
+        self.spec_name = ""
+
+    def _claim(self, name: str, node: Node, what: str) -> None:
+        if name in RESERVED:
+            raise node.error(f"{what} name {name!r} is reserved")
+        why = reserved_name_reason(name, self.spec_name)
+        if why is not None:
+            raise node.error(f"{what} name {name!r} would break the generated code: {why}")
+        if "__" in name or name.startswith(GENERATED_PREFIXES) or name in GENERATED_NAMES:
+            raise node.error(f"{what} name {name!r} is reserved for names in the generated code "
+                             f"(no '__', no prefix {', '.join(GENERATED_PREFIXES)}, "
+                             f"not {', '.join(sorted(GENERATED_NAMES))})")
+        if name.endswith(VEL_SUFFIX):
+            raise node.error(f"{what} name {name!r} may not end in {VEL_SUFFIX!r} (velocity names use it)")
+        if name in self.taken:
+            raise node.error(f"duplicate name {name!r} (already used as {self.taken[name]})")
+        self.taken[name] = what
+
+    def _check_name(self, name: str, node: Node, what: str) -> None:
+        why = reserved_name_reason(name, self.spec_name)
+        if why is not None:
+            raise node.error(f"{what} name {name!r} would break the generated code: {why}")
+
+    def read(self) -> Spec:
+        top = self.root.mapping(
+            required=["version", "name", "constraints", "controller"],
+            optional=["description", "parameters", "formation", "system", "uncertainty", "simulation"],
+        )
+        version = top["version"].integer()
+        if version != SCHEMA_VERSION:
+            raise top["version"].error(f"unsupported spec version {version} (this ukgen reads version {SCHEMA_VERSION})")
+        name = top["name"].identifier("spec name")
+        why = reserved_spec_name_reason(name)
+        if why is not None:
+            raise top["name"].error(why)
+        self.spec_name = name
+        description = top["description"].string() if "description" in top else ""
+        params = self._parameters(top.get("parameters"))
+        self.P = list(params)
+        if ("formation" in top) == ("system" in top):
+            raise self.root.error("give exactly one of 'formation' or 'system'")
+        robots = dim = None
+        if "formation" in top:
+            robots, dim, coords, M, C, G, f = self._formation(top["formation"])
+        else:
+            coords, M, C, G, f = self._system(top["system"])
+        self.Q = coords
+        self.V = [velocity_name(c) for c in coords]
+        self.robots = robots
+        self.dim = dim
+        unc = self._uncertainty(top.get("uncertainty"), len(coords))
+        constraints = self._constraints(top["constraints"])
+        ctrl = self._controller(top["controller"])
+        sim = self._simulation(top.get("simulation"), robots)
+        return Spec(
+            file=self.root.file, sha256=self.sha, name=name, description=description, version=version,
+            parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
+            constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
+        )
+
+    # -- sections ---------------------------------------------------------
+    def _parameters(self, node: Node | None) -> dict[str, float]:
+        if node is None or node.value is None:
+            return {}
+        if isinstance(node.value, dict) and len(node.value) > MAX_PARAMETERS:
+            raise node.error(f"{len(node.value)} parameters: at most {MAX_PARAMETERS} (see 'Limits' in the README)")
+        items = node.mapping(optional=list(node.value) if isinstance(node.value, dict) else [])
+        out: dict[str, float] = {}
+        for key, child in items.items():
+            kline, kcol = _pos(node.value, key, "key")
+            knode = Node(key, child.file, child.path, kline or child.line, kcol or child.col)
+            knode.identifier("parameter")
+            self._claim(key, knode, "parameter")
+            out[str(key)] = child.number()
+        return out
+
+    def _formation(self, node: Node):
+        m = node.mapping(required=["robots"], optional=["dim"])
+        dim = m["dim"].integer(2, 3) if "dim" in m else 2
+        axes = "xyz"[:dim]
+        robots: list[Robot] = []
+        coords: list[str] = []
+        rnodes = m["robots"].seq(min_len=1)
+        if len(rnodes) > MAX_ROBOTS:
+            raise m["robots"].error(f"{len(rnodes)} robots: at most {MAX_ROBOTS} (see 'Limits' in the README)")
+        for i, rn in enumerate(rnodes, start=1):
+            r = rn.mapping(required=["name", "mass", "position"], optional=["damping", "velocity"])
+            rname = r["name"].identifier("robot name")
+            self._check_name(rname, r["name"], "robot")
+            if any(rb.name == rname for rb in robots):
+                raise r["name"].error(f"duplicate robot name {rname!r}")
+            mass = self._field(r["mass"], self.P)
+            damping = self._field(r["damping"], self.P) if "damping" in r else Field(Expr.num(0), rn.loc, rn.path)
+            pos = [x.number() for x in r["position"].seq(length=dim)]
+            vel = [x.number() for x in r["velocity"].seq(length=dim)] if "velocity" in r else [0.0] * dim
+            for a in axes:
+                self._claim(f"{a}{i}", r["name"], f"coordinate of robot {rname!r}")
+                coords.append(f"{a}{i}")
+            robots.append(Robot(rname, mass, damping, pos, vel))
+        n = len(coords)
+        zero = Field(Expr.num(0), node.loc, node.path)
+        M = [[zero] * n for _ in range(n)]
+        C = [[zero] * n for _ in range(n)]
+        for i, rb in enumerate(robots):
+            for a in range(dim):
+                j = i * dim + a
+                M[j] = M[j][:j] + [rb.mass] + M[j][j + 1:]
+                C[j] = C[j][:j] + [rb.damping] + C[j][j + 1:]
+        return robots, dim, coords, M, C, [zero] * n, [zero] * n
+
+    def _system(self, node: Node):
+        m = node.mapping(required=["coordinates", "M"], optional=["C", "G", "f"])
+        coords = []
+        cnodes = m["coordinates"].seq(min_len=1)
+        if len(cnodes) > MAX_COORDINATES:
+            raise m["coordinates"].error(f"{len(cnodes)} coordinates: at most {MAX_COORDINATES} "
+                                         "(see 'Limits' in the README)")
+        for cn in cnodes:
+            c = cn.identifier("coordinate")
+            self._claim(c, cn, "coordinate")
+            coords.append(c)
+        n = len(coords)
+        qt = coords + self.P + [TIME]
+        qvt = qt + [velocity_name(c) for c in coords]
+        M = self._matrix(m["M"], n, qt)
+        C = self._matrix(m["C"], n, qvt) if "C" in m else _zeros(n, n, node)
+        G = self._vector(m["G"], n, qt) if "G" in m else _zeros(n, 1, node)[0]
+        f = self._vector(m["f"], n, qvt) if "f" in m else _zeros(n, 1, node)[0]
+        return coords, M, C, G, f
+
+    def _uncertainty(self, node: Node | None, n: int) -> dict[str, list]:
+        if node is None or node.value is None:
+            return {}
+        m = node.mapping(optional=["dM", "dC", "dG", "df"])
+        names = self.Q + self.V + self.P + [TIME]
+        out: dict[str, list] = {}
+        for key, child in m.items():
+            out[key] = self._matrix(child, n, names) if key in ("dM", "dC") else self._vector(child, n, names)
+        return out
+
+    def _constraints(self, node: Node) -> list[ConstraintSpec]:
+        out: list[ConstraintSpec] = []
+        cnodes = node.seq(min_len=1)
+        n = len(self.Q)
+        if len(cnodes) > n:  # checked before the rows are parsed: a long list fails at once
+            raise cnodes[n].error(f"{len(cnodes)} constraints for {n} coordinates: at most {n} are allowed (k <= n)")
+        for cn in cnodes:
+            m = cn.mapping(required=["name"], optional=list(CONSTRAINT_KINDS))
+            cname = m["name"].identifier("constraint name")
+            self._check_name(cname, m["name"], "constraint")
+            if any(c.name == cname for c in out):
+                raise m["name"].error(f"duplicate constraint name {cname!r}")
+            kinds = [k for k in CONSTRAINT_KINDS if k in m]
+            if len(kinds) != 1:
+                raise cn.error(f"constraint {cname!r} needs exactly one kind key out of {', '.join(CONSTRAINT_KINDS)}")
+            kind = kinds[0]
+            fields = getattr(self, f"_c_{kind}")(m[kind])
+            out.append(ConstraintSpec(cname, kind, fields, m[kind].loc, m[kind].path))
+        return out
+
+    def _c_velocity(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["A", "c"])
+        qt = self.Q + self.P + [TIME]
+        an = m["A"]
+        if an.is_map():
+            entries = an.mapping(optional=self.Q)
+            row = [self._field(entries[c], qt) if c in entries else Field(Expr.num(0), an.loc, an.path) for c in self.Q]
+        else:
+            row = self._vector(an, len(self.Q), qt)
+        return {"A": row, "c": self._field(m["c"], qt)}
+
+    def _c_servo(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["h", "gain"])
+        return {"h": self._field(m["h"], self.Q + self.P + [TIME]), "gain": self._constant(m["gain"])}
+
+    def _c_arrival(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["robot", "target", "radius", "gain"])
+        if self.robots is None:
+            raise node.error("'arrival' constraints need a 'formation' (use 'servo' with a 'system')")
+        rname = m["robot"].identifier("robot name")
+        idx = next((i for i, r in enumerate(self.robots) if r.name == rname), None)
+        if idx is None:
+            raise m["robot"].error(f"unknown robot {rname!r} (robots: {', '.join(r.name for r in self.robots)})")
+        pt = self.P + [TIME]
+        return {
+            "robot": idx,
+            "target": self._vector(m["target"], self.dim or 2, pt),
+            "radius": self._constant(m["radius"]),
+            "gain": self._constant(m["gain"]),
+        }
+
+    def _c_band(self, node: Node) -> dict[str, object]:
+        m = node.mapping(required=["d", "lower", "upper"], optional=["gain", "target"])
+        zero = Field(Expr.num(0), node.loc, node.path)
+        return {
+            "d": self._field(m["d"], self.Q + self.P + [TIME]),
+            "lower": self._constant(m["lower"]),
+            "upper": self._constant(m["upper"]),
+            "gain": self._constant(m["gain"]) if "gain" in m else zero,
+            "target": self._constant(m["target"]) if "target" in m else zero,
+        }
+
+    def _controller(self, node: Node) -> ControllerSpec:
+        m = node.mapping(required=["kappa", "lambda", "k1", "k2", "alpha0"], optional=["phi_hat"])
+        names = self.Q + self.V + self.P + [TIME]
+        if "phi_hat" in m and m["phi_hat"].is_seq() and len(m["phi_hat"].value) > MAX_PHI_HAT:
+            raise m["phi_hat"].error(f"{len(m['phi_hat'].value)} entries: at most {MAX_PHI_HAT} adaptive "
+                                     "parameters (see 'Limits' in the README)")
+        phi = self._vector(m["phi_hat"], None, names) if "phi_hat" in m else [Field(Expr.num(1), node.loc, node.path)]
+        a0n = m["alpha0"]
+        alpha0 = [x.number(positive=True) for x in a0n.seq(length=len(phi))] if a0n.is_seq() else [a0n.number(positive=True)] * len(phi)
+        return ControllerSpec(
+            kappa=m["kappa"].number(positive=True), lam=m["lambda"].number(positive=True),
+            k1=m["k1"].number(positive=True), k2=m["k2"].number(positive=True), alpha0=alpha0, phi_hat=phi,
+        )
+
+    def _simulation(self, node: Node | None, robots: list[Robot] | None) -> SimulationSpec:
+        sim = SimulationSpec()
+        if robots is not None:
+            sim.q0 = [x for r in robots for x in r.position]
+            sim.qd0 = [x for r in robots for x in r.velocity]
+        if node is None or node.value is None:
+            if robots is None:
+                raise self.root.error("a 'system' spec needs 'simulation.initial' (q and qd)")
+            return sim
+        m = node.mapping(optional=["t_final", "dt", "initial"])
+        if "t_final" in m:
+            sim.t_final = m["t_final"].number(positive=True)
+        if "dt" in m:
+            sim.dt = m["dt"].number(positive=True)
+        if sim.dt > sim.t_final:
+            raise (m.get("dt") or node).error("dt is larger than t_final")
+        if sim.t_final / sim.dt > MAX_SIMULATION_STEPS:
+            raise (m.get("dt") or m.get("t_final") or node).error(
+                f"t_final / dt = {sim.t_final / sim.dt:.3g} steps: at most {MAX_SIMULATION_STEPS} "
+                "(see 'Limits' in the README)")
+        if "initial" in m:
+            im = m["initial"].mapping(required=["q"], optional=["qd"])
+            n = len(self.Q)
+            sim.q0 = [x.number() for x in im["q"].seq(length=n)]
+            sim.qd0 = [x.number() for x in im["qd"].seq(length=n)] if "qd" in im else [0.0] * n
+        elif robots is None:
+            raise node.error("a 'system' spec needs 'simulation.initial' (q and qd)")
+        return sim
+
+    # -- helpers ----------------------------------------------------------
+    def _field(self, node: Node, names: list[str]) -> Field:
+        return Field(node.expr(names), node.loc, node.path)
+
+    def _constant(self, node: Node) -> Field:
+        """A field that must not change with the state: numbers and parameters only."""
+        try:
+            return self._field(node, self.P)
+        except SpecError as exc:
+            m = re.match(r"unknown symbol '(\w+)'", exc.message)
+            if m and m.group(1) in set(self.Q) | set(self.V) | {TIME}:
+                raise SpecError(f"must be constant (numbers and parameters), but uses {m.group(1)!r}",
+                                exc.location, exc.path) from None
+            raise
+
+    def _vector(self, node: Node, n: int | None, names: list[str]) -> list[Field]:
+        return [self._field(x, names) for x in node.seq(min_len=1, length=n)]
+
+    def _matrix(self, node: Node, n: int, names: list[str]) -> list[list[Field]]:
+        if node.is_map():
+            m = node.mapping(required=["diag"])
+            diag = self._vector(m["diag"], n, names)
+            zero = Field(Expr.num(0), node.loc, node.path)
+            return [[diag[i] if i == j else zero for j in range(n)] for i in range(n)]
+        rows = node.seq(length=n)
+        return [[self._field(x, names) for x in r.seq(length=n)] for r in rows]
+
+
+def _zeros(rows: int, cols: int, node: Node) -> list[list[Field]]:
+    z = Field(Expr.num(0), node.loc, node.path)
+    return [[z] * cols for _ in range(rows)] if cols > 1 else [[z] * rows]

@@ -1,0 +1,242 @@
+"""Stage 3: symbolic derivation of ``A``, ``b``, ``c`` with SymPy.
+
+``b = -(dA/dt) q' + dc/dt`` where ``d/dt = sum_j q'_j d/dq_j + d/dt|explicit``.
+Differentiation only runs over the coordinates an entry really contains, so a
+sparse ``A`` stays cheap. No blanket ``simplify``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+import sympy as sp
+
+from ukgen.symbolic.checks import check_derivation
+from ukgen.core.errors import Location, SpecError
+from ukgen.spec.expr import Backend, Expr, lower
+from ukgen.symbolic.model import ConstraintModel, Model, build_model
+from ukgen.spec.loader import TIME, load_spec
+
+class Abs(sp.Abs):
+    """|x| for real x: spec symbols carry no assumptions, so SymPy's own Abs would differentiate
+    through re() and im(). Here d|x|/dx = sign(x) (undefined only at 0)."""
+
+    def _eval_derivative(self, x: sp.Symbol) -> sp.Expr:
+        return sign(self.args[0]) * sp.diff(self.args[0], x)
+
+
+class sign(sp.sign):  # noqa: N801 - printed as SymPy's sign
+    """sign(x) for real x, derivative 0 almost everywhere (no DiracDelta in b)."""
+
+    def _eval_derivative(self, x: sp.Symbol) -> sp.Expr:
+        return sp.S.Zero
+
+
+def _min(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    return (a + b - Abs(a - b)) / 2
+
+
+def _max(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    return (a + b + Abs(a - b)) / 2
+
+
+_SP_FUNCS = {
+    "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
+    "atan2": sp.atan2, "sinh": sp.sinh, "cosh": sp.cosh, "tanh": sp.tanh, "exp": sp.exp, "log": sp.log,
+    "sqrt": sp.sqrt, "abs": Abs, "sign": sign, "min": _min, "max": _max,
+}
+
+
+class SympyBackend(Backend):
+    """Lowers neutral expressions to SymPy with a fixed symbol table."""
+
+    functions = _SP_FUNCS
+
+    def __init__(self, symbols: dict[str, sp.Basic]) -> None:
+        self.symbols = symbols
+
+    def number(self, value: Fraction) -> sp.Basic:
+        return sp.Rational(value.numerator, value.denominator)
+
+    def symbol(self, name: str) -> sp.Basic:
+        if name == "pi":
+            return sp.pi
+        return self.symbols[name]
+
+
+@dataclass
+class Derivation:
+    """SymPy forms of the model: A (k x n), b, c (k) and the nominal/true dynamics."""
+
+    model: Model
+    t: sp.Symbol
+    q: list[sp.Symbol]
+    qd: list[sp.Symbol]
+    params: dict[str, sp.Symbol]
+    A: sp.Matrix
+    b: sp.Matrix
+    c: sp.Matrix
+    M: sp.Matrix
+    C: sp.Matrix
+    G: sp.Matrix
+    f: sp.Matrix
+    dM: sp.Matrix
+    dC: sp.Matrix
+    dG: sp.Matrix
+    df: sp.Matrix
+    phi_hat: sp.Matrix
+    #: (row, expression that must stay > 0) for constraints with a restricted domain
+    domains: list[tuple[int, sp.Expr]] = field(default_factory=list)
+
+    @property
+    def symbols(self) -> dict[str, sp.Symbol]:
+        out = {TIME: self.t}
+        out.update(zip(self.model.coordinates, self.q))
+        out.update(zip(self.model.velocities, self.qd))
+        out.update(self.params)
+        return out
+
+    def lower(self, e: Expr) -> sp.Expr:
+        return lower(e, SympyBackend(self.symbols))  # type: ignore[return-value]
+
+
+def derive(model: Model) -> Derivation:
+    """Build the SymPy derivation of a model and check that no constraint row is identically zero."""
+    t = sp.Symbol(TIME)
+    q = [sp.Symbol(c) for c in model.coordinates]
+    qd = [sp.Symbol(v) for v in model.velocities]
+    params = {p: sp.Symbol(p) for p in model.parameters}
+    table: dict[str, sp.Basic] = {TIME: t, **dict(zip(model.coordinates, q)), **dict(zip(model.velocities, qd)), **params}
+    be = SympyBackend(table)
+
+    def mat(rows: list[list[Expr]]) -> sp.Matrix:
+        return sp.Matrix([[lower(e, be) for e in r] for r in rows])
+
+    def vec(items: list[Expr]) -> sp.Matrix:
+        return sp.Matrix([lower(e, be) for e in items])
+
+    rows_A: list[list[sp.Expr]] = []
+    rows_c: list[sp.Expr] = []
+    rows_b: list[sp.Expr] = []
+    domains: list[tuple[int, sp.Expr]] = []
+    for i, cm in enumerate(model.constraints):
+        try:
+            a_row, c_i, b_i = _row(cm, be, q, qd, t)
+            if b_i is None:  # raw row: b = -(dA/dt) q' + dc/dt
+                b_i = -sp.Add(*[_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0]) + _ddt(c_i, q, qd, t)
+        except RecursionError:
+            raise SpecError(f"constraint {cm.name!r} is nested too deeply for SymPy's derivation (see 'Limits' "
+                            "in the README)", cm.source.loc, cm.source.path) from None
+        rows_A.append(a_row)
+        rows_c.append(c_i)
+        rows_b.append(b_i)
+        if cm.domain is not None:
+            domains.append((i, lower(cm.domain, be)))  # type: ignore[arg-type]
+    A = sp.Matrix(rows_A)
+    c = sp.Matrix(rows_c)
+    b = sp.Matrix(rows_b)
+    d = Derivation(
+        model=model, t=t, q=q, qd=qd, params=params, A=A, b=b, c=c,
+        M=mat(model.M), C=mat(model.C), G=vec(model.G), f=vec(model.f),
+        dM=mat(model.dM), dC=mat(model.dC), dG=vec(model.dG), df=vec(model.df),
+        phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains,
+    )
+    try:
+        check_derivation(d)
+    except RecursionError:
+        raise SpecError("an expression is nested too deeply for SymPy (see 'Limits' in the README)",
+                        Location(model.spec.file, 1, 1)) from None
+    return d
+
+
+def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.Symbol],
+         t: sp.Symbol) -> tuple[list[sp.Expr], sp.Expr, sp.Expr | None]:
+    """One row of A, its c and (for error-function rows) its b in compact chain-rule form.
+
+    With ``e = F(u)``, ``beta = F'(u) u' + g (F(u) - e*)``, differentiating ``A q' = c``
+    once more gives ``b = -F''(u) u'^2 - F'(u) (u''|_{q''=0} + g u')``.
+    """
+    if cm.is_raw:
+        return [lower(a, be) for a in cm.A_row], lower(cm.c, be), None  # type: ignore[union-attr,arg-type,misc]
+    u = lower(cm.u, be)  # type: ignore[arg-type]
+    U = sp.Dummy("u")
+    inner = SympyBackend({**be.symbols, "__u": U})
+    dF_U = lower(cm.dF, inner)  # type: ignore[arg-type]
+    ddF_U = sp.diff(dF_U, U)
+    F = lower(cm.F, inner).xreplace({U: u})  # type: ignore[union-attr,arg-type]
+    dF = dF_U.xreplace({U: u})  # type: ignore[union-attr]
+    ddF = ddF_U.xreplace({U: u})  # type: ignore[union-attr]
+    gain = lower(cm.gain, be)
+    target = lower(cm.target, be)
+    fs = u.free_symbols  # type: ignore[union-attr]
+    grad = [sp.diff(u, qj) if qj in fs else sp.S.Zero for qj in q]
+    u_t = sp.diff(u, t) if t in fs else sp.S.Zero
+    row = [dF * g if g != 0 else sp.S.Zero for g in grad]
+    c = -(dF * u_t + gain * (F - target))
+    udot = sp.Add(*[g * v for g, v in zip(grad, qd) if g != 0], u_t)
+    # d/dt(udot) with q'' = 0
+    u2 = sp.Add(*[_ddt(g, q, qd, t) * v for g, v in zip(grad, qd) if g != 0], _ddt(u_t, q, qd, t))
+    b = -ddF * udot**2 - dF * (u2 + gain * udot)
+    return row, c, b
+
+
+def _ddt(e: sp.Expr, q: list[sp.Symbol], qd: list[sp.Symbol], t: sp.Symbol) -> sp.Expr:
+    """Total time derivative of an expression in (q, t) along q'."""
+    fs = e.free_symbols
+    terms = [sp.diff(e, qj) * vj for qj, vj in zip(q, qd) if qj in fs]
+    return sp.Add(*terms, sp.diff(e, t) if t in fs else sp.S.Zero)
+
+
+def derive_file(path: "str | Path") -> Derivation:
+    """Load, model and derive a spec file in one call."""
+    return derive(build_model(load_spec(path)))
+
+
+# ---------------------------------------------------------------------------
+# Output formats of `ukgen derive`
+# ---------------------------------------------------------------------------
+def to_json_dict(d: Derivation) -> dict:
+    """The stable JSON interface: every expression is a ``sympy.parse_expr``-readable string."""
+    m = d.model
+    return {
+        "name": m.name,
+        "coordinates": list(m.coordinates),
+        "velocities": list(m.velocities),
+        "time": TIME,
+        "parameters": dict(m.parameters),
+        "constraints": [c.name for c in m.constraints],
+        "A": [[sp.sstr(d.A[i, j]) for j in range(m.n)] for i in range(m.k)],
+        "b": [sp.sstr(d.b[i]) for i in range(m.k)],
+        "c": [sp.sstr(d.c[i]) for i in range(m.k)],
+    }
+
+
+def to_json(d: Derivation) -> str:
+    return json.dumps(to_json_dict(d), indent=2) + "\n"
+
+
+def to_text(d: Derivation) -> str:
+    m = d.model
+    lines = [f"# {m.name}: {m.k} constraint(s) on {m.n} coordinate(s)",
+             f"q = [{', '.join(m.coordinates)}]", ""]
+    for i, cm in enumerate(m.constraints):
+        lines.append(f"[{i}] {cm.name} ({cm.kind})")
+        for j in range(m.n):
+            if d.A[i, j] != 0:
+                lines.append(f"  A[{i},{m.coordinates[j]}] = {sp.sstr(d.A[i, j])}")
+        lines.append(f"  c[{i}] = {sp.sstr(d.c[i])}")
+        lines.append(f"  b[{i}] = {sp.sstr(d.b[i])}")
+    return "\n".join(lines) + "\n"
+
+
+def to_latex(d: Derivation) -> str:
+    m = d.model
+    out = [f"% {m.name}", r"\begin{align}"]
+    for i, cm in enumerate(m.constraints):
+        out.append(rf"  A_{{{i}}} &= {sp.latex(d.A.row(i))} \\  % {cm.name}")
+        out.append(rf"  c_{{{i}}} &= {sp.latex(d.c[i])} \\")
+        out.append(rf"  b_{{{i}}} &= {sp.latex(d.b[i])} \\")
+    out.append(r"\end{align}")
+    return "\n".join(out) + "\n"
