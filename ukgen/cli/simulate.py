@@ -9,8 +9,8 @@ from pathlib import Path
 from ukgen.cli.main import command, positive_float
 from ukgen.core.fsutil import check_output_dir, staged_folder
 from ukgen.sim.report import summary_lines, write_outputs
-from ukgen.spec.loader import load_spec
-from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS, simulate
+from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS
+from ukgen.system import load
 
 
 def _add(p: argparse.ArgumentParser) -> None:
@@ -41,17 +41,15 @@ def _fmt(x) -> str:
 @command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
 def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
-    if args.out:
-        check_output_dir(args.out)  # before the run, not after it
-    else:
-        check_output_dir(Path("out") / load_spec(args.spec).name)
-    res = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
-                   integrator=args.integrator, drop=args.drop)
+    system = load(args.spec)  # read and parsed once
+    check_output_dir(args.out or Path("out") / system.name)  # before the run, not after it
+    res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
+                          integrator=args.integrator, drop=args.drop, progress=None)
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:
-        compare = simulate(args.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
-                           integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
+        compare = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
+                                  integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
     out = Path(args.out) if args.out else Path("out") / res.name
     check_output_dir(out)
     with staged_folder(out) as stage:  # all files appear together (or none), never through a symlink
