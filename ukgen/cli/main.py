@@ -55,7 +55,8 @@ def _load_plugins() -> None:
     """Import the modules that register further subcommands."""
     import importlib
 
-    for mod in ("ukgen.cli.derive", "ukgen.cli.build", "ukgen.cli.simulate", "ukgen.cli.embed", "ukgen.cli.scaffold"):
+    for mod in ("ukgen.cli.derive", "ukgen.cli.build", "ukgen.cli.simulate", "ukgen.cli.embed", "ukgen.cli.scaffold",
+                "ukgen.cli.check"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:
