@@ -179,7 +179,7 @@ def test_accepted_inputs_that_used_to_fail():
 
 
 def test_every_reserved_name_is_rejected_as_a_parameter():
-    """The whole reserved list of the generated code (H1's emitters/reserved.py) is refused."""
+    """The whole reserved list of the generated code (ukgen/spec/reserved.py) is refused."""
     base = system()
     refused = 0
     for name in sorted(reserved_c_names("arm")):
