@@ -12,6 +12,7 @@ from typing import Callable
 
 import sympy as sp
 
+from ukgen.synthesis.allocation import ACTUATOR_FLAGS, ALLOC_TOL, JACOBI_EPS, JACOBI_SWEEPS, REALISE_TOL
 from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
 from ukgen.synthesis.controller import STATUS_FLAGS, Plan, parse_ref, ref
 from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
@@ -33,7 +34,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
                 "const": f"{plan.name.upper()}_{x}"}[kind]
 
     def flat(kind: str, idx: tuple[int, ...]) -> str:
-        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n, "z": n}
+        rowlen = {"A": n, "W": n, "S1": k, "S2": k, "Z": k + 1, "mass": n, "minv": n, "z": n,
+                  "K": plan.alloc.p if plan.alloc else 0}
         if kind in ("mass", "minv") and plan.mass_mode == "diag":
             return f"{kind}[{idx[0]}]"
         if len(idx) == 2:
@@ -119,11 +121,32 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         output_sum=balanced_sum([f"tau_{j}" for j in range(n)] + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]),
         **tail_sums(plan, names),
     )
+    ctx.update(_actuator_context(plan, names, doprint, precision, lit, real, ctx))
     env = environment()
     return {
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
         f"{plan.name}.c": env.get_template("c/NAME.c.jinja").render(**ctx),
     }
+
+
+def _actuator_context(plan: Plan, names: dict, doprint: Callable[[sp.Expr], str], precision: str, lit: str,
+                      real: str, ctx: dict) -> dict:
+    """Template values of the allocation and saturation; for a spec without ``actuators`` they
+    print nothing (the code is today's, byte for byte)."""
+    al = plan.alloc
+    if al is None:
+        return dict(act=None, uarg="", uparam="", grow="nb")
+    flags = sorted(STATUS_FLAGS + ACTUATOR_FLAGS, key=lambda f: f[1])
+    stores = [f"u[{j}] = u_{j};" for j in range(al.m)] + ctx["stores"]
+    umax = [f"(({real})({doprint(e)}))" if e.free_symbols else _literal(float(e), precision, "a limit")
+            for e in al.limits] if al.limits is not None else []
+    output_sum = balanced_sum([f"u_{j}" for j in range(al.m)] + [f"tau_{j}" for j in range(plan.n)]
+                              + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)])
+    return dict(act=al, uarg="u, ", uparam=f"{real} u[], ", grow="grow" if al.anti_windup and umax else "nb",
+                flags=flags, stores=stores, umax=umax, output_sum=output_sum,
+                kfill=[(j * al.p + c, names[ref("K", j, c)]) for j, c in al.K_nz],
+                alloc_tol=ALLOC_TOL[precision] + lit, realise_tol=REALISE_TOL[precision] + lit,
+                jacobi_eps=JACOBI_EPS[precision] + lit, jacobi_sweeps=JACOBI_SWEEPS)
 
 
 def _interleaved_stores(n: int, betas: list[str], nalpha: int) -> list[str]:

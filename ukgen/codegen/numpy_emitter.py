@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sympy as sp
 
+from ukgen.synthesis.allocation import ACTUATOR_FLAGS, ALLOC_TOL, JACOBI_EPS, JACOBI_SWEEPS, REALISE_TOL
 from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
 from ukgen.synthesis.controller import STATUS_FLAGS, Plan, ref
 from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
@@ -76,16 +77,33 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         **tail_sums(plan, names),
         scalar=_floats_path_possible(plan),
     )
+    ctx.update(_actuator_context(plan, names, doprint))
     if ctx["scalar"]:
         ctx.update(s_ctrl=floats(ck.temps + ck.outputs), s_pre=floats(plan.pre), s_post=floats(plan.post),
                    s_tail=floats(plan.tail), s_fast=fast_paths(plan, floats, mprint))
     return {f"{plan.name}_numpy.py": environment().get_template("numpy/NAME_numpy.py.jinja").render(**ctx)}
 
 
+def _actuator_context(plan: Plan, names: dict, doprint) -> dict:
+    """Template values of the allocation (nothing printed for a spec without ``actuators``)."""
+    al = plan.alloc
+    if al is None:
+        return dict(act=None, grow="nb")
+    limits = al.limits or []
+    values = [float(e.subs({plan.params[k]: v for k, v in plan.defaults.items() if k in plan.params})) for e in limits]
+    return dict(act=al, grow="grow" if al.anti_windup and limits else "nb",
+                flags=sorted(STATUS_FLAGS + ACTUATOR_FLAGS, key=lambda f: f[1]),
+                umax=[doprint(e) if e.free_symbols else repr(float(e)) for e in limits],
+                limit_values=[repr(v) for v in values],
+                kfill=[(j, c, names[ref("K", j, c)]) for j, c in al.K_nz],
+                alloc_tol=ALLOC_TOL["double"], realise_tol=REALISE_TOL["double"], jacobi_eps=JACOBI_EPS["double"],
+                jacobi_sweeps=JACOBI_SWEEPS)
+
+
 def _floats_path_possible(plan: Plan) -> bool:
     """The one-state plain-float path needs straight-line solves, no run-time Mb factorisation,
     and no min, max or sign, whose Python versions treat NaN differently from NumPy's."""
-    if plan.mass_mode == "runtime" or any(prog is None for prog in plan.fast.values()):
+    if plan.alloc is not None or plan.mass_mode == "runtime" or any(prog is None for prog in plan.fast.values()):
         return False
     stmts = plan.control_kernel.temps + plan.control_kernel.outputs + plan.pre + plan.post + plan.tail
     return not any(e.has(sp.Min, sp.Max, sp.sign) for _, e in stmts)

@@ -225,6 +225,10 @@ class CController:
             return int(mm.group(1))
 
         self.NQ, self.NC, self.NALPHA = size("NQ"), size("NC"), size("NALPHA")
+        #: inputs of a spec with ``actuators`` (control() then returns u first), else 0
+        self.NU = size("NU") if re.search(rf"#define {up}_NU ", header) else 0
+        uarg = [np.ctypeslib.ndpointer(dtype=np.float32 if m.group(1) == "float" else np.float64,
+                                       flags="C_CONTIGUOUS")] if self.NU else []
         body = re.search(r"typedef struct \{(.*?)\} " + self.name + "_params;", header, re.S)
         assert body
         self.PARAMETERS = tuple(re.findall(r"_real (\w+);", body.group(1)))
@@ -234,7 +238,7 @@ class CController:
         self.lib = load_shared(compile_shared(c_path, extra_flags))
         ptr = np.ctypeslib.ndpointer(dtype=self.dtype, flags="C_CONTIGUOUS")
         self._control = getattr(self.lib, f"{self.name}_control")
-        self._control.argtypes = [self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]
+        self._control.argtypes = [self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), *uarg, ptr, ptr, ptr]
         self._control.restype = ctypes.c_int
         self._defaults = self._Params()
         self._alpha0 = np.ones(self.NALPHA, dtype=self.dtype)
@@ -243,7 +247,7 @@ class CController:
             self._abc.argtypes = [self.real, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr]
             self._abc.restype = ctypes.c_int
             self._step = getattr(self.lib, f"{self.name}_step")
-            self._step.argtypes = [self.real, self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr]
+            self._step.argtypes = [self.real, self.real, ptr, ptr, ptr, ctypes.POINTER(self._Params), *uarg, ptr, ptr]
             self._step.restype = ctypes.c_int
             getattr(self.lib, f"{self.name}_default_params")(ctypes.byref(self._defaults))
             fn = getattr(self.lib, f"{self.name}_default_alpha")
@@ -281,13 +285,16 @@ class CController:
         (``q``, ``qd`` of shape ``(NQ, B)``; ``t`` scalar or ``(B,)``; ``alpha_hat`` ``(NALPHA,)`` or
         ``(NALPHA, B)``): then the loop runs in C and ``status`` is an int array of shape ``(B,)``."""
         if np.ndim(q) == 2 or np.ndim(qd) == 2:
+            if self.NU:
+                raise ValueError("batched calls of a controller with actuators: use the NumPy module")
             return self._control_batch(t, q, qd, alpha_hat, params)
         tau = np.zeros(self.NQ, self.dtype)
         beta = np.zeros(self.NC, self.dtype)
         ahd = np.zeros(self.NALPHA, self.dtype)
+        u = [np.zeros(self.NU, self.dtype)] if self.NU else []  # actuators: (u, tau, beta, ...)
         st = self._control(float(t), self._vec(q, self.NQ), self._vec(qd, self.NQ), self._vec(alpha_hat, self.NALPHA),
-                           ctypes.byref(self._params(params)), tau, beta, ahd)
-        return tau.astype(float), beta.astype(float), ahd.astype(float), int(st)
+                           ctypes.byref(self._params(params)), *u, tau, beta, ahd)
+        return (*[x.astype(float) for x in u], tau.astype(float), beta.astype(float), ahd.astype(float), int(st))
 
     def _rows(self, x, n: int, B: int) -> np.ndarray:
         """``x`` of shape (n,) or (n, B) as a C-contiguous (B, n) array of the controller's type."""
@@ -357,9 +364,10 @@ class CController:
         tau = np.zeros(self.NQ, self.dtype)
         beta = np.zeros(self.NC, self.dtype)
         alpha = self._vec(alpha_hat, self.NALPHA).copy()
+        u = [np.zeros(self.NU, self.dtype)] if self.NU else []  # actuators: (u, tau, beta, ...)
         st = self._step(float(t), float(dt), self._vec(q, self.NQ), self._vec(qd, self.NQ), alpha,
-                        ctypes.byref(self._params(params)), tau, beta)
-        return tau.astype(float), beta.astype(float), alpha.astype(float), int(st)
+                        ctypes.byref(self._params(params)), *u, tau, beta)
+        return (*[x.astype(float) for x in u], tau.astype(float), beta.astype(float), alpha.astype(float), int(st))
 
 
 #: An in-process controller: a :class:`CController` or a generated NumPy module (same call signatures).

@@ -17,6 +17,7 @@ from ukgen.spec.expr import CONSTANTS, FUNCTIONS, Expr
 from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS,
                      MAX_SIMULATION_STEPS)
 from ukgen.spec.yamlnode import Node, _pos, load_yaml
+from ukgen.spec.actuation import ActuatorSpec, read_actuators, read_anti_windup, read_plant_constraints
 
 SCHEMA_VERSION = 1
 TIME = "t"
@@ -76,6 +77,7 @@ class ControllerSpec:
     k2: float
     alpha0: list[float]
     phi_hat: list[Field]
+    anti_windup: str = "freeze"  # with actuator limits: 'freeze' the adaptive growth while saturated, or 'none'
 
 
 @dataclass
@@ -107,6 +109,10 @@ class Spec:
     simulation: SimulationSpec
     robots: list[Robot] | None = None
     dim: int | None = None
+    #: ``plant_constraints`` (natural rows, stacked before ``constraints``) and ``actuators``, see
+    #: :mod:`ukgen.spec.actuation`
+    plant_constraints: list[ConstraintSpec] = field(default_factory=list)
+    actuators: ActuatorSpec | None = None
     text: str = field(default="", repr=False, compare=False)  # the YAML source, newlines as \n
 
     @property
@@ -187,7 +193,8 @@ class _SpecReader:
     def read(self) -> Spec:
         top = self.root.mapping(
             required=["version", "name", "constraints", "controller"],
-            optional=["description", "parameters", "formation", "system", "uncertainty", "simulation"],
+            optional=["description", "parameters", "formation", "system", "uncertainty", "simulation",
+                      "plant_constraints", "actuators"],
         )
         version = top["version"].integer()
         if version != SCHEMA_VERSION:
@@ -213,12 +220,15 @@ class _SpecReader:
         self.dim = dim
         unc = self._uncertainty(top.get("uncertainty"), len(coords))
         constraints = self._constraints(top["constraints"])
+        natural = read_plant_constraints(self, top.get("plant_constraints"), constraints)
+        actuators = read_actuators(self, top.get("actuators"), len(coords))
         ctrl = self._controller(top["controller"])
         sim = self._simulation(top.get("simulation"), robots)
         return Spec(
             file=self.root.file, sha256=self.sha, name=name, description=description, version=version,
             parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
             constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
+            plant_constraints=natural, actuators=actuators,
         )
 
     # -- sections ---------------------------------------------------------
@@ -364,7 +374,7 @@ class _SpecReader:
         }
 
     def _controller(self, node: Node) -> ControllerSpec:
-        m = node.mapping(required=["kappa", "lambda", "k1", "k2", "alpha0"], optional=["phi_hat"])
+        m = node.mapping(required=["kappa", "lambda", "k1", "k2", "alpha0"], optional=["phi_hat", "anti_windup"])
         names = self.Q + self.V + self.P + [TIME]
         if "phi_hat" in m and m["phi_hat"].is_seq() and len(m["phi_hat"].value) > MAX_PHI_HAT:
             raise m["phi_hat"].error(f"{len(m['phi_hat'].value)} entries: at most {MAX_PHI_HAT} adaptive "
@@ -375,6 +385,7 @@ class _SpecReader:
         return ControllerSpec(
             kappa=m["kappa"].number(positive=True), lam=m["lambda"].number(positive=True),
             k1=m["k1"].number(positive=True), k2=m["k2"].number(positive=True), alpha0=alpha0, phi_hat=phi,
+            anti_windup=read_anti_windup(m.get("anti_windup")),
         )
 
     def _simulation(self, node: Node | None, robots: list[Robot] | None) -> SimulationSpec:

@@ -14,6 +14,7 @@ from pathlib import Path
 import sympy as sp
 
 from ukgen.symbolic.checks import check_derivation
+from ukgen.symbolic.allocation_check import check_allocation
 from ukgen.core.errors import Location, SpecError
 from ukgen.spec.expr import Backend, Expr, lower
 from ukgen.symbolic.model import ConstraintModel, Model, build_model
@@ -89,6 +90,10 @@ class Derivation:
     phi_hat: sp.Matrix
     #: (row, expression that must stay > 0) for constraints with a restricted domain
     domains: list[tuple[int, sp.Expr]] = field(default_factory=list)
+    #: ``actuators``: the input matrix B (n x m) and the limits (m constants), None without them;
+    #: the first ``model.n_natural`` rows of A, b, c are the plant (natural) constraints
+    B: sp.Matrix | None = None
+    limits: list[sp.Expr] | None = None
 
     @property
     def symbols(self) -> dict[str, sp.Symbol]:
@@ -143,8 +148,12 @@ def derive(model: Model) -> Derivation:
         dM=mat(model.dM), dC=mat(model.dC), dG=vec(model.dG), df=vec(model.df),
         phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains,
     )
+    if model.B is not None:
+        d.B = mat(model.B)
+        d.limits = [lower(e, be) for e in model.limits] if model.limits is not None else None  # type: ignore[misc]
     try:
         check_derivation(d)
+        check_allocation(d)
     except RecursionError:
         raise SpecError("an expression is nested too deeply for SymPy (see 'Limits' in the README)",
                         Location(model.spec.file, 1, 1)) from None

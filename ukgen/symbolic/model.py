@@ -68,6 +68,17 @@ class Model:
     dG: list[Expr]
     df: list[Expr]
     constraints: list[ConstraintModel]
+    #: the first ``n_natural`` rows of ``constraints`` are ``plant_constraints`` (A = [A_n; A_s])
+    n_natural: int = 0
+    #: ``actuators``: B (n x m), input names, limits (m constants) or None; B is None without actuators
+    B: list[list[Expr]] | None = None
+    u_names: list[str] | None = None
+    limits: list[Expr] | None = None
+
+    @property
+    def m(self) -> int:
+        """Number of inputs (n without ``actuators``: B = I)."""
+        return len(self.u_names) if self.u_names is not None else self.n
 
     @property
     def n(self) -> int:
@@ -123,11 +134,25 @@ def build_model(spec: Spec) -> Model:
         dC=_matrix(unc["dC"]) if "dC" in unc else zero_m,
         dG=[f.expr for f in unc["dG"]] if "dG" in unc else [ZERO] * n,
         df=[f.expr for f in unc["df"]] if "df" in unc else [ZERO] * n,
-        constraints=[_constraint(spec, c) for c in spec.constraints],
+        constraints=[_constraint(spec, c) for c in spec.plant_constraints + spec.constraints],
+        n_natural=len(spec.plant_constraints),
     )
     if model.k > n:
-        raise SpecError(f"{model.k} constraints for {n} coordinates: at most {n} are allowed (k <= n)",
-                        spec.constraints[n].loc, spec.constraints[n].path)
+        every = spec.plant_constraints + spec.constraints
+        raise SpecError(f"{model.k} constraints for {n} coordinates (plant constraints included): at most {n} "
+                        "are allowed (k <= n)", every[n].loc, every[n].path)
+    act = spec.actuators
+    if act is not None:
+        model.B = _matrix(act.B)
+        model.u_names = list(act.names)
+        if act.limits is not None:
+            model.limits = [f.expr for f in act.limits]
+            env = dict(spec.parameters)
+            for j, f in enumerate(act.limits):
+                value = _num(f, env)
+                if not value > 0 or not math.isfinite(value):
+                    raise f.error(f"limit of input {act.names[j]!r} is {value:g}: a limit must be a finite "
+                                  "number > 0")
     _check_initial_state(model)
     return model
 
@@ -171,7 +196,8 @@ def _check_initial_state(model: Model) -> None:
     env[TIME] = 0.0
     env.update(zip(model.coordinates, sim.q0))
     env.update(zip(model.velocities, sim.qd0 or [0.0] * model.n))
-    for cm, cs in zip(model.constraints, spec.constraints):
+    for cm in model.constraints:
+        cs = cm.source
         if cm.kind == "band":
             lo = _num(cs.fields["lower"], env)
             hi = _num(cs.fields["upper"], env)
@@ -195,7 +221,7 @@ def _num(f: object, env: dict[str, float]) -> float:
 def _check_budget(spec: Spec) -> None:
     """Reject, before SymPy runs, a constraint expression whose derivatives would be huge."""
     variables = list(spec.coordinates) + [TIME]
-    for cs in spec.constraints:
+    for cs in spec.plant_constraints + spec.constraints:
         for key in ("h", "d", "A", "c", "target"):
             value = cs.fields.get(key)
             for f in value if isinstance(value, list) else [value]:
@@ -209,7 +235,7 @@ def _check_constants(spec: Spec) -> None:
     """Signs of the constant fields at the nominal parameters: a negative gain makes the
     constraint dynamics ``e' = -gain e`` unstable, a negative radius is a typo."""
     env = dict(spec.parameters)
-    for cs in spec.constraints:
+    for cs in spec.plant_constraints + spec.constraints:
         gain = cs.fields.get("gain")
         if isinstance(gain, Field) and cs.kind != "velocity" and (cs.kind != "band" or gain.expr != ZERO):
             g = _num(gain, env)

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ukgen.core.version import __version__
+from ukgen.synthesis.allocation import Allocation, plan_allocation
 from ukgen.synthesis.conditioning import row_scales
 from ukgen.symbolic.derivation import Derivation
 from ukgen.synthesis.kernel import Kernel, count_ops, cse
@@ -114,6 +115,8 @@ class Plan:
     mass_rep: list[int] = field(default_factory=list)
     #: ROW_SCALE of each row of A (VANISH times its typical norm): the floor of its equilibration scale
     row_scale: list[float] = field(default_factory=list)
+    #: ``actuators``: allocation [B, A_n^T] [u; lambda_n] = tau and saturation (None: tau is the output)
+    alloc: Allocation | None = None
 
     def den_entries(self, kind: str) -> list[tuple[sp.Symbol, float]]:
         """Per position of ``kind``'s elimination order: (the S2 diagonal entry of that row,
@@ -170,6 +173,8 @@ def synthesize(d: Derivation) -> Plan:
         dyn += [(ref("minv", i, j), Minv[i, j]) for i in range(n) for j in range(i + 1) if Minv[i, j] != 0]
         dyn += [(ref("mpd", g), e) for g, e in enumerate(minors)]
     dyn += [(ref("ph", a), d.phi_hat[a]) for a in range(len(alpha))]
+    alloc, k_entries = plan_allocation(d, ref)
+    dyn += k_entries
 
     plan = Plan(
         name=m.name, spec_file=spec.file, spec_sha256=spec.sha256, version=__version__,
@@ -181,6 +186,7 @@ def synthesize(d: Derivation) -> Plan:
         t=d.t, q=list(d.q), qd=list(d.qd), alpha=alpha, params=dict(d.params),
         control_kernel=Kernel([], []), constraints_kernel=cse(abc + guard_out, spec_symbols),
         nguard=len(guards), A_nz=A_nz, nmpd=len(minors), mass_rep=mass_rep, row_scale=row_scales(d),
+        alloc=alloc,
     )
     _sparse_products(plan, d, Minv)
     # Only what the products and checks read goes into the control kernel: a coordinate that no
@@ -188,7 +194,7 @@ def synthesize(d: Derivation) -> Plan:
     used: set[sp.Basic] = set()
     for _, e in plan.pre + plan.post + plan.tail:
         used |= e.free_symbols
-    always = {"guard", "ph", "mpd"} | ({"mass"} if mass_mode != "symbolic" else set())
+    always = {"guard", "ph", "mpd", "K"} | ({"mass"} if mass_mode != "symbolic" else set())
     if mass_mode == "runtime":
         always |= {"w", "A"}  # read by the run-time solves Mb^-1 [A^T, w]
     needed = [(lhs, e) for lhs, e in abc + guard_out + dyn
