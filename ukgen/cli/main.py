@@ -56,7 +56,7 @@ def _load_plugins() -> None:
     import importlib
 
     for mod in ("ukgen.cli.derive", "ukgen.cli.build", "ukgen.cli.simulate", "ukgen.cli.embed", "ukgen.cli.scaffold",
-                "ukgen.cli.check"):
+                "ukgen.cli.check", "ukgen.cli.sweep"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:
