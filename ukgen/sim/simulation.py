@@ -70,6 +70,7 @@ from ukgen.symbolic.derivation import Derivation, derive
 from ukgen.core.errors import UkgenError
 from ukgen.sim.integrators import progress_bar, run_rk4, run_rk45
 from ukgen.sim.plant import Plant
+from ukgen.sim.actuated import ActuatedController, NaturalPlant, finish, is_actuated, limit_values
 from ukgen.sim.report import summarize
 from ukgen.sim.result import (DEFAULT_ARRIVAL_TOL, DEFAULT_COND_LIMIT, ERROR_BITS, STATUS_EVENTS,
                               Arrival, Band, EventLog, SimulationResult)
@@ -216,14 +217,20 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
              dt: float | None = None, integrator: str = "rk4", drop: Sequence[str] = (),
              progress: bool | None = None, cond_limit: float = DEFAULT_COND_LIMIT,
              arrival_tol: float = DEFAULT_ARRIVAL_TOL, rtol: float = 1e-8, atol: float = 1e-10,
-             derivation: Derivation | None = None, ctrl=None) -> SimulationResult:
+             derivation: Derivation | None = None, ctrl=None, plant=None) -> SimulationResult:
     """Simulate the true plant of a spec in closed loop with its generated controller.
 
     ``drop`` names constraints to remove before generating the controller (all of them:
     ``tau = 0``). ``derivation`` / ``ctrl`` may be passed to reuse work between runs.
+    ``plant``: another plant that runs the sampled loop itself (``plant.run(ctrl, y0, n, dt, steps,
+    names, bar)`` -> the samples of :func:`run_rk4`; ``plant.integrator``, ``plant.summary()``), such
+    as :class:`ukgen.sim.mujoco_plant.MujocoPlant`; ``None``: the built-in plant of the spec.
     """
     if integrator not in INTEGRATORS:
         raise UkgenError(f"unknown integrator {integrator!r} ({', '.join(INTEGRATORS)})")
+    if plant is not None and integrator != "rk4":
+        raise UkgenError(f"the {plant.name} plant steps with its own integrator (integrator {integrator!r} is "
+                         "for the built-in plant)")
     if controller not in CONTROLLERS:
         raise UkgenError(f"unknown controller {controller!r} ({', '.join(CONTROLLERS)})")
     if isinstance(spec_path, Spec):  # loaded once by the caller (ukgen.System)
@@ -253,11 +260,14 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
                     else generated_controller(reduced, controller, spec_path.name))
         else:
             ctrl = generated_controller(spec, controller)
+    if is_actuated(d) and not isinstance(ctrl, ActuatedController):  # issue 17: u, natural rows of beta
+        ctrl = ActuatedController(ctrl, d.model.n_natural, d.B.shape[1] if d.B is not None else spec.n)
     active = [c for c in all_names if c not in drop]
     if ctrl.NQ != spec.n or ctrl.NC != len(active):
         raise UkgenError(f"controller sizes (NQ={ctrl.NQ}, NC={ctrl.NC}) do not match the spec "
                          f"({spec.n} coordinates, {len(active)} active constraints)")
-    plant = Plant(d)
+    builtin = plant is None
+    plant = (NaturalPlant(d) if is_actuated(d) else Plant(d)) if builtin else plant
     n = spec.n
     q0 = np.array(sim.q0, dtype=float)
     qd0 = np.array(sim.qd0 if sim.qd0 is not None else [0.0] * n, dtype=float)
@@ -267,7 +277,9 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
 
     t0 = time.perf_counter()
     with progress_bar(steps, progress, f"simulate {spec.name}") as bar:
-        if integrator == "rk4":
+        if not builtin:
+            rec, stop = plant.run(ctrl, y0, n, h, steps, names, bar)
+        elif integrator == "rk4":
             rec, stop = run_rk4(plant, ctrl, y0, n, h, steps, names, bar)
         else:
             rec, stop = run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
@@ -275,7 +287,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
 
     t = np.array([r[0] for r in rec])
     Y = np.array([r[1] for r in rec]).reshape(len(rec), 2 * n + nalpha)
-    tau = np.array([r[2] for r in rec]).reshape(len(rec), n)
+    tau = np.array([r[2] for r in rec]).reshape(len(rec), -1)  # u (m columns) with actuators
     beta = np.array([r[3] for r in rec]).reshape(len(rec), ctrl.NC)
     status = np.array([r[4] for r in rec], dtype=np.int64)
     Q, QD, AL = Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:]
@@ -306,7 +318,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
 
     res = SimulationResult(
         name=spec.name, spec_file=str(spec_path), controller=getattr(ctrl, "kind", controller),
-        integrator=integrator, dt=h, t_final=T, coordinates=list(spec.coordinates), constraints=active,
+        integrator=integrator if builtin else plant.integrator, dt=h, t_final=T, coordinates=list(spec.coordinates), constraints=active,
         dropped=drop, t=t, q=Q, qd=QD, tau=tau, beta=beta, alpha_hat=AL, status=status, cond_AAT=cond,
         completed=stop is None and len(t) == steps + 1, stop_reason=None if stop is None else f"{stop.kind}: {stop.detail}",
         events=events.as_list(), runtime_s=runtime, bands=bands, band_d=band_d, arrivals=arrivals,
@@ -324,5 +336,10 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
             res.targets_final[a.name] = [float(x) for x in np.asarray(a.target(t[-1] if len(t) else 0.0),
                                                                       dtype=float).ravel()]
 
+    extra = finish(res, plant, ctrl, d.model.u_names or [f"tau_{c}" for c in spec.coordinates],
+                   limit_values(d)) if isinstance(ctrl, ActuatedController) and builtin else {}
     res.summary = summarize(res)
+    res.summary.update(extra)
+    if not builtin:
+        res.summary.update(plant.summary())  # 'plant', 'mujoco' (or the plant's own key), 'sampling'
     return res
