@@ -1,0 +1,177 @@
+"""``ukgen check`` (issue 15): feasibility, conflicts, rank, JSON and exit codes.
+
+Expected values come from hand geometry (stated at each test), never from the checker's own output;
+the minimality of every conflict set is checked with the tool itself on the spec without each member.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ukgen
+from ukgen.analysis.check import check_system
+from ukgen.sim.simulation import drop_constraints
+from ukgen.system import System
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = ROOT / "specs"
+CHECK = SPECS / "check"
+PAPER = SPECS / "zhu_yang_2022.yaml"
+
+#: hand-derived conflict sets of the test specs (see each spec's comment)
+INFEASIBLE = {
+    "infeasible_arrivals_beyond_band": {"spacing", "arrive_r1", "arrive_r2"},
+    "infeasible_arm_out_of_reach": {"ee_x", "ee_y"},
+    "infeasible_servo_clash": {"hold_a", "hold_b"},
+    "infeasible_velocity_vs_servo": {"hold", "push"},
+}
+FEASIBLE = ["feasible_edge_arm", "feasible_edge_arrivals", "feasible_parallel_servos"]
+
+_cache: dict[tuple, object] = {}
+
+
+def report(path: Path, **kw):
+    key = (str(path), tuple(sorted(kw.items())))
+    if key not in _cache:
+        _cache[key] = check_system(ukgen.load(path), **kw)
+    return _cache[key]
+
+
+def without(path: Path, name: str) -> System:
+    text = path.read_text()
+    reduced = drop_constraints(text, [name], str(path))
+    assert reduced is not None
+    return System.from_text(reduced, f"{path} without {name}")
+
+
+def test_paper_is_infeasible_with_the_three_rows():
+    rep = report(PAPER)
+    assert rep.feasible is False and rep.summary == "infeasible"
+    assert set(rep.conflicts) == {"spacing", "arrive_r1", "arrive_r2"}
+    # hand: d(q0) = |(1, 5) - (2, 2)|^2 = 10, held by the gain-0 band; on the two circles (targets
+    # (4, 2), (4, 3), radius 0.5) |p1 - p2| <= 1 + 0.5 + 0.5 = 2, so d <= 4 (and d >= 0)
+    assert "spacing holds d = 10 (gain 0" in rep.reason
+    assert "arrive_r1 and arrive_r2 allow only d in [0, 4]" in rep.reason
+    assert rep.solution is None and rep.least_residual["residual"] > 1e-3
+    assert any(f.level == "error" for f in rep.findings)
+
+
+@pytest.mark.parametrize("stem", sorted(INFEASIBLE))
+def test_infeasible_specs_give_their_minimal_conflict(stem):
+    path = CHECK / f"{stem}.yaml"
+    rep = report(path)
+    assert not rep.feasible
+    assert set(rep.conflicts) == INFEASIBLE[stem]
+    assert rep.reason
+
+
+@pytest.mark.parametrize("path", [PAPER] + [CHECK / f"{s}.yaml" for s in sorted(INFEASIBLE)], ids=lambda p: p.stem)
+def test_conflicts_are_minimal_by_the_tool_itself(path):
+    rep = report(path)
+    assert rep.conflicts
+    for name in rep.conflicts:
+        sub = check_system(without(path, name), fast=True)
+        assert sub.feasible, f"dropping {name} should leave a feasible set: {sub.summary_line()}"
+
+
+@pytest.mark.parametrize("path", [p for p in sorted(SPECS.glob("*.yaml")) if p != PAPER], ids=lambda p: p.stem)
+def test_every_other_top_level_spec_is_feasible(path):
+    rep = report(path)
+    assert rep.feasible, rep.summary_line()
+    assert rep.solution is not None and rep.solution["residual"] < 1e-6
+
+
+@pytest.mark.parametrize("stem", FEASIBLE)
+def test_feasible_near_the_edge(stem):
+    rep = report(CHECK / f"{stem}.yaml")
+    assert rep.feasible, rep.summary_line()
+    assert not rep.conflicts and rep.reason is None
+
+
+def test_well_posed_solution_satisfies_the_rows_by_hand():
+    # independent of CasADi: |p1 - (5, 5)| = 0.5, |p2 - (5, 2)| = 0.5, |p1 - p2| = D* = 3.5
+    rep = report(SPECS / "formation_well_posed.yaml")
+    x1, y1, x2, y2 = rep.solution["q"]
+    assert math.hypot(x1 - 5, y1 - 5) == pytest.approx(0.5, abs=1e-7)
+    assert math.hypot(x2 - 5, y2 - 2) == pytest.approx(0.5, abs=1e-7)
+    assert math.hypot(x1 - x2, y1 - y2) == pytest.approx(3.5, abs=1e-7)
+    # sigma_min of the row-normalised A from the hand gradients at that point
+    d = (x1 - x2) ** 2 + (y1 - y2) ** 2
+    dF = (16 + 1 - 2 * d) / ((16 - d) * (d - 1))
+    A = np.array([[dF * 2 * (x1 - x2), dF * 2 * (y1 - y2), -dF * 2 * (x1 - x2), -dF * 2 * (y1 - y2)],
+                  [2 * (x1 - 5), 2 * (y1 - 5), 0, 0], [0, 0, 2 * (x2 - 5), 2 * (y2 - 2)]])
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    assert rep.sigma_min == pytest.approx(np.linalg.svd(A, compute_uv=False)[-1], rel=1e-6)
+
+
+def test_arm_is_infeasible_exactly_where_the_reference_leaves_the_reach():
+    # hand: the reference (1.1 + 0.6 cos t, 0.7 + 0.6 sin t) is out of reach where its distance from
+    # the shoulder exceeds l1 + l2 = 1.8 (it never comes nearer than |l1 - l2| = 0.2)
+    rep = report(CHECK / "infeasible_arm_out_of_reach.yaml")
+    times = np.array(rep.times)
+    assert len(times) == 21 and times[-1] == pytest.approx(6.283)
+    far = np.hypot(1.1 + 0.6 * np.cos(times), 0.7 + 0.6 * np.sin(times)) > 1.8
+    assert rep.infeasible_times == [float(t) for t in times[far]]
+    assert 0 < far.sum() < len(times)
+
+
+def test_velocity_row_findings():
+    # coupled_carts: settle is s' = -g s; at s = 0 the rest velocity q' = 0 satisfies it
+    rep = report(SPECS / "coupled_carts.yaml")
+    assert any(f.constraint == "settle" and "q' = 0 satisfies" in f.message for f in rep.findings)
+    bad = report(CHECK / "infeasible_velocity_vs_servo.yaml")
+    assert "rank A = 1 < rank [A | c] = 2" in bad.reason  # x' = 0 (hold at rest) and x' = 0.5
+
+
+def test_band_centre_is_reported_as_vanishing_locus():
+    rep = report(PAPER)
+    rows = {v["constraint"]: v for v in rep.vanishing_rows}
+    assert rows["spacing"]["locus"] == "d = 8.5"  # (lower^2 + upper^2) / 2 = (1 + 16) / 2
+    at = rows["spacing"]["at"]
+    assert (at["x1"] - at["x2"]) ** 2 + (at["y1"] - at["y2"]) ** 2 == pytest.approx(8.5, abs=1e-5)
+
+
+def test_parallel_rows_are_a_warning():
+    rep = report(CHECK / "feasible_parallel_servos.yaml")
+    assert rep.summary.startswith("warnings: ") and rep.sigma_min < 1e-6
+    assert rep.initial["cond_AAT"] == math.inf
+
+
+def test_seeded_same_report_twice():
+    a = check_system(ukgen.load(PAPER), seed=3).as_dict()
+    b = check_system(ukgen.load(PAPER), seed=3).as_dict()
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ukgen", "check", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+def test_cli_json_and_exit_codes(tmp_path):
+    r = _cli(str(PAPER), str(SPECS / "formation_well_posed.yaml"), "--format", "json")
+    assert r.returncode == 1, r.stderr
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert [x["feasible"] for x in lines] == [False, True]
+    keys = {"spec", "name", "feasible", "initial", "rest_values", "solution", "conflicts", "reason",
+            "vanishing_rows", "sigma_min", "findings"}
+    assert all(keys <= set(x) for x in lines)
+    assert lines[1]["solution"]["residual"] < 1e-6 and lines[0]["solution"] is None
+    assert {f["level"] for x in lines for f in x["findings"]} <= {"error", "warning", "info"}
+    ok = _cli(str(SPECS / "formation_well_posed.yaml"))
+    assert ok.returncode == 0 and "summary: formation_well_posed: ok" in ok.stdout
+    warn = CHECK / "feasible_parallel_servos.yaml"
+    assert _cli(str(warn)).returncode == 0
+    assert _cli(str(warn), "--strict").returncode == 1
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(PAPER.read_text().replace("upper: R_max", "upper: Rr"))
+    r = _cli(str(bad), str(SPECS / "formation_well_posed.yaml"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "bad.yaml:" in r.stderr and "unknown symbol 'Rr'" in r.stderr
+    assert "formation_well_posed: ok" in r.stdout  # the other spec is still checked
