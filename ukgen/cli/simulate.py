@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from ukgen.cli.main import command, positive_float
+from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
 from ukgen.sim.report import summary_lines, write_outputs
 from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS
@@ -21,6 +22,12 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-final", type=positive_float, default=None, help="horizon in s (default: the spec's simulation.t_final)")
     p.add_argument("--dt", type=positive_float, default=None,
                    help="control period / output step in s (default: the spec's simulation.dt)")
+    p.add_argument("--plant", choices=["builtin", "mujoco"], default=None,
+                   help="builtin: the spec's own true plant (default); mujoco: a MuJoCo model (--mjcf, or "
+                        "simulation.mujoco.model in the spec) as an independent physics plant")
+    p.add_argument("--mjcf", default=None, metavar="MODEL.xml",
+                   help="the MuJoCo model (MJCF) for --plant mujoco (implies it); the spec's simulation.mujoco.map "
+                        "still applies")
     p.add_argument("--integrator", choices=list(INTEGRATORS), default="rk4",
                    help="rk4: fixed step, control held over each step (zero-order hold); rk45: scipy adaptive, "
                         "controller evaluated inside the right-hand side (default rk4)")
@@ -38,18 +45,31 @@ def _fmt(x) -> str:
     return "n/a" if x is None else f"{x:.3g}"
 
 
+def _plant(args: argparse.Namespace, system):
+    """None (the built-in plant) or the MuJoCo plant of ``--plant mujoco`` / ``--mjcf``."""
+    if args.plant == "builtin" and args.mjcf is not None:
+        raise UkgenError("--mjcf is for the MuJoCo plant: drop it or use --plant mujoco")
+    if args.plant != "mujoco" and args.mjcf is None:
+        return None
+    from ukgen.sim.mujoco_plant import MujocoPlant
+
+    return MujocoPlant.from_spec(system.spec, args.mjcf)
+
+
 @command("simulate", "simulate the true plant in closed loop with the generated controller")(_add)
 def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()  # summary.json's wall_time_total_s counts from here
     system = load(args.spec)  # read and parsed once
     check_output_dir(args.out or Path("out") / system.name)  # before the run, not after it
+    plant = _plant(args, system)
     res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
-                          integrator=args.integrator, drop=args.drop, progress=None)
+                          integrator=args.integrator, drop=args.drop, progress=None, plant=plant)
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:
         compare = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
-                                  integrator=args.integrator, drop=res.constraints + res.dropped, progress=False)
+                                  integrator=args.integrator, drop=res.constraints + res.dropped, progress=False,
+                                  plant=plant)
     out = Path(args.out) if args.out else Path("out") / res.name
     check_output_dir(out)
     with staged_folder(out) as stage:  # all files appear together (or none), never through a symlink
@@ -57,6 +77,11 @@ def _run(args: argparse.Namespace) -> int:
     files = {key: out / path.name for key, path in staged.items()}
     s = res.summary
     print("\n".join(summary_lines(s, args.spec)))
+    if s.get("plant") == "mujoco":
+        mj = s["mujoco"]
+        print(f"  plant: MuJoCo {mj['mujoco_version']} model {mj['model']}, {mj['substeps']} step(s) of "
+              f"{mj['timestep']:g} s ({mj['integrator']}) per control step"
+              + (f"; note: {mj['note']}" if mj["note"] else ""))
     print(f"  wrote {', '.join(str(p) for p in files.values())}")
     if args.strict and (s["events"] or not res.completed):
         print(f"ukgen: simulate --strict: {len(s['events'])} event(s)"

@@ -1,0 +1,161 @@
+"""MuJoCo as the plant of ``ukgen simulate --plant mujoco``: a physics engine whose equations nobody
+here wrote, so a wrong ``M(q)`` or a sign slip in ``C`` of a spec shows up as a controller that
+no longer follows (the built-in plant is built from the same spec as the controller and shares
+its mistakes).
+
+Sampling: the generated controller runs at the spec's ``dt`` (zero-order hold). At each control
+step ``t_k = k dt`` the state is read from MuJoCo through the map (:mod:`ukgen.sim.mujoco_map`),
+``tau_k, beta_k, alpha_hat_dot_k = control(t_k, q_k, q'_k, alpha_hat_k)`` is computed once,
+``tau_k`` is written to ``qfrc_applied`` / ``ctrl`` and held while MuJoCo takes ``N`` steps of its
+own ``timestep`` (``N dt_mj = dt``), and ``alpha_hat`` takes the explicit Euler step
+``alpha_hat_k + dt alpha_hat_dot_k`` (as in the built-in RK4 loop and the generated ``NAME_step``).
+When ``dt`` is not a whole number of MuJoCo timesteps, MuJoCo steps at ``dt / N`` with
+``N = ceil(dt / timestep)`` (never coarser than the model asks) and the summary says so.
+MuJoCo's integrator, contacts, friction and solver settings are the model's own.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ukgen.core.errors import UkgenError
+from ukgen.sim.integrators import Stop
+from ukgen.sim.mujoco_map import CoordinateMap, build_map
+from ukgen.spec.mujoco_section import MapEntry
+
+#: MuJoCo's integrators by their mjtIntegrator value
+_INTEGRATORS = {0: "Euler", 1: "RK4", 2: "implicit", 3: "implicitfast"}
+
+
+def import_mujoco():
+    """The ``mujoco`` module, or a UkgenError saying how to install it."""
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise UkgenError("the MuJoCo plant needs the 'mujoco' package (pip install -e '.[mujoco]'); "
+                         f"importing it failed: {exc}") from None
+    return mujoco
+
+
+def load_model(path: str | Path):
+    """An ``MjModel`` from an MJCF file; MuJoCo's own complaint names the file."""
+    mujoco = import_mujoco()
+    p = Path(path)
+    if not p.is_file():
+        raise UkgenError(f"MuJoCo model {p}: no such file")
+    try:
+        return mujoco.MjModel.from_xml_path(str(p))
+    except ValueError as exc:
+        raise UkgenError(f"MuJoCo model {p}: {' '.join(str(exc).split())}") from None
+
+
+def substeps(dt: float, timestep: float) -> tuple[int, float, str | None]:
+    """``(N, dt / N, note)``: MuJoCo steps per control step, the timestep used, and why it differs."""
+    ratio = dt / timestep
+    k = int(round(ratio))
+    if k >= 1 and abs(k * timestep - dt) <= 1e-9 * dt:
+        return k, timestep, None
+    k = max(1, int(math.ceil(ratio - 1e-9)))
+    return k, dt / k, (f"the control period dt = {dt:g} s is not a whole number of MuJoCo timesteps "
+                       f"({timestep:g} s, ratio {ratio:.6g}): MuJoCo steps at dt / {k} = {dt / k:.6g} s instead")
+
+
+class MujocoPlant:
+    """A MuJoCo model as the true plant, with the map from the spec's coordinates and forces."""
+
+    name = "mujoco"
+
+    def __init__(self, model_path: str | Path, coordinates: Sequence[str],
+                 states: dict[str, MapEntry] | None = None, forces: dict[str, MapEntry] | None = None) -> None:
+        mujoco = import_mujoco()
+        self.model_path = Path(model_path)
+        self.model = load_model(model_path)
+        self.map: CoordinateMap = build_map(self.model, list(coordinates), states, forces,
+                                            f"the MuJoCo model {self.model_path}")
+        self.version = mujoco.__version__
+        self.timestep_model = float(self.model.opt.timestep)
+        self.engine = _INTEGRATORS.get(int(self.model.opt.integrator), str(int(self.model.opt.integrator)))
+        self.integrator = f"mujoco {self.engine}"
+        self.last: dict[str, Any] = {}
+
+    @classmethod
+    def from_spec(cls, spec, mjcf: str | Path | None = None) -> "MujocoPlant":
+        """The plant of ``spec.simulation.mujoco``; ``mjcf`` (``--mjcf``) replaces its model, the map stays."""
+        sec = getattr(spec.simulation, "mujoco", None)
+        path = Path(mjcf) if mjcf is not None else (sec.model_path if sec is not None else None)
+        if path is None:
+            raise UkgenError(f"{spec.file}: the MuJoCo plant needs a model: --mjcf MODEL.xml, or "
+                             "simulation.mujoco.model in the spec")
+        return cls(path, spec.coordinates, sec.coordinates if sec else None, sec.forces if sec else None)
+
+    # -- the closed loop ----------------------------------------------------------
+    def run(self, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str],
+            bar) -> tuple[list, Stop | None]:
+        """The sampled-data loop (same samples as :func:`ukgen.sim.integrators.run_rk4`)."""
+        mujoco = import_mujoco()
+        m = self.model
+        nsub, ts, note = substeps(dt, self.timestep_model)
+        self.last = {"substeps": nsub, "timestep": ts, "note": note, "ctrl_clamped_steps": 0,
+                     "mujoco_warnings": {}}
+        saved = m.opt.timestep
+        m.opt.timestep = ts
+        try:
+            return self._loop(mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub)
+        finally:
+            m.opt.timestep = saved
+
+    def _loop(self, mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub) -> tuple[list, Stop | None]:
+        d = mujoco.MjData(m)
+        self.map.place(m, d, np.asarray(y0[:n], dtype=float), np.asarray(y0[n:2 * n], dtype=float))
+        alpha = np.asarray(y0[2 * n:], dtype=float).copy()
+        bodies = any(s.kind == "body" for s in self.map.states)
+        watch = {w: int(getattr(mujoco.mjtWarning, w)) for w in ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL")}
+        rec: list = []
+        tick = max(1, steps // 200)
+        with np.errstate(all="ignore"):
+            for k in range(steps + 1):
+                t = k * dt
+                if bodies and k:
+                    mujoco.mj_forward(m, d)  # body poses and velocities of the current state
+                q, qd = self.map.read(m, d)
+                tau, beta, ahd, st = ctrl.control(t, q, qd, alpha)
+                tau = np.asarray(tau, dtype=float)
+                ahd = np.asarray(ahd, dtype=float)
+                rec.append((t, np.concatenate([q, qd, alpha]), tau, np.asarray(beta, dtype=float), int(st)))
+                if k == steps:
+                    break
+                if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(ahd))):
+                    return rec, Stop(t, "nonfinite_control", "the controller returned a non-finite tau or alpha_hat_dot")
+                if self.map.apply(d, tau):
+                    self.last["ctrl_clamped_steps"] += 1
+                for _ in range(nsub):
+                    mujoco.mj_step(m, d)
+                warned = {w: int(d.warning[i].number) for w, i in watch.items() if d.warning[i].number}
+                if warned:
+                    self.last["mujoco_warnings"] = warned
+                    return rec, Stop(t + dt, "nonfinite_state",
+                                     f"MuJoCo warned {', '.join(warned)} (unstable simulation; MuJoCo resets "
+                                     "the state then): stopped at the last good sample")
+                alpha = alpha + dt * ahd
+                if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.all(np.isfinite(alpha))):
+                    return rec, Stop(t + dt, "nonfinite_state", "non-finite MuJoCo state or alpha_hat")
+                if k % tick == 0:
+                    bar.update(tick)
+        return rec, None
+
+    # -- what the summary says about this plant --------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """The keys ``plant``, ``mujoco`` and ``sampling`` of summary.json (after :meth:`run`)."""
+        last = self.last
+        info = {"model": str(self.model_path), "mujoco_version": self.version, "integrator": self.engine,
+                "timestep_model": self.timestep_model, "timestep": last.get("timestep"),
+                "substeps": last.get("substeps"), "note": last.get("note"), "map": self.map.describe(),
+                "ctrl_clamped_steps": last.get("ctrl_clamped_steps", 0),
+                "mujoco_warnings": last.get("mujoco_warnings", {})}
+        sampling = (f"zero-order hold: tau and alpha_hat_dot computed at the start of each control step dt, "
+                    f"tau held over {last.get('substeps')} MuJoCo step(s) of {last.get('timestep'):g} s "
+                    f"({self.engine}), alpha_hat by an explicit Euler step") if last else None
+        return {"plant": "mujoco", "mujoco": info, "sampling": sampling}
