@@ -176,10 +176,13 @@ def write_csv(res: SimulationResult, path: str | Path) -> None:
     if res.distances is not None:
         cols += [f"dist_{p}" for p in res.pair_names]
         parts.append(res.distances)
+    if getattr(res, "u", None) is not None:  # issue 17: the inputs and the natural rows' residual
+        cols += [f"u_{nm}" for nm in res.u_names] + ["plant_constraint_residual"]
+        parts += [res.u, res.plant_residual]
     data = np.hstack([np.asarray(p, dtype=float).reshape(len(res.t), -1) for p in parts])
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        st = len(cols) - (len(res.pair_names) if res.distances is not None else 0) - 2  # index of status
+        st = cols.index("status")
         for row in data:
             fh.write(",".join(str(int(v)) if j == st else f"{v:.12g}" for j, v in enumerate(row)) + "\n")
 

@@ -325,7 +325,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         arrival_tol=arrival_tol, cond_limit=cond_limit,
     )
     res.wall_time_integration_s = runtime
-    res.residuals = constraint_residuals(d, t, Q, QD, set(active))
+    res.residuals = constraint_residuals(d, t, Q, QD, set(active) | {c.name for c in spec.plant_constraints})
     res.errors = {k: r.e for k, r in res.residuals.items() if r.e is not None}
     if spec.robots is not None:
         dim = spec.dim or 2
