@@ -1,4 +1,5 @@
-"""The true plant of a spec: nominal dynamics plus the spec's uncertainty, at nominal parameter values."""
+"""The true plant of a spec: nominal dynamics plus the spec's uncertainty, at nominal parameter values
+(and ``uncertainty.random`` at its nominal values; ``ukgen sweep`` samples them, see ukgen.sim.batch_plant)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,9 +11,13 @@ from ukgen.symbolic.derivation import Derivation
 class Plant:
     """``q'' = (Mb + dM)^-1 (tau - (Cb + dC) q' - Gb - dG - fb - df)`` at nominal parameter values."""
 
-    def __init__(self, d: Derivation) -> None:
+    def __init__(self, d: Derivation, random_values: dict[str, float] | None = None) -> None:
         self.n = d.model.n
         subs = {d.params[k]: v for k, v in d.model.parameters.items()}
+        # uncertainty.random at its nominal values, or at one sweep sample's values
+        values = {k: r.nominal for k, r in d.model.spec.random.items()}
+        values.update(random_values or {})
+        subs.update({d.random[k]: v for k, v in values.items()})
         Mt = (d.M + d.dM).subs(subs)
         Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).subs(subs)
         args = [d.t, *d.q, *d.qd]

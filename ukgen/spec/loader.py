@@ -18,6 +18,7 @@ from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, 
                      MAX_SIMULATION_STEPS)
 from ukgen.spec.yamlnode import Node, _pos, load_yaml
 from ukgen.spec.actuation import ActuatorSpec, read_actuators, read_anti_windup, read_plant_constraints
+from ukgen.spec.random import Distribution, InitialPerturbation, declared_names, misuse, parse_initial, parse_random
 
 SCHEMA_VERSION = 1
 TIME = "t"
@@ -113,6 +114,9 @@ class Spec:
     #: :mod:`ukgen.spec.actuation`
     plant_constraints: list[ConstraintSpec] = field(default_factory=list)
     actuators: ActuatorSpec | None = None
+    #: ``uncertainty.random`` (spec order) and ``uncertainty.initial``, see :mod:`ukgen.spec.random`
+    random: dict[str, Distribution] = field(default_factory=dict)
+    random_initial: InitialPerturbation | None = None
     text: str = field(default="", repr=False, compare=False)  # the YAML source, newlines as \n
 
     @property
@@ -168,6 +172,9 @@ class _SpecReader:
         self.sha = hashlib.sha256(raw).hexdigest()
         self.taken: dict[str, str] = {}
         self.spec_name = ""
+        self.random_names: set[str] = set()
+        self.random: dict[str, Distribution] = {}
+        self.random_initial: InitialPerturbation | None = None
 
     def _claim(self, name: str, node: Node, what: str) -> None:
         if name in RESERVED:
@@ -205,6 +212,7 @@ class _SpecReader:
             raise top["name"].error(why)
         self.spec_name = name
         description = top["description"].string() if "description" in top else ""
+        self.random_names = declared_names(top["uncertainty"].value) if "uncertainty" in top else set()
         params = self._parameters(top.get("parameters"))
         self.P = list(params)
         if ("formation" in top) == ("system" in top):
@@ -228,6 +236,7 @@ class _SpecReader:
             file=self.root.file, sha256=self.sha, name=name, description=description, version=version,
             parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
             constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
+            random=self.random, random_initial=self.random_initial,
             plant_constraints=natural, actuators=actuators,
         )
 
@@ -304,8 +313,12 @@ class _SpecReader:
     def _uncertainty(self, node: Node | None, n: int) -> dict[str, list]:
         if node is None or node.value is None:
             return {}
-        m = node.mapping(optional=["dM", "dC", "dG", "df"])
-        names = self.Q + self.V + self.P + [TIME]
+        m = node.mapping(optional=["dM", "dC", "dG", "df", "random", "initial"])
+        if "random" in m:
+            self.random = parse_random(m.pop("random"), self._claim)
+        if "initial" in m:
+            self.random_initial = parse_initial(m.pop("initial"), n)
+        names = self.Q + self.V + self.P + [TIME] + list(self.random)
         out: dict[str, list] = {}
         for key, child in m.items():
             out[key] = self._matrix(child, n, names) if key in ("dM", "dC") else self._vector(child, n, names)
@@ -419,7 +432,10 @@ class _SpecReader:
 
     # -- helpers ----------------------------------------------------------
     def _field(self, node: Node, names: list[str]) -> Field:
-        return Field(node.expr(names), node.loc, node.path)
+        try:
+            return Field(node.expr(names), node.loc, node.path)
+        except SpecError as exc:
+            raise misuse(exc, self.random_names) from None
 
     def _constant(self, node: Node) -> Field:
         """A field that must not change with the state: numbers and parameters only."""

@@ -193,6 +193,7 @@ def _initial_env(d) -> dict[str, float]:
     env[TIME] = 0.0
     env.update(zip(d.model.coordinates, sim.q0 or [0.0] * d.model.n))
     env.update(zip(d.model.velocities, sim.qd0 or [0.0] * d.model.n))
+    env.update({k: r.nominal for k, r in spec.random.items()})  # uncertainty.random at its nominal values
     return env
 
 

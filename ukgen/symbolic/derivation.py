@@ -90,6 +90,8 @@ class Derivation:
     phi_hat: sp.Matrix
     #: (row, expression that must stay > 0) for constraints with a restricted domain
     domains: list[tuple[int, sp.Expr]] = field(default_factory=list)
+    #: ``uncertainty.random``'s variables (spec order): free Symbols of dM, dC, dG, df only
+    random: dict[str, sp.Symbol] = field(default_factory=dict)
     #: ``actuators``: the input matrix B (n x m) and the limits (m constants), None without them;
     #: the first ``model.n_natural`` rows of A, b, c are the plant (natural) constraints
     B: sp.Matrix | None = None
@@ -113,7 +115,9 @@ def derive(model: Model) -> Derivation:
     q = [sp.Symbol(c) for c in model.coordinates]
     qd = [sp.Symbol(v) for v in model.velocities]
     params = {p: sp.Symbol(p) for p in model.parameters}
-    table: dict[str, sp.Basic] = {TIME: t, **dict(zip(model.coordinates, q)), **dict(zip(model.velocities, qd)), **params}
+    random = {r: sp.Symbol(r) for r in model.spec.random}
+    table: dict[str, sp.Basic] = {TIME: t, **dict(zip(model.coordinates, q)), **dict(zip(model.velocities, qd)), **params,
+                                  **random}
     be = SympyBackend(table)
 
     def mat(rows: list[list[Expr]]) -> sp.Matrix:
@@ -146,7 +150,7 @@ def derive(model: Model) -> Derivation:
         model=model, t=t, q=q, qd=qd, params=params, A=A, b=b, c=c,
         M=mat(model.M), C=mat(model.C), G=vec(model.G), f=vec(model.f),
         dM=mat(model.dM), dC=mat(model.dC), dG=vec(model.dG), df=vec(model.df),
-        phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains,
+        phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains, random=random,
     )
     if model.B is not None:
         d.B = mat(model.B)
