@@ -1,0 +1,185 @@
+"""C99 emitter of the TRUE plant: ``NAME_plant.h`` / ``NAME_plant.c``.
+
+The plant is ``(Mb + dM) q'' + (Cb + dC) q' + Gb + dG + fb + df = tau``, the same dynamics as
+:class:`ukgen.sim.plant.Plant`, but with every spec parameter and every random variable of the
+uncertainty as a field of ``NAME_plant_params`` (so one compiled plant serves every sample of a
+robustness campaign). It is simulation-only code: the controller never includes it.
+
+Style and checks as the controller's C: C99, no dynamic memory, no mutable globals, no recursion,
+no VLAs; expressions CSE'd by :func:`ukgen.synthesis.kernel.cse` and printed by the strict C
+printer through an explicit name table; spec names only ever appear as struct fields.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import sympy as sp
+
+from ukgen.codegen.common import check_identifiers, environment, header_comment
+from ukgen.codegen.printers import c_literal, make_printer
+from ukgen.core.errors import UkgenError
+from ukgen.core.version import __version__
+from ukgen.symbolic.derivation import Derivation
+from ukgen.synthesis.kernel import cse
+
+#: plant status bits (return value of NAME_plant_accel)
+PLANT_SINGULAR = 1
+
+
+@dataclass
+class PlantLayout:
+    """What the emitted plant looks like from outside: field order and sizes."""
+
+    name: str
+    n: int
+    params: tuple[str, ...]        # spec parameters, in spec order
+    random: tuple[str, ...]        # random variables, after them
+    defaults: tuple[float, ...]    # nominal value of every field
+    bands: tuple[str, ...]         # band constraints whose d NAME_plant_band_d evaluates
+    diagonal: bool                 # the true mass matrix is structurally diagonal
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return self.params + self.random
+
+
+def random_symbols(d: Derivation) -> dict[str, sp.Symbol]:
+    """The random variables of a derivation: ``d.random`` when the derivation carries it, else every
+    free symbol of ``dM, dC, dG, df`` that is not ``t``, a coordinate, a velocity or a parameter."""
+    given = getattr(d, "random", None)
+    if given:
+        return dict(given)
+    known = {d.t, *d.q, *d.qd, *d.params.values()}
+    free: set[sp.Symbol] = set()
+    for m in (d.dM, d.dC, d.dG, d.df):
+        free |= m.free_symbols
+    return {s.name: s for s in sorted(free - known, key=lambda s: s.name)}  # type: ignore[attr-defined]
+
+
+def plant_expressions(d: Derivation) -> tuple[sp.Matrix, sp.Matrix]:
+    """The true mass matrix ``Mb + dM`` and ``F = (Cb + dC) q' + Gb + dG + fb + df`` (symbolic)."""
+    Mt = d.M + d.dM
+    F = (d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df
+    return Mt, F
+
+
+def band_expressions(d: Derivation) -> list[tuple[str, sp.Expr]]:
+    """(name, d(q, t)) of every band constraint of the spec (symbolic parameters)."""
+    return [(cs.name, d.lower(cs.fields["d"].expr)) for cs in d.model.spec.constraints if cs.kind == "band"]
+
+
+def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = None) -> tuple[dict[str, str], PlantLayout]:
+    """``({'NAME_plant.h': text, 'NAME_plant.c': text}, layout)`` for the true plant of a derivation.
+
+    ``random_nominal``: the nominal value of each random variable (what ``NAME_plant_default_params``
+    fills in); by default the spec's (``uncertainty.random``'s ``nominal``), else 0.
+    """
+    spec = d.model.spec
+    name = spec.name
+    n = d.model.n
+    rand = random_symbols(d)
+    if random_nominal is None:
+        random_nominal = {k: float(r.nominal) for k, r in getattr(spec, "random", {}).items()}
+    random_nominal = dict(random_nominal)
+    unknown = sorted(set(random_nominal) - set(rand))
+    if unknown:
+        raise UkgenError(f"{spec.file}: nominal values for {', '.join(unknown)}, which the uncertainty does not use")
+    clash = sorted(set(rand) & set(d.params))
+    if clash:
+        raise UkgenError(f"{spec.file}: random variable(s) {', '.join(clash)} shadow spec parameters")
+    params = tuple(d.params)
+    fields = params + tuple(rand)
+    check_identifiers([name, *fields])
+    defaults = tuple(float(d.model.parameters[p]) for p in params) + tuple(float(random_nominal.get(r, 0.0)) for r in rand)
+
+    Mt, F = plant_expressions(d)
+    diagonal = all(Mt[i, j] == 0 for i in range(n) for j in range(n) if i != j)
+    outputs: list[tuple[sp.Symbol, sp.Expr]] = []
+    mass_names: dict[tuple[int, int], sp.Symbol] = {}
+    for i in range(n):
+        for j in range(n):
+            if (diagonal and i != j) or (not diagonal and Mt[i, j] == 0):
+                continue
+            s = sp.Symbol(f"mass_{i}_{j}")
+            mass_names[(i, j)] = s
+            outputs.append((s, Mt[i, j]))
+    force = [sp.Symbol(f"force_{i}") for i in range(n)]
+    outputs += list(zip(force, F))
+    symbols = {d.t: "t", **{s: f"q[{j}]" for j, s in enumerate(d.q)}, **{s: f"qd[{j}]" for j, s in enumerate(d.qd)},
+               **{s: f"p->{nm}" for nm, s in d.params.items()}, **{s: f"p->{nm}" for nm, s in rand.items()}}
+    taken = set(symbols) | {s for s, _ in outputs}
+    kern = cse(outputs, taken)
+    names = dict(symbols)
+    names.update({s: s.name for s, _ in kern.temps})
+    names.update({s: s.name for s, _ in outputs})
+    doprint = make_printer("c", names, "double")
+    decl = [f"const double {names[s]} = {doprint(e)};" for s, e in kern.temps + kern.outputs]
+    extra = set().union(*[e.free_symbols for _, e in kern.temps + kern.outputs]) - set(names)
+    if extra:  # a symbol the plant does not know (cannot happen for a derivation's own symbols)
+        raise UkgenError(f"{spec.file}: the true plant uses unknown symbol(s) {', '.join(sorted(map(str, extra)))}")
+
+    rhs = dict(kern.outputs)
+    first: dict[sp.Expr, str] = {}
+    for i in range(n):  # one zero test per distinct diagonal mass (no repeated conditions)
+        if (i, i) in mass_names:
+            first.setdefault(rhs[mass_names[(i, i)]], names[mass_names[(i, i)]])
+    pivots = list(first.values())
+
+    bands = band_expressions(d)
+    band_code: list[str] = []
+    if bands:
+        bsyms = [sp.Symbol(f"band_{i}") for i in range(len(bands))]
+        bk = cse(list(zip(bsyms, [e for _, e in bands])), set(symbols) | set(bsyms))
+        bnames = dict(symbols)
+        bnames.update({s: s.name for s, _ in bk.temps})
+        bnames.update({s: f"d[{i}]" for i, s in enumerate(bsyms)})
+        bprint = make_printer("c", bnames, "double")
+        band_code = [f"const double {bnames[s]} = {bprint(e)};" for s, e in bk.temps]
+        band_code += [f"{bnames[s]} = {bprint(e)};" for s, e in bk.outputs]
+        uses_qd = set().union(*[e.free_symbols for _, e in bk.temps + bk.outputs]) & set(d.qd)
+        if uses_qd:
+            raise UkgenError(f"{spec.file}: a band's d uses velocities")
+    band_uses = set().union(*[e.free_symbols for _, e in bands]) if bands else set()
+
+    ctx = dict(
+        name=name, NAME=name.upper(), n=n, fields=fields, nparams=len(params), nrandom=len(rand),
+        defaults=[c_literal(v, "double", f"the nominal value of {f!r}") for f, v in zip(fields, defaults)],
+        comment=header_comment(__version__, spec.file, spec.sha256), coordinates=list(spec.coordinates),
+        random=list(rand), diagonal=diagonal, body=decl, pivots=pivots,
+        mass={(i, j): names[s] for (i, j), s in mass_names.items()}, force=[names[s] for s in force],
+        band_names=[b for b, _ in bands], band_code=band_code,
+        band_uses_t=d.t in band_uses, band_uses_p=bool(band_uses & (set(d.params.values()) | set(rand.values()))),
+        band_uses_q=bool(band_uses & set(d.q)),
+        uses_t=d.t in set().union(*[e.free_symbols for _, e in outputs]),
+        uses_q=bool(set().union(*[e.free_symbols for _, e in outputs]) & set(d.q)),
+        uses_qd=bool(set().union(*[e.free_symbols for _, e in outputs]) & set(d.qd)),
+        uses_p=bool(set().union(*[e.free_symbols for _, e in outputs]) & (set(d.params.values()) | set(rand.values()))),
+        singular=PLANT_SINGULAR,
+    )
+    env = environment()
+    files = {
+        f"{name}_plant.h": env.get_template("c/plant.h.jinja").render(**ctx),
+        f"{name}_plant.c": env.get_template("c/plant.c.jinja").render(**ctx),
+    }
+    layout = PlantLayout(name, n, params, tuple(rand), defaults, tuple(b for b, _ in bands), diagonal)
+    return files, layout
+
+
+
+#: One plant's summary row of the chunk kernel, in order (``NAME_CHUNK_<FIELD>`` indices in the C).
+CHUNK_SUMMARY = ("completed", "stop", "stop_t", "t_end", "samples", "beta_norm_initial", "beta_norm_final",
+                 "beta_norm_max_after_transient", "beta_norm_max_defined_after_transient", "beta_norm_max",
+                 "beta_norm_max_t", "tau_abs_max", "tau_norm_max", "status_or", "status_nonzero_samples",
+                 "beta_undefined_samples")
+#: Why a plant stopped (the ``stop`` field), as the stop events of ``ukgen simulate``.
+CHUNK_STOPS = ("none", "nonfinite_control", "nonfinite_state", "plant_singular")
+
+
+def emit_chunk_c(layout: PlantLayout, spec_file: str, spec_sha256: str) -> dict[str, str]:
+    """``{'NAME_chunk.c': text}``: the runtime-only chunk loop that includes ``NAME.c`` (a double build
+    of the controller) and ``NAME_plant.c`` (see templates/c/chunk.c.jinja)."""
+    check_identifiers([layout.name, *layout.fields])
+    ctx = dict(name=layout.name, NAME=layout.name.upper(), fields=layout.fields, nbands=len(layout.bands),
+               summary=CHUNK_SUMMARY, stops=CHUNK_STOPS, comment=header_comment(__version__, spec_file, spec_sha256))
+    return {f"{layout.name}_chunk.c": environment().get_template("c/chunk.c.jinja").render(**ctx)}
