@@ -84,8 +84,8 @@ def read_actuators(reader: Any, node: Node | None, n: int) -> ActuatorSpec | Non
             raise rn.error(f"row of B has {len(cells)} entries, the first row has {width} (B must be n x m)")
         B.append([reader._field(c, names_qt) for c in cells])
     assert width is not None
-    if width > n:
-        raise m["B"].error(f"B has {width} columns for {n} coordinates: at most n inputs are supported")
+    if width > 4 * n:
+        raise m["B"].error(f"B has {width} columns for {n} coordinates: at most 4 n inputs (see 'Limits')")
     if "names" in m:
         nn = m["names"].seq(length=width)
         names = []

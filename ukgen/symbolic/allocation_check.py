@@ -3,7 +3,8 @@
 The controller's force ``Q`` is split as ``[B, A_n^T] [u; lambda_n] = Q``. If the columns of
 ``K = [B, A_n^T]`` are dependent at every state (an actuator pushing only along a natural
 constraint, two identical actuators), the split is never unique and usually means a wrong spec:
-an error. If ``K`` has rank below ``n`` everywhere (fewer independent forces than coordinates),
+an error (rank below ``min(n, m + n_natural)``; redundant inputs, more columns than ``n``, are
+fine: the minimum-norm split is used). If ``K`` has rank below ``n`` everywhere (fewer independent forces than coordinates),
 most forces are not realisable: a warning (status ``UNREALISABLE`` at run time).
 """
 from __future__ import annotations
@@ -65,9 +66,9 @@ def check_allocation(d) -> None:
         ranks.append(int(np.linalg.matrix_rank(Kv, tol=1e-9 * max(1.0, float(np.abs(Kv).max())))))
     if not ranks:
         raise SpecError("actuators: B or the natural rows are not finite at the initial state", act.loc, act.path)
-    if max(ranks) < cols:
+    if max(ranks) < min(cols, n):
         raise SpecError(f"[B, A_n^T] ({n} x {cols}: {d.B.shape[1]} inputs and {d.model.n_natural} natural rows) "
-                        f"has rank {max(ranks)} < {cols} at every state tried: an input acts only along a natural "
+                        f"has rank {max(ranks)} < {min(cols, n)} at every state tried: an input acts only along a natural "
                         "constraint or duplicates another, so the inputs cannot be allocated (check B and "
                         "plant_constraints)", act.loc, act.path)
     if max(ranks) < n:
