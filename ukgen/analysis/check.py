@@ -24,110 +24,19 @@ units of ``q``) is at most ``FEAS_TOL`` times the length scale ``max(1, max|q0|)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
+from ukgen.analysis.check_findings import initial_findings, vanishing_findings, velocity_findings
 from ukgen.analysis.check_problem import Problem, Row, build_problem
 from ukgen.analysis.check_solve import Solution, Solvers
+from ukgen.analysis.check_types import (FEAS_TOL, SIGMA_WARN, VANISH_TOL, CheckReport, Finding, _g,
+                                        _names)
+from ukgen.spec.loader import Spec, load_spec, parse_spec
+from ukgen.symbolic.model import Model, build_model
 
-FEAS_TOL = 1e-6
-#: sigma_min of the row-normalised A below which the controller's double build flags ILL_CONDITIONED
-#: (its COND_TOL 1e-6 is a pivot of A A^T, i.e. sigma^2)
-SIGMA_WARN = 1e-3
-#: ||A_i|| / s_i below which a row counts as vanished (the controller's VANISH is 1e-3 of the typical norm)
-VANISH_TOL = 1e-5
-COND_WARN = 1e6
-
-
-@dataclass
-class Finding:
-    level: str  # error | warning | info
-    constraint: str | None
-    message: str
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"level": self.level, "constraint": self.constraint, "message": self.message}
-
-
-@dataclass
-class CheckReport:
-    """What ``ukgen check`` reports for one spec (:meth:`as_dict` is the JSON interface)."""
-
-    spec: str
-    name: str
-    feasible: bool
-    initial: dict[str, Any]
-    rest_values: dict[str, float | None]
-    solution: dict[str, Any] | None
-    conflicts: list[str]
-    reason: str | None
-    vanishing_rows: list[dict[str, Any]]
-    sigma_min: float | None
-    findings: list[Finding]
-    times: list[float] = field(default_factory=list)
-    infeasible_times: list[float] = field(default_factory=list)
-    least_residual: dict[str, Any] | None = None
-    starts: int = 0
-    seed: int = 0
-    fast: bool = False
-
-    @property
-    def warnings(self) -> int:
-        return sum(f.level == "warning" for f in self.findings)
-
-    @property
-    def summary(self) -> str:
-        if not self.feasible:
-            return "infeasible"
-        return f"warnings: {self.warnings}" if self.warnings else "ok"
-
-    def summary_line(self) -> str:
-        """One line: ``name: ok`` / ``warnings: N`` / ``infeasible: {..} - reason``."""
-        if not self.feasible:
-            why = f" \u2014 {self.reason}" if self.reason else ""
-            return f"{self.name}: infeasible: {{{', '.join(self.conflicts)}}}{why}"
-        return f"{self.name}: {self.summary}"
-
-    def as_dict(self) -> dict[str, Any]:
-        """The JSON interface (non-finite numbers, e.g. ``cond`` of a singular ``A A^T``, become ``null``)."""
-        return _json_safe({
-            "spec": self.spec, "name": self.name, "feasible": self.feasible, "summary": self.summary,
-            "initial": self.initial, "rest_values": self.rest_values, "solution": self.solution,
-            "conflicts": self.conflicts, "reason": self.reason, "vanishing_rows": self.vanishing_rows,
-            "sigma_min": self.sigma_min, "findings": [f.as_dict() for f in self.findings],
-            "times": self.times, "infeasible_times": self.infeasible_times,
-            "least_residual": self.least_residual, "starts": self.starts, "seed": self.seed,
-            "fast": self.fast,
-        })
-
-
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
-def _g(x: float) -> str:
-    """A number for messages: 4 significant digits, tiny values against 1 as 0."""
-    if not math.isfinite(x):
-        return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
-    if abs(x) < 5e-10:
-        x = 0.0
-    return f"{x:.4g}"
-
-
-def _names(names: list[str]) -> str:
-    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+__all__ = ["CheckReport", "Checker", "Finding", "check_file", "check_system"]
 
 
 class Checker:
@@ -305,28 +214,31 @@ class Checker:
         for i, row in enumerate(self.prob.rows):
             if row.is_raw:
                 continue
-            hits = []
-            for st in starts:
+            for st in starts:  # the first hit: from q0 first, so usually the nearest one
                 val, q = self.sol.solve_vanish(st, t, i)
                 if val <= VANISH_TOL ** 2 and not self.sol.on_box(q):
-                    hits.append(q)
-            if hits:
-                q = min(hits, key=lambda x: float(np.linalg.norm(x - self.prob.q0)))
-                out.append((i, float(self.prob.quantity(i)(q, t)), q))
+                    out.append((i, float(self.prob.quantity(i)(q, t)), q))
+                    break
         return out
 
 
 def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int = 0,
                  fast: bool = False) -> CheckReport:
-    """Check one spec (a :class:`ukgen.System`); ``fast``: initial state and steady state only (the
-    conflict set and its reason included, no rank analysis)."""
-    model = system.model()
+    """Check one spec (a :class:`ukgen.System`, a loaded :class:`Spec` or a built :class:`Model`);
+    ``fast``: initial state and steady state only (the conflict set and its reason included, no rank
+    analysis). Needs no SymPy."""
+    if isinstance(system, Model):
+        model = system
+    elif isinstance(system, Spec):
+        model = build_model(system)
+    else:
+        model = system.model()
     prob = build_problem(model, seed)
     ck = Checker(prob, starts, t_samples, seed)
     rows = prob.rows
     names = prob.names
     findings: list[Finding] = []
-    initial = _initial(ck, findings)
+    initial = initial_findings(ck, findings)
     rest_values: dict[str, float | None] = {r.name: (None if r.is_raw else r.rest) for r in rows}
 
     everything = set(range(len(rows)))
@@ -351,7 +263,7 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
         findings.append(Finding("info", None, f"consistent configuration at t = {_g(t0)}: q = "
                                 f"[{', '.join(_g(x) for x in s0.q)}], residual {s0.norm:.2g}"
                                 + (f" (and at all {len(ck.times)} time samples)" if len(ck.times) > 1 else "")))
-        _velocity_findings(ck, good, findings)
+        velocity_findings(ck, good, findings)
     else:
         t_w, s_w = max(bad, key=lambda ts: ts[1].norm)
         least = {"t": t_w, "q": [float(x) for x in s_w.q], "residual": s_w.norm,
@@ -379,7 +291,7 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
                                 + (" (below 1e-3: the controller flags ILL_CONDITIONED at rest)"
                                    if level == "warning" else "")))
     if not fast:
-        vanishing = _vanishing_findings(ck, [s.q for _, s in good[:1]], findings)
+        vanishing = vanishing_findings(ck, [s.q for _, s in good[:1]], findings)
     order = {"error": 0, "warning": 1, "info": 2}
     findings.sort(key=lambda f: order[f.level])
     return CheckReport(spec=str(model.spec.file), name=model.name, feasible=feasible, initial=initial,
@@ -389,87 +301,25 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
                        fast=fast)
 
 
-def _initial(ck: Checker, findings: list[Finding]) -> dict[str, Any]:
-    prob = ck.prob
-    A, c = prob.abc()(prob.q0, 0.0)
-    A = np.array(A, dtype=float).reshape(ck.k, prob.n)
-    c = np.array(c, dtype=float).ravel()
-    beta = A @ prob.qd0 - c
-    s = np.linalg.svd(A, compute_uv=False)
-    cond = float((s[0] / s[-1]) ** 2) if s[-1] > 0 else math.inf
-    zero = [r.name for r, a in zip(prob.rows, A) if np.linalg.norm(a) <= VANISH_TOL * r.scale]
-    bands = {}
-    for i, r in enumerate(prob.rows):
-        if r.kind == "band":
-            d = float(prob.quantity(i)(prob.q0, 0.0))
-            inside = r.lower2 < d < r.upper2  # type: ignore[operator]
-            bands[r.name] = {"d": d, "lower2": r.lower2, "upper2": r.upper2, "inside": inside}
-            if not inside:
-                findings.append(Finding("error", r.name, f"initial d = {_g(d)} outside ({_g(r.lower2)}, "
-                                                          f"{_g(r.upper2)})"))
-    for name in zero:
-        findings.append(Finding("warning", name, "the row is zero at the initial state: the controller drops it "
-                                                  "there (status bit 1/2, rank loss)"))
-    if cond > COND_WARN:
-        findings.append(Finding("warning", None, f"cond(A A^T) = {_g(cond)} at the initial state (above "
-                                                 f"{COND_WARN:g})"))
-    findings.append(Finding("info", None, f"initial state: ||beta(0)|| = {_g(float(np.linalg.norm(beta)))}, "
-                            f"cond(A A^T) = {_g(cond)}" + "".join(
-                                f", {n} d = {_g(b['d'])} in ({_g(b['lower2'])}, {_g(b['upper2'])})"
-                                for n, b in bands.items())))
-    return {"q": [float(x) for x in prob.q0], "qd": [float(x) for x in prob.qd0],
-            "beta_norm": float(np.linalg.norm(beta)), "beta": [float(x) for x in beta], "cond_AAT": cond,
-            "zero_rows": zero, "bands": bands}
+def check_file(path: str, **options: Any) -> CheckReport:
+    """:func:`check_system` of a spec file (a :class:`ukgen.SpecError` names file, line and key)."""
+    return check_system(load_spec(path), **options)
 
 
-def _velocity_findings(ck: Checker, good: list[tuple[float, Solution]], findings: list[Finding]) -> None:
-    """Raw velocity rows at the consistent configurations: q' = 0, or a q' from the rank test."""
-    raw = [i for i, r in enumerate(ck.prob.rows) if r.is_raw]
-    if not raw:
-        return
-    names = _names([ck.prob.rows[i].name for i in raw])
-    everything = set(range(ck.k))
-    at_rest = []
-    for t, s in good:
-        z = ck.sol.solve_rest(s.q, t, everything, True, qd_zero=True)
-        at_rest.append(z.worst <= ck.tol)
-    if all(at_rest):
-        findings.append(Finding("info", names, "the rest velocity q' = 0 satisfies A q' = c of the velocity "
-                                               "row(s) at a consistent configuration"))
-        return
-    t, s = good[at_rest.index(False)]
-    A, c = ck.prob.abc()(s.q, t)
-    A = np.array(A, dtype=float).reshape(ck.k, ck.prob.n)
-    c = np.array(c, dtype=float).ravel()
-    r1 = int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, float(np.abs(A).max()))))
-    r2 = int(np.linalg.matrix_rank(np.column_stack([A, c]), tol=1e-9 * max(1.0, float(np.abs(A).max()))))
-    findings.append(Finding("info", names, f"q' = 0 does not satisfy the velocity row(s) at the rest "
-                                           f"configuration{'' if len(ck.times) == 1 else ' at t = ' + _g(t)}; "
-                                           f"the rows leave a solution q' of A q' = c there (rank A = {r1} = "
-                                           f"rank [A | c] = {r2})"))
+def precheck_line(system: Any, drop: Sequence[str] = ()) -> str | None:
+    """The fast-path summary line ``ukgen simulate`` prints before its run: the constraints it really
+    simulates (without ``drop``); None when none is left. An infeasible set still simulates (people study
+    failures), and the line says why it will fail."""
+    target = system
+    if drop:
+        from ukgen.sim.simulation import drop_constraints
 
-
-def _vanishing_findings(ck: Checker, extra: list[np.ndarray], findings: list[Finding]) -> list[dict[str, Any]]:
-    out = []
-    prob = ck.prob
-    for i, u, q in ck.vanishing(extra):
-        row = prob.rows[i]
-        qname, rest = ck._rest_display(row)
-        v = ck._display(row, u)
-        span = max(1.0, abs(v))
-        at_rest = any(abs(v - r) <= 1e-4 * span for r in rest)
-        locus = f"{qname} = {_g(v)}"
-        where = {name: float(x) for name, x in zip(prob.model.coordinates, q)}
-        what = ("the row is zero there: the controller drops it (status bit 1/2, rank loss; "
-                "the row's force vanishes)")
-        if row.kind == "band":
-            text = (f"the band row vanishes on the whole level set {locus} (the centre of the band, "
-                    f"(lower^2 + upper^2)/2, where the barrier is largest): every trajectory through the band's "
-                    f"middle crosses it; {what}")
-        else:
-            text = f"the row's gradient vanishes at {locus} (q = [{', '.join(_g(x) for x in q)}]); {what}"
-        if at_rest:
-            text += "; this is on the row's rest set: the controller would converge to a rank loss"
-        findings.append(Finding("warning" if at_rest else "info", row.name, text))
-        out.append({"constraint": row.name, "locus": locus, "at": where})
-    return out
+        reduced = drop_constraints(system.spec.text, list(drop), system.spec.file)
+        if reduced is None:
+            return None
+        target = parse_spec(reduced, f"{system.spec.file} (without {', '.join(drop)})")
+    rep = check_system(target, fast=True)
+    line = f"check: {rep.summary_line()}"
+    if not rep.feasible:
+        line += " (simulating anyway: no state holds every row at rest, so beta cannot stay at 0)"
+    return line

@@ -76,10 +76,7 @@ class Solvers:
             "x": q, "p": ca.vertcat(t, cobj),
             "f": sum(cobj[i] * uall[i] for i in range(k)),
             "g": ca.vertcat(ca.vertcat(*rres), ubands)}, IPOPT_OPTIONS)
-        grad2 = [ca.sumsqr(r.A) / r.scale ** 2 for r in prob.rows]
-        self.vanish = ca.nlpsol("vanish", "ipopt", {
-            "x": q, "p": ca.vertcat(t, cobj), "f": sum(cobj[i] * grad2[i] for i in range(k)),
-            "g": ubands}, IPOPT_OPTIONS)
+        self._vanish: dict[int, tuple[ca.Function, list[int], list[int]]] = {}
         self.n, self.k = n, k
         lo = prob.q0 - BOX * prob.length
         hi = prob.q0 + BOX * prob.length
@@ -165,20 +162,39 @@ class Solvers:
         ok = bool(np.nanmax(np.abs(res), initial=0.0) <= 1e-6 * self.prob.length) and self._inside(q, t, others)
         return float(self.prob.quantity(target)(q, t)), q, ok
 
+    def _vanish_solver(self, i: int) -> tuple[ca.Function, list[int], list[int]]:
+        """A small NLP in the coordinates row ``i`` involves (the others are parameters)."""
+        if i not in self._vanish:
+            prob = self.prob
+            row = prob.rows[i]
+            expr = ca.vertcat(row.A.T, row.u if row.u is not None else ca.SX(0))
+            used = [j for j in range(self.n) if ca.depends_on(expr, prob.q[j])]
+            rest = [j for j in range(self.n) if j not in used]
+            x = ca.vertcat(*[prob.q[j] for j in used])
+            p = ca.vertcat(prob.t, *[prob.q[j] for j in rest])
+            g = row.u if row.kind == "band" else ca.SX(0, 1)
+            solver = ca.nlpsol(f"vanish{i}", "ipopt", {"x": x, "p": p, "f": ca.sumsqr(row.A) / row.scale ** 2,
+                                                         "g": g}, IPOPT_OPTIONS)
+            self._vanish[i] = (solver, used, rest)
+        return self._vanish[i]
+
     def solve_vanish(self, start: np.ndarray, t: float, target: int) -> tuple[float, np.ndarray]:
-        """The smallest ``||A_target||^2 / s^2`` inside the row's own domain, and where."""
-        k = self.k
-        cobj = [1.0 if i == target else 0.0 for i in range(k)]
-        lbg, ubg = self._band_bounds({target})
+        """The smallest ``||A_target||^2 / s^2`` inside the row's own domain, and where (the coordinates
+        the row does not involve stay at ``start``)."""
+        solver, used, rest = self._vanish_solver(target)
         row = self.prob.rows[target]
+        q = np.array(start, dtype=float).copy()
+        if not used:  # a constant row: its norm is what it is
+            A = np.array(self.prob.abc()(q, t)[0], dtype=float)[target]
+            return float(np.sum(A ** 2)) / row.scale ** 2, q
+        lbg: list[float] = []
+        ubg: list[float] = []
         if row.kind == "band":  # strictly inside: the barrier is undefined on the edge
-            j = self.bands.index(target)
             pad = 1e-9 * (row.upper2 - row.lower2)  # type: ignore[operator]
-            lbg[j] += pad
-            ubg[j] -= pad
-        sol = self.vanish(x0=list(start), p=[t, *cobj], lbx=list(self.qbox[0]), ubx=list(self.qbox[1]),
-                          lbg=lbg, ubg=ubg)
-        q = np.array(sol["x"], dtype=float).ravel()
+            lbg, ubg = [row.lower2 + pad], [row.upper2 - pad]  # type: ignore[operator]
+        lo, hi = self.qbox
+        sol = solver(x0=q[used], p=[t, *q[rest]], lbx=lo[used], ubx=hi[used], lbg=lbg, ubg=ubg)
+        q[used] = np.array(sol["x"], dtype=float).ravel()
         val = float(sol["f"])
         return (val if math.isfinite(val) else INF), q
 

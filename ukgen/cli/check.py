@@ -23,15 +23,13 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 @command("check", "will this constraint set work? feasibility, rank and domain analysis (IPOPT)")(_add)
 def _run(args: argparse.Namespace) -> int:
-    from ukgen.analysis.check import check_system
+    from ukgen.analysis.check import check_file
     from ukgen.analysis.check_report import format_text
-    from ukgen.system import load
 
     status = 0
     for path in args.specs:
         try:
-            system = load(path)
-            rep = check_system(system, t_samples=args.t_samples, starts=args.starts, seed=args.seed)
+            rep = check_file(path, t_samples=args.t_samples, starts=args.starts, seed=args.seed)
         except SpecError as exc:
             print(f"ukgen: error: {exc}", file=sys.stderr)
             status = 2

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from ukgen.analysis.check import precheck_line
 from ukgen.cli.main import command, positive_float
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
@@ -62,6 +63,9 @@ def _run(args: argparse.Namespace) -> int:
     system = load(args.spec)  # read and parsed once
     check_output_dir(args.out or Path("out") / system.name)  # before the run, not after it
     plant = _plant(args, system)
+    line = precheck_line(system, args.drop)  # fast path of `ukgen check`: initial and steady state
+    if line:
+        print(line, flush=True)
     res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
                           integrator=args.integrator, drop=args.drop, progress=None, plant=plant)
     compare = None
