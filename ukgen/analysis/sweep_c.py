@@ -107,6 +107,15 @@ def horizon_steps(t_final: float, dt: float) -> int:
     return steps
 
 
+def transient_index(steps: int, dt: float, t_transient: float) -> int:
+    """The first sample ``k`` with ``k dt >= t_transient - 1e-12`` (ukgen.sim.report's test), or
+    ``steps + 1`` if none."""
+    k = max(0, int(math.floor(t_transient / dt)) - 1)
+    while k <= steps and k * dt < t_transient - 1e-12:
+        k += 1
+    return k
+
+
 class ChunkKernel:
     """The compiled chunk kernel of one spec (compiled lazily, on first :meth:`run`)."""
 
@@ -147,7 +156,7 @@ class ChunkKernel:
         fn = getattr(lib, f"{src.name}_chunk")
         dptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
         lng = ctypes.c_long
-        fn.argtypes = [lng, lng, ctypes.c_double, ctypes.c_double, lng, lng, dptr, dptr, dptr, dptr, dptr, dptr, dptr]
+        fn.argtypes = [lng, lng, ctypes.c_double, lng, lng, lng, dptr, dptr, dptr, dptr, dptr, dptr, dptr]
         fn.restype = ctypes.c_int
         self._lib, self._fn = lib, fn
 
@@ -184,10 +193,7 @@ class ChunkKernel:
         ``q0``, ``qd0``: ``(B, NQ)`` (or ``(NQ,)`` for all; default the spec's initial state);
         ``alpha0``: ``(NALPHA,)`` or ``(B, NALPHA)`` (default the spec's); ``t_final``, ``dt``: default the
         spec's; ``t_transient`` default ``0.25 t_final``; ``every``: envelope decimation in steps (default
-        about ``ENVELOPE_POINTS`` intervals). Returns one array per summary field (``CHUNK_SUMMARY``,
-        ``completed`` bool, ``stop`` int with ``stop_kind`` names, ``status_or`` int), ``y_final`` (and its
-        ``q_final``, ``qd_final``, ``alpha_hat_final`` parts), ``band_d_min`` / ``band_d_max`` ``(B, NBANDS)``,
-        ``envelope`` ``(B, NENV)`` at times ``envelope_t``, ``plant_steps`` and ``wall_time_s``.
+        about ``ENVELOPE_POINTS`` intervals). Returns :meth:`run_arrays`'s dict.
         """
         src = self.sources
         n, na = src.nq, src.nalpha
@@ -197,10 +203,6 @@ class ChunkKernel:
         t_tr = float(t_transient if t_transient is not None else TRANSIENT_FRACTION * T)
         if every is None:
             every = max(1, steps // ENVELOPE_POINTS)
-        if int(every) < 1:
-            raise UkgenError(f"every = {every}: must be a positive number of steps")
-        every = int(every)
-        nenv = steps // every + 1
         sizes = [np.shape(x)[0] for x in (q0, qd0) if x is not None and np.ndim(x) == 2]
         if isinstance(values, np.ndarray) and values.ndim == 2:
             sizes.append(values.shape[0])
@@ -211,23 +213,47 @@ class ChunkKernel:
         B = sizes[0] if sizes else 1
         if any(s != B for s in sizes):
             raise UkgenError(f"inconsistent batch sizes {sorted(set(sizes))}")
-        V = self.values_array(values, B)
         y0 = np.empty((B, 2 * n + na))
         y0[:, :n] = self._rows(q0, src.q0, n, B, "q0")
         y0[:, n:2 * n] = self._rows(qd0, src.qd0, n, B, "qd0")
         y0[:, 2 * n:] = self._rows(alpha0, src.alpha0, na, B, "alpha0")
+        return self.run_arrays(self.values_array(values, B), y0, steps, h, transient_index(steps, h, t_tr), every)
+
+    def run_arrays(self, V: np.ndarray, y0: np.ndarray, steps: int, dt: float, k_transient: int,
+                   every: int) -> dict[str, np.ndarray]:
+        """The kernel on ready arrays: ``V`` ``(B, NFIELDS)`` plant values, ``y0`` ``(B, NY)`` initial
+        ``[q, qd, alpha_hat]``; samples ``k = 0 .. steps`` at ``t_k = k dt``, those with ``k >= k_transient``
+        after the transient, the envelope at ``k = j every``.
+
+        Returns one array per summary field (``CHUNK_SUMMARY``; ``completed`` bool, ``stop`` int with
+        ``stop_kind`` names, ``status_or`` int), ``y_final`` (and its ``q_final``, ``qd_final``,
+        ``alpha_hat_final`` parts), ``band_d_min`` / ``band_d_max`` ``(B, NBANDS)``, ``envelope``
+        ``(B, steps // every + 1)`` at times ``envelope_t``, ``plant_steps`` and ``wall_time_s``.
+        """
+        src = self.sources
+        n = src.nq
+        V = np.ascontiguousarray(V, dtype=np.float64)
+        y0 = np.ascontiguousarray(y0, dtype=np.float64)
+        B = V.shape[0] if V.ndim == 2 else -1
+        if V.shape != (B, len(src.fields)) or y0.shape != (B, self.ny):
+            raise UkgenError(f"chunk arrays: expected ({B}, {len(src.fields)}) values and ({B}, {self.ny}) "
+                             f"initial states, got {V.shape} and {y0.shape}")
+        if int(every) < 1 or int(steps) < 0:
+            raise UkgenError(f"every = {every}, steps = {steps}: need every >= 1 and steps >= 0")
+        every = int(every)
+        nenv = int(steps) // every + 1
         summary = np.zeros((B, len(CHUNK_SUMMARY)))
-        y_final = np.zeros((B, 2 * n + na))
+        y_final = np.zeros((B, self.ny))
         nb = len(src.bands)
         bmin = np.zeros((B, max(nb, 1)))
         bmax = np.zeros((B, max(nb, 1)))
         env = np.zeros((B, nenv))
         self.compile()
         t0 = time.perf_counter()
-        rc = self._fn(B, steps, h, t_tr, every, nenv, V, np.ascontiguousarray(y0), summary, y_final, bmin, bmax, env)
+        rc = self._fn(B, int(steps), float(dt), int(k_transient), every, nenv, V, y0, summary, y_final, bmin, bmax, env)
         wall = time.perf_counter() - t0
         if rc != 0:
-            raise UkgenError(f"the chunk kernel refused its arguments (B={B}, steps={steps}, dt={h!r})")
+            raise UkgenError(f"the chunk kernel refused its arguments (B={B}, steps={steps}, dt={dt!r})")
         out: dict[str, np.ndarray] = {f: summary[:, i].copy() for i, f in enumerate(CHUNK_SUMMARY)}
         out["completed"] = out["completed"] != 0
         for key in ("stop", "status_or", "samples", "status_nonzero_samples", "beta_undefined_samples"):
@@ -237,7 +263,7 @@ class ChunkKernel:
         out["q_final"], out["qd_final"], out["alpha_hat_final"] = y_final[:, :n], y_final[:, n:2 * n], y_final[:, 2 * n:]
         out["band_d_min"], out["band_d_max"] = bmin[:, :nb], bmax[:, :nb]
         out["envelope"] = env
-        out["envelope_t"] = np.arange(nenv) * every * h
+        out["envelope_t"] = np.arange(nenv) * every * float(dt)
         out["plant_steps"] = np.array(int(np.sum(out["samples"] - 1)))
         out["wall_time_s"] = np.array(wall)
         return out
@@ -303,3 +329,43 @@ class CPlant:
             qq = np.ascontiguousarray(np.asarray(q, dtype=float).reshape(self.sources.nq))
             self._band(float(t), qq, ctypes.byref(self._params(values)), out)
         return out
+
+
+#: the kernel's stop codes (CHUNK_STOPS order) -> the sweep's (0 none, 1 nonfinite_state, 2 plant_singular,
+#: 3 nonfinite_control; see ukgen.analysis.sweep_chunk.ChunkSummary)
+_SWEEP_STOP = np.array([0, 3, 1, 2], dtype=np.int8)
+
+
+def kernel_for(ctx) -> ChunkKernel:
+    """The compiled kernel of a sweep context (``ukgen.analysis.sweep_chunk.SweepContext``), built once per
+    process and kept in ``ctx.scratch``."""
+    kern = ctx.scratch.get("sweep_c")
+    if kern is None:
+        kern = ctx.scratch["sweep_c"] = ChunkKernel(chunk_sources(ctx.spec, ctx.d))
+        kern.compile()
+    return kern
+
+
+def run_chunk_c(ctx, index: np.ndarray, values: np.ndarray, y0: np.ndarray, steps: int, dt: float, every: int,
+                k_transient: int) -> dict[str, np.ndarray]:
+    """One sweep chunk in C: ``values`` ``(B, R)`` random values in spec order, ``y0`` ``(B, 2n + nalpha)``.
+
+    Returns the fields of ``ukgen.analysis.sweep_chunk.ChunkSummary`` as a dict (that module calls this one,
+    so it wraps the dict itself: importing it here would be an import cycle)."""
+    kern = kernel_for(ctx)
+    src = kern.sources
+    names = list(getattr(ctx, "random_names", src.random))
+    if tuple(names) != src.random:
+        raise UkgenError(f"random variables {names} do not match the kernel's {list(src.random)}")
+    B = len(index)
+    V = np.tile(kern.default_values(), (B, 1))
+    if src.nrandom:
+        V[:, len(src.fields) - src.nrandom:] = np.asarray(values, dtype=float).reshape(B, src.nrandom)
+    r = kern.run_arrays(V, np.asarray(y0, dtype=float).reshape(B, kern.ny), steps, dt, k_transient, every)
+    return dict(
+        index=np.asarray(index, dtype=np.int64), completed=r["completed"], k_end=r["samples"] - 1,
+        stop=_SWEEP_STOP[r["stop"]], beta_norm_final=r["beta_norm_final"],
+        beta_norm_max_after=r["beta_norm_max_after_transient"], tau_abs_max=r["tau_abs_max"],
+        status_or=r["status_or"], y_final=r["y_final"], band_d_min=r["band_d_min"], band_d_max=r["band_d_max"],
+        envelope=r["envelope"],
+    )

@@ -78,6 +78,9 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     spec = d.model.spec
     name = spec.name
     n = d.model.n
+    if getattr(d, "B", None) is not None or getattr(d.model, "n_natural", 0):
+        raise UkgenError(f"{spec.file}: the C plant has no actuators or plant constraints (M q'' + ... = tau "
+                         "only); simulate this spec with --controller numpy")
     rand = random_symbols(d)
     if random_nominal is None:
         random_nominal = {k: float(r.nominal) for k, r in getattr(spec, "random", {}).items()}
