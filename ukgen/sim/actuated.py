@@ -51,6 +51,9 @@ class NaturalPlant(Plant):
         self._An = sp.lambdify(args, d.A[:nn, :].subs(subs), "numpy", cse=True) if nn else None
         self._bn = sp.lambdify(args, d.b[:nn, :].subs(subs), "numpy", cse=True) if nn else None
         self._cn = sp.lambdify(args, d.c[:nn, :].subs(subs), "numpy", cse=True) if nn else None
+        self._LinvT = None  # L^-T of a constant true M, factored once
+        if self._Minv is not None:
+            self._LinvT = np.linalg.inv(np.linalg.cholesky(self.mass(0.0, np.zeros(self.n), np.zeros(self.n)))).T
 
     def input_matrix(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         if self._B is None:
@@ -76,14 +79,21 @@ class NaturalPlant(Plant):
             bn = np.asarray(self._bn(t, *q, *qd), dtype=float).reshape(self.n_natural)
             cn = np.asarray(self._cn(t, *q, *qd), dtype=float).reshape(self.n_natural)
             b_star = bn - DRIFT_GAIN * (An @ qd - cn)
-            try:
-                L = np.linalg.cholesky(self.mass(t, q, qd))
-            except np.linalg.LinAlgError:
-                return np.full(self.n, np.nan)
-            LinvT = np.linalg.inv(L).T  # L^-T
             if not np.all(np.isfinite(An)) or not np.all(np.isfinite(b_star)):
                 return np.full(self.n, np.nan)
-            return a + LinvT @ (np.linalg.pinv(An @ LinvT) @ (b_star - An @ a))
+            LinvT = self._LinvT
+            if LinvT is None:
+                try:
+                    LinvT = np.linalg.inv(np.linalg.cholesky(self.mass(t, q, qd))).T  # L^-T, M = L L^T
+                except np.linalg.LinAlgError:
+                    return np.full(self.n, np.nan)
+            X = An @ LinvT
+            r = b_star - An @ a
+            try:  # (A_n L^-T)^+ r = X^T (X X^T)^-1 r where X has full row rank, else the pseudo-inverse
+                y = X.T @ np.linalg.solve(X @ X.T, r)
+            except np.linalg.LinAlgError:
+                y = np.linalg.pinv(X) @ r
+            return a + LinvT @ y
 
 
 class ActuatedController:

@@ -8,7 +8,7 @@ nominal parameters) happen in :mod:`ukgen.symbolic.model`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ukgen.core.errors import SpecError
@@ -28,6 +28,11 @@ class ActuatorSpec:
     limits: list[Any] | None  # m constant Fields, or None (no saturation)
     loc: Any
     path: str
+    #: formation shorthand (ukgen.spec.unicycle): coordinate -> its reference-point expression,
+    #: each robot's two position coordinates, constant fields that must be > 0 (with the reason)
+    points: dict[str, Any] = field(default_factory=dict)
+    robot_coords: list[list[str]] = field(default_factory=list)
+    positive: list[tuple[Any, str]] = field(default_factory=list)
 
     @property
     def m(self) -> int:
@@ -37,9 +42,9 @@ class ActuatorSpec:
 def read_plant_constraints(reader: Any, node: Node | None, control: list[Any]) -> list[Any]:
     """The ``plant_constraints`` list (ConstraintSpec objects, kinds velocity/servo only); a name
     or a row that is also a control constraint is an error."""
-    if node is None or node.value is None:
-        return []
-    out = reader._constraints(node)
+    out = list(getattr(reader, "formation_natural", []))  # the shorthand's no-slip rows
+    if node is not None and node.value is not None:
+        out += reader._constraints(node)
     names = {c.name: c for c in control}
     for pc in out:
         if pc.kind not in PLANT_KINDS:
@@ -65,6 +70,11 @@ def _same_fields(a: dict, b: dict) -> bool:
 
 def read_actuators(reader: Any, node: Node | None, n: int) -> ActuatorSpec | None:
     """``actuators: {B: n x m matrix, limits: number | [m], names: [m]}``."""
+    shorthand = getattr(reader, "formation_actuators", None)
+    if shorthand is not None:
+        if node is not None:
+            raise node.error("a formation with robot models defines its actuators itself: remove 'actuators'")
+        return shorthand
     if node is None or node.value is None:
         return None
     m = node.mapping(required=["B"], optional=["limits", "names"])

@@ -18,6 +18,7 @@ from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, 
                      MAX_SIMULATION_STEPS)
 from ukgen.spec.yamlnode import Node, _pos, load_yaml
 from ukgen.spec.actuation import ActuatorSpec, read_actuators, read_anti_windup, read_plant_constraints
+from ukgen.spec.unicycle import read_model_formation, uses_models
 from ukgen.spec.random import Distribution, InitialPerturbation, declared_names, misuse, parse_initial, parse_random
 
 SCHEMA_VERSION = 1
@@ -257,6 +258,8 @@ class _SpecReader:
         return out
 
     def _formation(self, node: Node):
+        if uses_models(node):  # robots with 'model: unicycle' (issue 17, ukgen/spec/unicycle.py)
+            return read_model_formation(self, node, Robot, Field, ConstraintSpec)
         m = node.mapping(required=["robots"], optional=["dim"])
         dim = m["dim"].integer(2, 3) if "dim" in m else 2
         axes = "xyz"[:dim]

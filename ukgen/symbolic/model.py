@@ -143,6 +143,10 @@ def build_model(spec: Spec) -> Model:
                         "are allowed (k <= n)", every[n].loc, every[n].path)
     act = spec.actuators
     if act is not None:
+        for f, why in act.positive:
+            value = _num(f, dict(spec.parameters))
+            if not value > 0:
+                raise f.error(f"{value:g}: {why}")
         model.B = _matrix(act.B)
         model.u_names = list(act.names)
         if act.limits is not None:
@@ -162,14 +166,18 @@ def _constraint(spec: Spec, c: ConstraintSpec) -> ConstraintModel:
     u_sym = Expr.sym("__u")
     if c.kind == "velocity":
         return ConstraintModel(c.name, c.kind, c, A_row=[f.expr for f in fl["A"]], c=fl["c"].expr)  # type: ignore[union-attr]
+    # formation shorthand: a unicycle's x_i, y_i in servo, band and arrival rows are its reference point
+    points = spec.actuators.points if spec.actuators is not None and c not in spec.plant_constraints else {}
     if c.kind == "servo":
-        return ConstraintModel(c.name, c.kind, c, u=fl["h"].expr, F=u_sym, dF=ONE, gain=fl["gain"].expr)  # type: ignore[union-attr]
+        h = substitute(fl["h"].expr, points) if points else fl["h"].expr  # type: ignore[union-attr]
+        return ConstraintModel(c.name, c.kind, c, u=h, F=u_sym, dF=ONE, gain=fl["gain"].expr)  # type: ignore[union-attr]
     if c.kind == "arrival":
         dim = spec.dim or 2
         idx = int(fl["robot"])  # type: ignore[arg-type]
-        coords = spec.coordinates[idx * dim:(idx + 1) * dim]
+        coords = (spec.actuators.robot_coords[idx] if spec.actuators is not None and spec.actuators.robot_coords
+                  else spec.coordinates[idx * dim:(idx + 1) * dim])
         target = [f.expr for f in fl["target"]]  # type: ignore[union-attr]
-        terms = [(Expr.sym(x) - xb) ** 2 for x, xb in zip(coords, target)]
+        terms = [(points.get(x, Expr.sym(x)) - xb) ** 2 for x, xb in zip(coords, target)]
         u = terms[0]
         for term in terms[1:]:
             u = u + term
@@ -181,6 +189,7 @@ def _constraint(spec: Spec, c: ConstraintSpec) -> ConstraintModel:
         F = Expr.call("log", (hi2 - u_sym) * (u_sym - lo2))
         dF = (hi2 + lo2 - 2 * u_sym) / ((hi2 - u_sym) * (u_sym - lo2))
         d = fl["d"].expr  # type: ignore[union-attr]
+        d = substitute(d, points) if points else d
         return ConstraintModel(c.name, c.kind, c, u=d, F=F, dF=dF, gain=fl["gain"].expr,  # type: ignore[union-attr]
                                target=fl["target"].expr,  # type: ignore[union-attr]
                                domain=(hi2 - d) * (d - lo2))
@@ -203,7 +212,7 @@ def _check_initial_state(model: Model) -> None:
             hi = _num(cs.fields["upper"], env)
             if not 0 <= lo < hi:
                 raise SpecError(f"band needs 0 <= lower < upper, got lower={lo:g}, upper={hi:g}", cs.loc, cs.path)
-            d = _num(cs.fields["d"], env)
+            d = _num(Field(cm.u, cs.loc, cs.path), env)  # type: ignore[arg-type]  # reference points substituted
             if not lo * lo < d < hi * hi:
                 raise SpecError(
                     f"initial state is outside the band: d = {d:g} is not in ({lo * lo:g}, {hi * hi:g}) "
