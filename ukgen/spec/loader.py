@@ -19,6 +19,7 @@ from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, 
 from ukgen.spec.yamlnode import Node, _pos, load_yaml
 from ukgen.spec.actuation import ActuatorSpec, read_actuators, read_anti_windup, read_plant_constraints
 from ukgen.spec.unicycle import read_model_formation, uses_models
+from ukgen.spec.mujoco_section import MujocoSection, parse_mujoco_section
 from ukgen.spec.random import Distribution, InitialPerturbation, declared_names, misuse, parse_initial, parse_random
 
 SCHEMA_VERSION = 1
@@ -88,6 +89,7 @@ class SimulationSpec:
     dt: float = 1e-3
     q0: list[float] | None = None
     qd0: list[float] | None = None
+    mujoco: MujocoSection | None = None  # simulation.mujoco (issue 18), see ukgen/spec/mujoco_section.py
 
 
 @dataclass
@@ -413,7 +415,9 @@ class _SpecReader:
             if robots is None:
                 raise self.root.error("a 'system' spec needs 'simulation.initial' (q and qd)")
             return sim
-        m = node.mapping(optional=["t_final", "dt", "initial"])
+        m = node.mapping(optional=["t_final", "dt", "initial", "mujoco"])
+        if "mujoco" in m:
+            sim.mujoco = parse_mujoco_section(m["mujoco"], self.Q)
         if "t_final" in m:
             sim.t_final = m["t_final"].number(positive=True)
         if "dt" in m:

@@ -45,9 +45,12 @@ class MujocoSection:
     path: str = ""
 
 
-def _entries(node: Node, keys: list[str], pattern: re.Pattern, what: str) -> dict[str, MapEntry]:
-    """A mapping ``key: target`` whose keys are among ``keys`` and whose targets match ``pattern``."""
+def _entries(node: Node, keys: list[str] | None, pattern: re.Pattern, what: str) -> dict[str, MapEntry]:
+    """A mapping ``key: target`` whose keys are among ``keys`` (any, when None: checked against the
+    model's inputs later) and whose targets match ``pattern``."""
     out: dict[str, MapEntry] = {}
+    if keys is None:
+        keys = [k for k in node.value if isinstance(k, str)] if node.is_map() else []
     for key, item in node.mapping(optional=keys).items():
         text = item.string().strip()
         if not pattern.match(text):
@@ -75,6 +78,7 @@ def parse_mujoco_section(node: Node, coordinates: list[str]) -> MujocoSection:
                                        "MuJoCo state: write joint:NAME (a hinge or slide joint) or "
                                        "body:NAME:x, body:NAME:y, body:NAME:yaw")
         if "forces" in mm:
-            sec.forces = _entries(mm["forces"], coordinates, FORCE_TARGET,
+            # keys: the coordinates, or the actuator inputs' names of a spec with actuators (checked then)
+            sec.forces = _entries(mm["forces"], None, FORCE_TARGET,
                                   "MuJoCo force: write joint:NAME (its qfrc_applied) or actuator:NAME (its ctrl)")
     return sec
