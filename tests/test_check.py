@@ -175,3 +175,51 @@ def test_cli_json_and_exit_codes(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "bad.yaml:" in r.stderr and "unknown symbol 'Rr'" in r.stderr
     assert "formation_well_posed: ok" in r.stdout  # the other spec is still checked
+
+
+# -- the force-growth event of the simulator (ukgen/sim/events.py) ----------------------------------
+def test_force_growth_synthetic():
+    from ukgen.sim.events import GROWTH, SUSTAIN, force_growth_events
+
+    t = np.arange(1000) * 1e-2
+    beta = np.c_[np.exp(-10 * t)]  # settles to 5 % of beta(0) at t = ln(20) / 10 = 0.3
+    A = np.array([[1.0, 0.0], [0.0, 1.0]])
+    cond = np.ones(len(t))
+    valid = np.ones(len(t), dtype=bool)
+    flat = np.c_[np.full(len(t), 3.0), np.full(len(t), 4.0)]  # ||tau|| = 5 all the time
+    assert force_growth_events(t, flat, beta, valid, cond, lambda i: A, ["a", "b"], 10.0) == []
+    grow = flat.copy()
+    grow[700:, 0] = 3.0 * 1000  # ||tau|| ~ 3000 = 600 x the median 5 from sample 700 on, on row a only
+    ev = force_growth_events(t, grow, beta, valid, cond, lambda i: A, ["a", "b"], 10.0)
+    assert len(ev) == 1 and ev[0]["t"] == pytest.approx(t[700]) and ev[0]["constraints"] == ["a"]
+    short = flat.copy()
+    short[700:700 + SUSTAIN - 1, 0] = 3.0 * GROWTH * 10  # a spike shorter than SUSTAIN samples
+    assert force_growth_events(t, short, beta, valid, cond, lambda i: A, ["a", "b"], 10.0) == []
+    ev = force_growth_events(t, flat, beta, valid, cond, lambda i: A, ["a", "b"], 10.0, tau_limit=3.5)
+    assert len(ev) == 1 and ev[0]["t"] == 0.0 and "tau_limit = 3.5" in ev[0]["detail"]  # |tau_2| = 4 > 3.5
+    near = np.array([[1.0, 0.0, 0.0], [1.0, 1e-4, 0.0], [0.0, 0.0, 1.0]])  # rows a, b nearly parallel
+    ill = np.where(t >= 5.0, 1e9, 1.0)
+    ev = force_growth_events(t, np.zeros((len(t), 3)), np.c_[np.zeros(len(t))] @ np.ones((1, 3)), valid, ill,
+                             lambda i: near, ["a", "b", "c"], 10.0)
+    assert len(ev) == 1 and ev[0]["t"] == pytest.approx(5.0) and ev[0]["constraints"] == ["a", "b"]
+
+
+def test_paper_run_raises_force_growth_before_the_blow_up():
+    res = ukgen.load(PAPER).simulate(controller="c", t_final=5.0)
+    growth = [e for e in res.events if e["kind"] == "force_growth"]
+    assert growth and growth[0]["t"] < 4.9
+    assert "rows spacing, arrive_r1, arrive_r2" in growth[0]["detail"]
+    others = [e["t"] for e in res.events if e["kind"] in ("left_band", "outside_domain", "nonfinite_state")]
+    assert others and growth[0]["t"] < min(others)
+
+
+def test_feasible_runs_raise_no_force_growth():
+    res = ukgen.load(SPECS / "formation_well_posed.yaml").simulate(controller="c", t_final=10.0, dt=2e-3)
+    assert not [e for e in res.events if e["kind"] == "force_growth"]
+
+
+def test_readme_report_is_a_real_run():
+    text = (ROOT / "README.md").read_text().split("## Checking a spec", 1)[1]
+    pasted = text.split("pasted from a run):\n\n```\n", 1)[1].split("```", 1)[0]
+    r = _cli("specs/zhu_yang_2022.yaml")
+    assert r.returncode == 1 and r.stdout == pasted

@@ -279,7 +279,9 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
             if len(ck.times) > 1 else ""
         findings.append(Finding("error", ", ".join(conflicts),
                                 f"infeasible{times}: {{{', '.join(conflicts)}}} \u2014 {reason}; least residual "
-                                f"{_g(s_w.norm)} from {len(ck.starts)} starts (scaled, units of q)"))
+                                f"{_g(s_w.norm)} from {len(ck.starts)} starts (scaled, units of q: "
+                                + ", ".join(f"{names[i]} {_g(s_w.residuals[i])}" for i in range(len(rows)))
+                                + ")"))
     vanishing: list[dict[str, Any]] = []
     if good:
         sig = [(t, ck.sigma_min(s.q, t)) for t, s in good]

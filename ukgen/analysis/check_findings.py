@@ -50,12 +50,16 @@ def velocity_findings(ck: Any, good: list[tuple[float, Solution]], findings: lis
     names = _names([ck.prob.rows[i].name for i in raw])
     everything = set(range(ck.k))
     at_rest = []
+    where = None
     for t, s in good:
         z = ck.sol.solve_rest(s.q, t, everything, True, qd_zero=True)
         at_rest.append(z.worst <= ck.tol)
+        where = z.q if where is None else where
     if all(at_rest):
         findings.append(Finding("info", names, "the rest velocity q' = 0 satisfies A q' = c of the velocity "
-                                               "row(s) at a consistent configuration"))
+                                               "row(s) at a consistent configuration (q = "
+                                               f"[{', '.join(_g(x) for x in where)}]"
+                                               f"{'' if len(good) == 1 else ' at t = 0; one at every time sample'})"))
         return
     t, s = good[at_rest.index(False)]
     A, c = ck.prob.abc()(s.q, t)

@@ -52,7 +52,9 @@ Metrics (``summary.json``):
   ``cond_aat_above_limit`` when ``cond(A A^T) > cond_limit`` (default 1e8; ``A`` from the
   generated ``constraints()``; not the controller's own ``ill_conditioned`` status bit),
   ``left_band`` when a band's ``d`` leaves ``(lower^2, upper^2)`` (checked for every band of
-  the original spec, also when it was dropped), and the stop events
+  the original spec, also when it was dropped), ``force_growth`` (``|tau_j|`` above ``tau_limit``,
+  ``||tau||`` sustained above 100x its post-transient median, or ``cond(A A^T)`` passing 1e6, with the
+  rows involved: :mod:`ukgen.sim.events`), and the stop events
   ``nonfinite_state`` / ``plant_singular``.
 """
 from __future__ import annotations
@@ -68,6 +70,7 @@ import sympy as sp
 
 from ukgen.symbolic.derivation import Derivation, derive
 from ukgen.core.errors import UkgenError
+from ukgen.sim.events import force_growth_events
 from ukgen.sim.integrators import progress_bar, run_rk4, run_rk45
 from ukgen.sim.plant import Plant
 from ukgen.sim.actuated import ActuatedController, NaturalPlant, finish, is_actuated, limit_values
@@ -217,7 +220,8 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
              dt: float | None = None, integrator: str = "rk4", drop: Sequence[str] = (),
              progress: bool | None = None, cond_limit: float = DEFAULT_COND_LIMIT,
              arrival_tol: float = DEFAULT_ARRIVAL_TOL, rtol: float = 1e-8, atol: float = 1e-10,
-             derivation: Derivation | None = None, ctrl=None, plant=None) -> SimulationResult:
+             derivation: Derivation | None = None, ctrl=None, plant=None,
+             tau_limit: float | None = None) -> SimulationResult:
     """Simulate the true plant of a spec in closed loop with its generated controller.
 
     ``drop`` names constraints to remove before generating the controller (all of them:
@@ -303,6 +307,9 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         # inf (A A^T exactly singular) counts; NaN (A not evaluated) does not
         events.add_mask(t, ~invalid & (cond > cond_limit), "cond_aat_above_limit",
                         f"cond(A A^T) > {cond_limit:g} (A from the generated constraints())")
+        for ev in force_growth_events(t, tau, beta, ~invalid, cond, lambda i: ctrl.constraints(t[i], Q[i], QD[i])[0],
+                                      active, T, tau_limit if tau_limit is not None else getattr(sim, "tau_limit", None)):
+            events.add(ev["t"], ev["kind"], ev["detail"], ev["count"], ev["t_last"])  # issue 15, ukgen/sim/events.py
     bands, arrivals = _bands_and_arrivals(d, set(active))
     band_d: dict[str, np.ndarray] = {}
     with np.errstate(all="ignore"):
