@@ -1,16 +1,17 @@
 """The map between a spec's coordinates / generalised forces and a MuJoCo model's state / inputs.
 
-=======================  ================================================================  =========
-map entry                state read (and written at t = 0)                                  force
-=======================  ================================================================  =========
-``joint:NAME``           ``qpos`` / ``qvel`` of a hinge (rad) or slide (m) joint             ``qfrc_applied`` at its dof
-``body:NAME:x`` / ``y``  the body frame's origin in the world (``xpos``), its velocity      --
-``body:NAME:yaw``        the heading of the body's x axis in the world x-y plane,           --
-                         ``atan2(R10, R00)``, unwrapped (continuous); its rate is the
-                         world z angular velocity
-``actuator:NAME``        --                                                                 its ``ctrl`` (unchanged: a
-                                                                                            motor of gear g exerts g tau)
-=======================  ================================================================  =========
+Coordinates (``map.coordinates``; the state is read every control step and written at t = 0):
+
+* ``joint:NAME``: ``qpos`` / ``qvel`` of a hinge (rad) or slide (m) joint;
+* ``body:NAME:x`` / ``body:NAME:y``: the body frame's origin in the world (``xpos``) and its velocity;
+* ``body:NAME:yaw``: the heading of the body's x axis in the world x-y plane, ``atan2(R10, R00)``,
+  unwrapped (continuous), and its rate, the world z angular velocity.
+
+Forces (``map.forces``; written every control step and held):
+
+* ``joint:NAME``: ``qfrc_applied`` at the joint's dof (along the joint's own axis);
+* ``actuator:NAME``: the actuator's ``ctrl``, unchanged (a motor of gear g exerts g times it; MuJoCo
+  clamps it to a ``ctrlrange``, which the run counts).
 
 ``body:`` entries need a body MuJoCo can place: one with a free joint (child of the world), or a
 planar one whose own joints are a slide along world x, a slide along world y and then a hinge
@@ -272,17 +273,22 @@ def _force_ref(m, name: str, entry: MapEntry | None, target: str) -> ForceRef:
 
 
 def build_map(m, coordinates: list[str], states: dict[str, MapEntry] | None = None,
-              forces: dict[str, MapEntry] | None = None, source: str = "the MuJoCo model") -> CoordinateMap:
-    """Resolve a map against a model (``states`` / ``forces``: entries by coordinate; missing ones
-    default to the joint of the coordinate's name)."""
+              forces: dict[str, MapEntry] | None = None, source: str = "the MuJoCo model",
+              inputs: list[str] | None = None) -> CoordinateMap:
+    """Resolve a map against a model. ``states``: entries by coordinate, a missing one is the joint of
+    the coordinate's name. ``forces``: entries by coordinate (a missing one: the qfrc_applied of the
+    coordinate's joint), or, for a spec with ``actuators``, by input name (``inputs``; a missing one:
+    the actuator of the input's name)."""
     import mujoco
 
     states, forces = dict(states or {}), dict(forces or {})
-    for what, table in (("coordinates", states), ("forces", forces)):
-        extra = [k for k in table if k not in coordinates]
+    force_keys = coordinates if inputs is None else inputs
+    for what, table, keys in (("coordinates", states, coordinates), ("forces", forces, force_keys)):
+        extra = [k for k in table if k not in keys]
         if extra:
-            raise _fail(table[extra[0]], f"map.{what}: {extra[0]!r} is not a coordinate of the spec "
-                                         f"({', '.join(coordinates)})")
+            kind = "coordinate" if keys is coordinates else "actuator input"
+            raise _fail(table[extra[0]], f"map.{what}: {extra[0]!r} is not {'a' if kind[0] == 'c' else 'an'} "
+                                         f"{kind} of the spec ({', '.join(keys)})")
     joints = _names(m, mujoco.mjtObj.mjOBJ_JOINT, m.njnt)
     refs: list[StateRef] = []
     for c in coordinates:
@@ -303,12 +309,21 @@ def build_map(m, coordinates: list[str], states: dict[str, MapEntry] | None = No
                                                        f"MuJoCo dof {dof} ({r.target}): each coordinate once")
             seen[dof] = r.coordinate
     frefs: list[ForceRef] = []
-    for r in refs:
-        entry = forces.get(r.coordinate)
-        if entry is None and r.kind != "joint":
-            raise MapError(f"force of {r.coordinate!r} is not mapped: a {r.target} coordinate has no joint of "
-                           "its own; give map.forces." + r.coordinate + " (joint:NAME or actuator:NAME)")
-        frefs.append(_force_ref(m, r.coordinate, entry, entry.target if entry else r.target))
+    if inputs is None:
+        for r in refs:
+            entry = forces.get(r.coordinate)
+            if entry is None and r.kind != "joint":
+                raise MapError(f"force of {r.coordinate!r} is not mapped: a {r.target} coordinate has no joint "
+                               "of its own; give map.forces." + r.coordinate + " (joint:NAME or actuator:NAME)")
+            frefs.append(_force_ref(m, r.coordinate, entry, entry.target if entry else r.target))
+    else:
+        for u in inputs:
+            entry = forces.get(u)
+            if entry is None and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, u) < 0:
+                acts = _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu)
+                raise MapError(f"input {u!r} is not mapped: no map.forces entry and {source} has no actuator of "
+                               f"that name (its actuators: {', '.join(acts) or 'none'})")
+            frefs.append(_force_ref(m, u, entry, entry.target if entry else f"actuator:{u}"))
     used: dict[tuple[str, int], str] = {}
     for f in frefs:
         key = (f.kind, f.index)

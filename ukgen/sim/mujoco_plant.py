@@ -69,12 +69,14 @@ class MujocoPlant:
     name = "mujoco"
 
     def __init__(self, model_path: str | Path, coordinates: Sequence[str],
-                 states: dict[str, MapEntry] | None = None, forces: dict[str, MapEntry] | None = None) -> None:
+                 states: dict[str, MapEntry] | None = None, forces: dict[str, MapEntry] | None = None,
+                 inputs: Sequence[str] | None = None) -> None:
         mujoco = import_mujoco()
         self.model_path = Path(model_path)
         self.model = load_model(model_path)
         self.map: CoordinateMap = build_map(self.model, list(coordinates), states, forces,
-                                            f"the MuJoCo model {self.model_path}")
+                                            f"the MuJoCo model {self.model_path}",
+                                            None if inputs is None else list(inputs))
         self.version = mujoco.__version__
         self.timestep_model = float(self.model.opt.timestep)
         self.engine = _INTEGRATORS.get(int(self.model.opt.integrator), str(int(self.model.opt.integrator)))
@@ -89,7 +91,9 @@ class MujocoPlant:
         if path is None:
             raise UkgenError(f"{spec.file}: the MuJoCo plant needs a model: --mjcf MODEL.xml, or "
                              "simulation.mujoco.model in the spec")
-        return cls(path, spec.coordinates, sec.coordinates if sec else None, sec.forces if sec else None)
+        act = getattr(spec, "actuators", None)  # a spec with actuators: the forces are its inputs u
+        return cls(path, spec.coordinates, sec.coordinates if sec else None, sec.forces if sec else None,
+                   act.names if act is not None else None)
 
     # -- the closed loop ----------------------------------------------------------
     def run(self, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str],
