@@ -73,11 +73,20 @@ class Distribution:
         u = float(rng.random())
         if std == 0:
             return mean
-        from scipy.stats import truncnorm
+        return min(max(_truncated_normal_ppf(u, mean, std, *self.truncate), self.truncate[0]), self.truncate[1])
 
-        a, b = (self.truncate[0] - mean) / std, (self.truncate[1] - mean) / std
-        x = float(truncnorm.ppf(u, a, b, loc=mean, scale=std))
-        return min(max(x, self.truncate[0]), self.truncate[1])
+
+def _truncated_normal_ppf(u: float, mean: float, std: float, lo: float, hi: float) -> float:
+    """The inverse CDF of N(mean, std^2) restricted to [lo, hi] at u in [0, 1), through the normal CDF of
+    the tail the interval lies in (no cancellation when both bounds are far in one tail)."""
+    from scipy.special import ndtr, ndtri
+
+    a, b = (lo - mean) / std, (hi - mean) / std
+    if a >= 0:  # upper tail: survival functions
+        sa, sb = float(ndtr(-a)), float(ndtr(-b))
+        return mean - std * float(ndtri(sa - u * (sa - sb)))
+    pa, pb = float(ndtr(a)), float(ndtr(b))
+    return mean + std * float(ndtri(pa + u * (pb - pa)))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,156 @@
+"""Robustness campaigns (``ukgen sweep``): N sampled plants of a spec's random uncertainty set, each in
+closed loop with the generated controller, reduced to per-plant figures and an envelope of ``||beta||``.
+
+Plant ``i`` draws its values from ``numpy.random.SeedSequence(seed).spawn(N)[i]``
+(:mod:`ukgen.analysis.sweep_sampling`); chunks of ``chunk`` plants are integrated together in one batch
+(:mod:`ukgen.analysis.sweep_chunk`, the same zero-order-hold RK4 as ``ukgen simulate``) on an engine
+(:mod:`ukgen.analysis.sweep_engine`), so the rows are the same for any chunk size, worker count or engine.
+Files and plots: :mod:`ukgen.analysis.sweep_output`.
+
+A plant *passes* when it completed the horizon and ``max ||beta||`` after the transient (the first 25 % of
+the horizon, as in ``ukgen simulate``) is at most ``beta_tol``. A plant that blows up (non-finite state,
+singular true mass matrix, non-finite control) is a result: ``completed = false`` with its stop reason.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ukgen.analysis.sweep_chunk import ChunkJob, ChunkSummary, TRANSIENT_FRACTION, transient_index
+from ukgen.analysis.sweep_engine import EngineRun, execute
+from ukgen.core.errors import UkgenError
+from ukgen.sim.batch_plant import STOP_KINDS
+from ukgen.sim.result import STATUS_EVENTS
+from ukgen.spec.loader import Spec
+
+CONTROLLERS = ("numpy", "c")
+DEFAULT_BETA_TOL = 1e-2
+DEFAULT_CHUNK = 1000
+#: points of the envelope's time grid (the decimation of ||beta||(t) the tasks return)
+DEFAULT_ENVELOPE_POINTS = 400
+
+
+@dataclass
+class SweepResult:
+    """A finished (or interrupted) campaign: per-plant columns sorted by index, the envelope, the summary."""
+
+    spec: Spec
+    columns: dict[str, np.ndarray]
+    random_names: list[str]
+    t_grid: np.ndarray
+    envelope: np.ndarray  # (plants, grid) ||beta|| at the grid times, NaN where undefined / stopped
+    summary: dict[str, Any]
+    passed: np.ndarray
+    events: list[str] = field(default_factory=list)
+    dt: float = 1e-3
+    t_final: float = 1.0
+
+    def worst(self, k: int) -> list[int]:
+        """Positions (into the columns) of the ``k`` worst plants: not completed or undefined first, then by
+        decreasing post-transient max of ||beta||; ties by index."""
+        key = np.where(np.isfinite(self.columns["beta_norm_max_after_transient"]) & self.columns["completed"],
+                       self.columns["beta_norm_max_after_transient"], np.inf)
+        order = sorted(range(len(key)), key=lambda j: (-key[j], int(self.columns["index"][j])))
+        return order[:k]
+
+
+def horizon(spec: Spec, t_final: float | None, dt: float | None) -> tuple[float, float, int]:
+    """(T, dt, steps) exactly as ``ukgen simulate`` rounds them."""
+    T = float(t_final if t_final is not None else spec.simulation.t_final)
+    h = float(dt if dt is not None else spec.simulation.dt)
+    if not (T > 0 and h > 0 and math.isfinite(T) and math.isfinite(h)):
+        raise UkgenError("t_final and dt must be positive")
+    if h > T:
+        raise UkgenError(f"dt = {h:g} is larger than t_final = {T:g}")
+    steps = int(round(T / h))
+    if abs(steps * h - T) > 1e-9 * T:
+        steps = int(math.ceil(T / h))
+    return T, h, steps
+
+
+def plan_jobs(spec: Spec, samples: int, seed: int, chunk: int, steps: int, dt: float, T: float,
+              envelope_points: int, controller: str) -> list[ChunkJob]:
+    """The chunks ``[start, stop)`` of the campaign."""
+    every = max(1, int(math.ceil(steps / max(1, envelope_points - 1))))
+    k_tr = transient_index(steps, dt, T)
+    return [ChunkJob(spec.text, spec.file, seed, s, min(s + chunk, samples), steps, dt, every, k_tr, controller)
+            for s in range(0, samples, chunk)]
+
+
+def sweep(spec: Spec, samples: int, seed: int = 0, engine: str = "local", workers: int | None = None,
+          scheduler: str | None = None, chunk: int | None = None, controller: str = "numpy",
+          t_final: float | None = None, dt: float | None = None, beta_tol: float = DEFAULT_BETA_TOL,
+          envelope_points: int = DEFAULT_ENVELOPE_POINTS, progress: bool | None = None) -> SweepResult:
+    """Run a campaign (see the module docstring); Ctrl-C returns what finished (``summary['interrupted']``)."""
+    if samples < 1:
+        raise UkgenError("--samples must be at least 1")
+    if controller not in CONTROLLERS:
+        raise UkgenError(f"unknown controller {controller!r} ({', '.join(CONTROLLERS)})")
+    if not spec.text:
+        raise UkgenError("the spec has no source text (load it with ukgen.load or parse_spec)")
+    T, h, steps = horizon(spec, t_final, dt)
+    if chunk is None:
+        chunk = DEFAULT_CHUNK if engine == "local" else max(1, min(DEFAULT_CHUNK, -(-samples // (4 * (workers or 2)))))
+    if chunk < 1:
+        raise UkgenError("--chunk must be at least 1")
+    jobs = plan_jobs(spec, samples, seed, chunk, steps, h, T, envelope_points, controller)
+    t0 = time.perf_counter()
+    run = execute(jobs, engine, workers, scheduler, progress)
+    wall = time.perf_counter() - t0
+    return collect(spec, run, jobs, samples, seed, chunk, controller, T, h, steps, beta_tol, wall)
+
+
+def _cat(results: list[ChunkSummary], name: str, width: int | None = None) -> np.ndarray:
+    arrs = [getattr(r, name) for r in results]
+    if not arrs:
+        return np.zeros((0,) if width is None else (0, width))
+    return np.concatenate(arrs, axis=0)
+
+
+def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed: int, chunk: int,
+            controller: str, T: float, h: float, steps: int, beta_tol: float, wall: float) -> SweepResult:
+    """Merge the chunks (any order) into per-plant columns sorted by index, and summarise."""
+    res = sorted(run.results, key=lambda r: int(r.index[0]) if len(r.index) else -1)
+    n = spec.n
+    names = list(spec.random)
+    idx = _cat(res, "index")
+    every = jobs[0].every
+    G = steps // every + 1
+    cols: dict[str, np.ndarray] = {
+        "index": idx, "values": _cat(res, "values", len(names)), "dq0": _cat(res, "dq0", n),
+        "dqd0": _cat(res, "dqd0", n), "completed": _cat(res, "completed").astype(bool),
+        "t_end": _cat(res, "k_end") * h, "stop": _cat(res, "stop"),
+        "beta_norm_final": _cat(res, "beta_norm_final"),
+        "beta_norm_max_after_transient": _cat(res, "beta_norm_max_after"),
+        "tau_max": _cat(res, "tau_abs_max"), "status_bits": _cat(res, "status_or").astype(np.int64),
+        "y_final": _cat(res, "y_final", 2 * n + len(spec.controller.alpha0)),
+        "band_d_min": _cat(res, "band_d_min"), "band_d_max": _cat(res, "band_d_max"),
+    }
+    env = _cat(res, "envelope", G).reshape(len(idx), G)
+    from ukgen.analysis.sweep_metrics import arrival_errors, band_margins, plant_events
+
+    ctx_bands, arrivals = _geometry(spec)
+    cols["arrival_error"] = arrival_errors(spec, arrivals, cols["y_final"], cols["t_end"])
+    cols["band_margin"] = band_margins(ctx_bands, cols["band_d_min"], cols["band_d_max"])
+    events = plant_events(cols, ctx_bands, STOP_KINDS, STATUS_EVENTS)
+    bmax = cols["beta_norm_max_after_transient"]
+    with np.errstate(invalid="ignore"):
+        passed = cols["completed"] & np.isfinite(bmax) & (bmax <= beta_tol)
+    t_grid = np.arange(G) * every * h
+    result = SweepResult(spec, cols, names, t_grid, env, {}, passed, events, h, T)
+    from ukgen.analysis.sweep_metrics import summarize
+
+    result.summary = summarize(result, run, jobs, samples, seed, chunk, controller, steps, beta_tol, wall,
+                               TRANSIENT_FRACTION * T)
+    return result
+
+
+def _geometry(spec: Spec):
+    from ukgen.analysis.sweep_chunk import context_for
+
+    ctx = context_for(spec.text, spec.file)
+    return ctx.bands, ctx.arrivals
