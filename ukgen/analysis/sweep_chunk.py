@@ -173,7 +173,8 @@ def run_chunk(job: ChunkJob) -> ChunkSummary:
     if job.controller == "c":
         from ukgen.analysis.sweep_c import run_chunk_c  # helper H3's C chunk kernel
 
-        out = run_chunk_c(ctx, index, values, y0, job.steps, job.dt, job.every, job.k_transient)
+        fields = run_chunk_c(ctx, index, values, y0, job.steps, job.dt, job.every, job.k_transient)
+        out = fields if isinstance(fields, ChunkSummary) else ChunkSummary(**fields)
     else:
         out = run_chunk_numpy(ctx, index, values, y0, job.steps, job.dt, job.every, job.k_transient)
     out.values, out.dq0, out.dqd0 = values, dq, dqd
