@@ -232,10 +232,18 @@ def test_bad_arguments_are_errors():
 
 
 # ---------------------------------------------------------------------------------- compilers, style
+def _cppcheck(folder, files) -> None:
+    assert have("cppcheck"), "cppcheck is needed (apt-get install cppcheck)"
+    cmd = ["cppcheck", "--enable=warning,style,performance,portability", "--error-exitcode=1", "--std=c99",
+           "--quiet", *files]
+    res = subprocess.run(cmd, cwd=folder, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and not res.stderr.strip(), res.stderr + res.stdout
+
+
 @pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
 def test_plant_and_chunk_compile_cleanly(spec, tmp_path):
-    """gcc and clang with -Werror -Wextra -Wpedantic -Wshadow, and cppcheck, on NAME_plant.c/.h and the
-    chunk translation unit (which includes the controller's C)."""
+    """gcc and clang with -Werror -Wextra -Wpedantic -Wshadow on NAME_plant.c and on the chunk translation
+    unit (which includes the controller's C); cppcheck on NAME_plant.c/.h."""
     _, _, src = _system(spec)
     for fname, text in src.files:
         (tmp_path / fname).write_text(text, encoding="utf-8")
@@ -248,11 +256,17 @@ def test_plant_and_chunk_compile_cleanly(spec, tmp_path):
             if res.returncode or res.stderr:
                 errors.append(f"{cc} {c}: {res.stderr}")
     assert not errors, "\n".join(errors)
-    assert have("cppcheck"), "cppcheck is needed (apt-get install cppcheck)"
-    cmd = ["cppcheck", "--enable=warning,style,performance,portability", "--error-exitcode=1", "--std=c99",
-           "--quiet", f"{name}_plant.c", f"{name}_plant.h", f"{name}_chunk.c"]
-    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0 and not res.stderr.strip(), res.stderr + res.stdout
+    _cppcheck(tmp_path, [f"{name}_plant.c", f"{name}_plant.h"])
+
+
+@pytest.mark.parametrize("stem", ["formation_random", "two_link_arm_circle"])
+def test_chunk_cppcheck_clean(stem, tmp_path):
+    """cppcheck on the chunk translation unit with the controller and plant it includes (diagonal and
+    full true mass; ~20 s each, so two specs rather than all)."""
+    _, _, src = _system(next(p for p in SPECS if p.stem == stem))
+    for fname, text in src.files:
+        (tmp_path / fname).write_text(text, encoding="utf-8")
+    _cppcheck(tmp_path, [f"{src.name}_chunk.c"])
 
 
 def test_sources_deterministic_and_escaped(tmp_path):
@@ -269,3 +283,31 @@ def test_sources_deterministic_and_escaped(tmp_path):
         if fname.endswith(("_plant.c", "_plant.h", "_chunk.c")):
             assert "x*_" not in code and "x%2A_ .yaml" in code
             assert "??" not in code
+
+
+def test_chunk_c_matches_numpy_sweep_path():
+    """run_chunk_c against the sweep's batched NumPy path (ukgen.analysis.sweep_chunk.run_chunk_numpy, its
+    own plant and the generated NumPy controller) on the same sampled plants of formation_random."""
+    from ukgen.analysis.sweep_c import run_chunk_c, transient_index
+    from ukgen.analysis.sweep_chunk import context_for, run_chunk_numpy
+    from ukgen.analysis.sweep_sampling import initial_states, sample
+
+    spec = next(p for p in SPECS if p.stem == "formation_random")
+    ctx = context_for(spec.read_text(encoding="utf-8"), str(spec))
+    index = np.arange(6, dtype=np.int64)
+    values, dq, dqd = sample(ctx.spec, 4, index)
+    y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)
+    dt = ctx.spec.simulation.dt
+    steps, every = 1500, 50
+    k_tr = transient_index(steps, dt, 0.25 * steps * dt)
+    a = run_chunk_numpy(ctx, index, values, y0, steps, dt, every, k_tr)
+    b = run_chunk_c(ctx, index, values, y0, steps, dt, every, k_tr)
+    for key in ("index", "completed", "k_end", "stop", "status_or"):
+        assert np.array_equal(getattr(a, key), b[key]), key
+    for key in ("beta_norm_final", "beta_norm_max_after", "tau_abs_max", "y_final", "band_d_min", "band_d_max",
+                "envelope"):
+        x, y = np.asarray(getattr(a, key)), np.asarray(b[key])
+        assert x.shape == y.shape and np.array_equal(np.isnan(x), np.isnan(y)), key
+        ok = ~np.isnan(x)
+        assert np.all(np.abs(x[ok] - y[ok]) <= 1e-9 * np.abs(x[ok]) + 1e-14), key
+    assert len(set(np.round(values[:, 0], 12))) == len(index)  # the random values differ per plant

@@ -34,6 +34,10 @@ from ukgen.symbolic.derivation import Derivation, derive
 from ukgen.symbolic.model import build_model
 from ukgen.synthesis.controller import Plan, synthesize
 
+#: -O3 on top of compile_shared's -std=c99 -O2: about 10 % fewer instructions per plant-step (measured with
+#: callgrind on formation_random); no fast-math, so every operation is rounded as written (ISO C mode keeps
+#: -ffp-contract=off: no fused multiply-adds either)
+KERNEL_FLAGS = ("-O3",)
 #: default number of envelope intervals (the envelope has about this many + 1 points)
 ENVELOPE_POINTS = 500
 
@@ -152,7 +156,7 @@ class ChunkKernel:
                 (folder / fname).write_text(text, encoding="utf-8")
             chunk = folder / f"{src.name}_chunk.c"
             deps = tuple(folder / f for f, _ in src.files if f != chunk.name)
-            lib = load_shared(compile_shared(chunk, deps=deps))
+            lib = load_shared(compile_shared(chunk, KERNEL_FLAGS, deps=deps))
         fn = getattr(lib, f"{src.name}_chunk")
         dptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
         lng = ctypes.c_long

@@ -116,11 +116,20 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     names = dict(symbols)
     names.update({s: s.name for s, _ in kern.temps})
     names.update({s: s.name for s, _ in outputs})
-    doprint = make_printer("c", names, "double")
-    decl = [f"const double {names[s]} = {doprint(e)};" for s, e in kern.temps + kern.outputs]
     extra = set().union(*[e.free_symbols for _, e in kern.temps + kern.outputs]) - set(names)
     if extra:  # a symbol the plant does not know (cannot happen for a derivation's own symbols)
         raise UkgenError(f"{spec.file}: the true plant uses unknown symbol(s) {', '.join(sorted(map(str, extra)))}")
+    time_temps, state_temps, stored = split_time_terms(kern.temps, kern.outputs, d.t, set(d.q) | set(d.qd))
+    time_names = dict(names)
+    names.update({s: f"tt[{i}]" for i, s in enumerate(stored)})  # what the state part reads from tt[]
+    doprint = make_printer("c", names, "double")
+    time_print = make_printer("c", time_names, "double")
+    decl = [f"const double {names[s]} = {doprint(e)};" for s, e in state_temps + kern.outputs]
+    time_decl = [f"const double {time_names[s]} = {time_print(e)};" for s, e in time_temps]
+    time_decl += [f"tt[{i}] = {time_names[s]};" for i, s in enumerate(stored)]
+    state_free = set().union(*[e.free_symbols for _, e in state_temps + kern.outputs])
+    time_free = set().union(*[e.free_symbols for _, e in time_temps])
+    rand_syms = set(d.params.values()) | set(rand.values())
 
     rhs = dict(kern.outputs)
     first: dict[sp.Expr, str] = {}
@@ -154,10 +163,9 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
         band_names=[b for b, _ in bands], band_code=band_code,
         band_uses_t=d.t in band_uses, band_uses_p=bool(band_uses & (set(d.params.values()) | set(rand.values()))),
         band_uses_q=bool(band_uses & set(d.q)),
-        uses_t=d.t in set().union(*[e.free_symbols for _, e in outputs]),
-        uses_q=bool(set().union(*[e.free_symbols for _, e in outputs]) & set(d.q)),
-        uses_qd=bool(set().union(*[e.free_symbols for _, e in outputs]) & set(d.qd)),
-        uses_p=bool(set().union(*[e.free_symbols for _, e in outputs]) & (set(d.params.values()) | set(rand.values()))),
+        uses_t=d.t in state_free, uses_q=bool(state_free & set(d.q)), uses_qd=bool(state_free & set(d.qd)),
+        uses_p=bool(state_free & rand_syms), uses_tt=bool(stored), ntime=len(stored), time_body=time_decl,
+        time_uses_t=d.t in time_free, time_uses_p=bool(time_free & rand_syms),
         singular=PLANT_SINGULAR,
     )
     env = environment()
@@ -186,3 +194,41 @@ def emit_chunk_c(layout: PlantLayout, spec_file: str, spec_sha256: str) -> dict[
     ctx = dict(name=layout.name, NAME=layout.name.upper(), fields=layout.fields, nbands=len(layout.bands),
                summary=CHUNK_SUMMARY, stops=CHUNK_STOPS, comment=header_comment(__version__, spec_file, spec_sha256))
     return {f"{layout.name}_chunk.c": environment().get_template("c/chunk.c.jinja").render(**ctx)}
+
+
+def split_time_terms(temps: list[tuple[sp.Symbol, sp.Expr]], outputs: list[tuple[sp.Symbol, sp.Expr]], t: sp.Symbol,
+                     state: set[sp.Symbol]) -> tuple[list, list, list[sp.Symbol]]:
+    """Split CSE temporaries into the part that depends on ``t`` but not on the state (``sin(w t)`` of a
+    disturbance: evaluated once per distinct time, RK4's two midpoint stages share it) and the rest.
+
+    Returns (time temporaries with the parameter-only ones they need, the state part's temporaries with
+    the parameter-only ones it needs, the time temporaries the state part reads, in order).
+    """
+    deps = {s: e.free_symbols for s, e in temps}
+    kind: dict[sp.Symbol, str] = {}  # 'Q' state, 'T' time only, 'P' parameters / constants only
+    for s, e in temps:
+        fs = deps[s]
+        if fs & state or any(kind.get(x) == "Q" for x in fs):
+            kind[s] = "Q"
+        elif t in fs or any(kind.get(x) == "T" for x in fs):
+            kind[s] = "T"
+        else:
+            kind[s] = "P"
+
+    def closure(roots: set[sp.Symbol], allowed: str) -> set[sp.Symbol]:
+        need: set[sp.Symbol] = set()
+        stack = [x for x in roots if x in deps]
+        while stack:
+            x = stack.pop()
+            if x in need or kind[x] not in allowed:
+                continue
+            need.add(x)
+            stack.extend(y for y in deps[x] if y in deps)
+        return need
+
+    state_roots = set().union(*[e.free_symbols for _, e in outputs]) if outputs else set()
+    state_need = closure(state_roots, "QP")
+    stored_set = {x for x in set().union(state_roots, *[deps[y] for y in state_need]) if kind.get(x) == "T"}
+    time_need = closure(stored_set, "TP")
+    stored = [s for s, _ in temps if s in stored_set]
+    return ([st for st in temps if st[0] in time_need], [st for st in temps if st[0] in state_need], stored)
