@@ -165,8 +165,8 @@ def run_chunk(job: ChunkJob) -> ChunkSummary:
     """The task an engine runs: sample, integrate, summarise (see the module docstring)."""
     import time
 
-    t0 = time.perf_counter()
     ctx = context_for(job.spec_text, job.spec_file)
+    t0 = time.perf_counter()  # the chunk's own work (a worker's one-time set-up is not in it)
     index = np.arange(job.start, job.stop, dtype=np.int64)
     values, dq, dqd = sample(ctx.spec, job.seed, index)
     y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)

@@ -95,7 +95,8 @@ def summarize(res: Any, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
         "tau_max": _quantiles(c["tau_max"]) if done else {},
         "plants_with_status_bits": int(np.count_nonzero(c["status_bits"])) if done else 0,
         "plants_with_events": int(sum(1 for e in res.events if e)),
-        "wall_time_s": round(wall, 3),
+        "wall_time_s": round(wall, 3),  # the whole campaign: set-up of the workers, chunks, merging
+        "chunk_compute_s": round(float(sum(r.wall_s for r in run.results)), 3),  # summed over the chunks
         "plant_steps": plant_steps,
         "throughput_plant_steps_per_s": (_f(plant_steps / wall) if wall > 0 else None),
     }

@@ -1,0 +1,122 @@
+"""Speed of ``ukgen sweep`` (issue 16), ratios measured in one run (printed, never asserted):
+
+1. the batched NumPy chunk (one batch of ``--chunk`` plants, the generated NumPy controller on a trailing
+   batch axis) against ``ukgen simulate``'s single-plant loop (``run_rk4`` with ``Plant`` at the sample's
+   values) run once per sample, in plant-steps/s; the single loop is timed without (loop only) and with
+   the per-sample plant set-up (``Plant(d, values)``: SymPy lambdify);
+2. the Dask engine with 2 workers against 1 worker (each a ``LocalCluster`` started and warmed before the
+   timing: the figures are the campaign's steady state, the workers' start-up is printed apart).
+
+Usage: ``.venv/bin/python -m bench.sweep_bench [--spec specs/formation_random.yaml] [--chunk 1000]
+[--t-final 0.5] [--single 5] [--dask-samples 2000]``. The C chunk kernel's figures: bench/sweep_c_bench.py.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class _Bar:
+    def update(self, k: int) -> None:
+        pass
+
+
+def batched(ctx, chunk: int, steps: int, dt: float) -> float:
+    """plant-steps/s of one batched NumPy chunk (context and controller already built)."""
+    from ukgen.analysis.sweep_chunk import run_chunk_numpy, transient_index
+    from ukgen.analysis.sweep_sampling import initial_states, sample
+
+    idx = np.arange(chunk)
+    values, dq, dqd = sample(ctx.spec, 0, idx)
+    y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)
+    run_chunk_numpy(ctx, idx[:2], values[:2], y0[:2], 5, dt, 1, 0)  # warm-up
+    t0 = time.perf_counter()
+    run_chunk_numpy(ctx, idx, values, y0, steps, dt, max(1, steps // 400), transient_index(steps, dt, steps * dt))
+    return chunk * steps / (time.perf_counter() - t0)
+
+
+def single(ctx, samples: int, steps: int, dt: float) -> tuple[float, float]:
+    """plant-steps/s of ``ukgen simulate``'s loop per sample: (loop only, with the plant's set-up)."""
+    from ukgen.analysis.sweep_sampling import initial_states, sample
+    from ukgen.sim.integrators import run_rk4
+    from ukgen.sim.plant import Plant
+
+    idx = np.arange(samples)
+    values, dq, dqd = sample(ctx.spec, 0, idx)
+    y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)
+    names = [str(i) for i in range(y0.shape[1])]
+    loop = setup = 0.0
+    for j in range(samples):
+        t0 = time.perf_counter()
+        plant = Plant(ctx.d, dict(zip(ctx.random_names, values[j])))
+        t1 = time.perf_counter()
+        rec, stop = run_rk4(plant, ctx.ctrl, y0[j], ctx.n, dt, steps, names, _Bar())
+        t2 = time.perf_counter()
+        assert stop is None and len(rec) == steps + 1
+        setup += t1 - t0
+        loop += t2 - t1
+    return samples * steps / loop, samples * steps / (loop + setup)
+
+
+def dask_rate(spec, workers: int, samples: int, chunk: int, t_final: float) -> tuple[float, float]:
+    """(plant-steps/s of a warmed campaign, the cluster's start-up + warm-up in s) on a LocalCluster."""
+    from dask.distributed import LocalCluster
+
+    from ukgen.analysis.sweep import sweep
+
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster:
+        addr = cluster.scheduler_address
+        sweep(spec, 4 * workers, engine="dask", scheduler=addr, chunk=1, t_final=0.01, progress=False)  # warm-up
+        warm = time.perf_counter() - t0
+        res = sweep(spec, samples, engine="dask", scheduler=addr, chunk=chunk, t_final=t_final, progress=False)
+    s = res.summary
+    assert s["samples_done"] == samples and s["workers"] == workers
+    return s["plant_steps"] / s["wall_time_s"], warm
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--spec", default=str(ROOT / "specs" / "formation_random.yaml"))
+    ap.add_argument("--chunk", type=int, default=1000)
+    ap.add_argument("--t-final", type=float, default=0.5)
+    ap.add_argument("--single", type=int, default=5, help="samples of the single-plant loop")
+    ap.add_argument("--dask-samples", type=int, default=2000)
+    ap.add_argument("--no-dask", action="store_true")
+    a = ap.parse_args()
+
+    import ukgen
+    from ukgen.analysis.sweep import horizon
+    from ukgen.analysis.sweep_chunk import context_for
+    from ukgen.sim.simulation import generated_controller
+
+    spec = ukgen.load(a.spec).spec
+    ctx = context_for(spec.text, spec.file)
+    ctx.ctrl = generated_controller(spec, "numpy")
+    T, dt, steps = horizon(spec, a.t_final, None)
+    print(f"# ukgen sweep speed: {spec.name}, {steps} steps of dt = {dt:g} s, {os.cpu_count()} CPU(s), "
+          f"load average {os.getloadavg()[0]:.2f} at the start")
+    rb = batched(ctx, a.chunk, steps, dt)
+    r1, r1s = single(ctx, a.single, steps, dt)
+    print(f"batched NumPy chunk of {a.chunk}: {rb:,.0f} plant-steps/s")
+    print(f"single-plant loop (ukgen simulate's run_rk4), {a.single} samples: {r1:,.0f} plant-steps/s loop only, "
+          f"{r1s:,.0f} with the per-sample plant set-up")
+    print(f"ratio batched / single: {rb / r1:.1f}x (loop only), {rb / r1s:.1f}x (with set-up)   [target >= 100x]")
+    if not a.no_dask:
+        chunk = max(1, a.dask_samples // 8)
+        d1, w1 = dask_rate(spec, 1, a.dask_samples, chunk, T)
+        d2, w2 = dask_rate(spec, 2, a.dask_samples, chunk, T)
+        print(f"dask, {a.dask_samples} plants in chunks of {chunk}: 1 worker {d1:,.0f} plant-steps/s, "
+              f"2 workers {d2:,.0f} plant-steps/s (start-up + warm-up {w1:.1f} s / {w2:.1f} s, not timed)")
+        print(f"ratio dask 2 workers / 1 worker: {d2 / d1:.2f}x   [target >= 1.6x]")
+
+
+if __name__ == "__main__":
+    main()
