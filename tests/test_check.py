@@ -223,3 +223,20 @@ def test_readme_report_is_a_real_run():
     pasted = text.split("pasted from a run):\n\n```\n", 1)[1].split("```", 1)[0]
     r = _cli("specs/zhu_yang_2022.yaml")
     assert r.returncode == 1 and r.stdout == pasted
+
+
+def test_tau_limit_from_the_spec():
+    from ukgen.core.errors import SpecError
+
+    text = PAPER.read_text().replace("  dt: 0.001", "  dt: 0.001\n  tau_limit: 200")
+    system = System.from_text(text, "paper_with_limit.yaml")
+    assert system.spec.simulation.tau_limit == 200
+    res = system.simulate(controller="c", t_final=0.05)
+    tau_max = float(np.max(np.abs(res.tau)))
+    ev = [e for e in res.events if e["kind"] == "force_growth"]
+    assert tau_max > 200 and ev and "above simulation.tau_limit = 200" in ev[0]["detail"]
+    first = int(np.flatnonzero(np.max(np.abs(res.tau), axis=1) > 200)[0])
+    assert ev[0]["t"] == pytest.approx(res.t[first])
+    with pytest.raises(SpecError) as err:
+        System.from_text(PAPER.read_text().replace("  dt: 0.001", "  dt: 0.001\n  tau_limit: -1"), "neg.yaml")
+    assert "simulation.tau_limit" in str(err.value) and "neg.yaml:" in str(err.value)

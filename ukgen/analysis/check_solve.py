@@ -37,12 +37,13 @@ class Solution:
 
     @property
     def worst(self) -> float:
-        r = self.residuals[np.isfinite(self.residuals)]
+        """The largest scaled residual of the rows asked (NaN marks the others; inf: not evaluable)."""
+        r = self.residuals[~np.isnan(self.residuals)]
         return float(np.max(np.abs(r))) if r.size else 0.0
 
     @property
     def norm(self) -> float:
-        r = self.residuals[np.isfinite(self.residuals)]
+        r = self.residuals[~np.isnan(self.residuals)]
         return float(np.linalg.norm(r)) if r.size else 0.0
 
 
@@ -106,7 +107,8 @@ class Solvers:
             parts = [] if row.is_raw else [rr[i]]
             if velocity or row.is_raw:
                 parts.append(vr[i])
-            out[i] = max(parts, key=abs) if parts else 0.0
+            v = float(max(parts, key=abs)) if parts else 0.0
+            out[i] = v if math.isfinite(v) else INF  # a row IPOPT could not evaluate is not satisfied
         return out
 
     # -- the problems ---------------------------------------------------------
@@ -133,8 +135,8 @@ class Solvers:
         q = x[:n]
         qd = x[n:] if self.has_raw else np.zeros(n)
         res = self.residuals(q, qd, t, active, velocity and not qd_zero)
-        if not self._inside(q, t, active):
-            res = np.where(np.isfinite(res), np.inf, res)
+        if not self._inside(q, t, active):  # outside a band: no rest configuration, whatever the residuals
+            res = np.where(np.isnan(res), np.nan, INF)
         return Solution(q, qd, res, self.rest.stats()["return_status"])
 
     def _inside(self, q: np.ndarray, t: float, active: set[int]) -> bool:
@@ -159,7 +161,8 @@ class Solvers:
                          lbg=lbg + bl, ubg=ubg + bu)
         q = np.array(sol["x"], dtype=float).ravel()
         res = self.residuals(q, np.zeros(self.n), t, others, False)
-        ok = bool(np.nanmax(np.abs(res), initial=0.0) <= 1e-6 * self.prob.length) and self._inside(q, t, others)
+        worst = Solution(q, q, res, "").worst
+        ok = worst <= 1e-6 * self.prob.length and self._inside(q, t, others)
         return float(self.prob.quantity(target)(q, t)), q, ok
 
     def _vanish_solver(self, i: int) -> tuple[ca.Function, list[int], list[int]]:

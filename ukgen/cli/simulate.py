@@ -40,6 +40,9 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-compare", action="store_true",
                    help="skip the comparison run without constraints (tau = 0) used in distance.png and paths.png")
     p.add_argument("--no-plots", action="store_true", help="write only trajectory.csv and summary.json")
+    p.add_argument("--tau-limit", type=positive_float, default=None, metavar="TAU",
+                   help="force_growth event when the largest |tau_j| exceeds TAU (default: the spec's "
+                        "simulation.tau_limit, if any)")
 
 
 def _fmt(x) -> str:
@@ -67,7 +70,8 @@ def _run(args: argparse.Namespace) -> int:
     if line:
         print(line, flush=True)
     res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
-                          integrator=args.integrator, drop=args.drop, progress=None, plant=plant)
+                          integrator=args.integrator, drop=args.drop, progress=None, plant=plant,
+                          tau_limit=args.tau_limit)
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:

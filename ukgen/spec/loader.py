@@ -90,6 +90,7 @@ class SimulationSpec:
     q0: list[float] | None = None
     qd0: list[float] | None = None
     mujoco: MujocoSection | None = None  # simulation.mujoco (issue 18), see ukgen/spec/mujoco_section.py
+    tau_limit: float | None = None  # simulation.tau_limit: force_growth event above it (issue 15)
 
 
 @dataclass
@@ -415,7 +416,9 @@ class _SpecReader:
             if robots is None:
                 raise self.root.error("a 'system' spec needs 'simulation.initial' (q and qd)")
             return sim
-        m = node.mapping(optional=["t_final", "dt", "initial", "mujoco"])
+        m = node.mapping(optional=["t_final", "dt", "initial", "mujoco", "tau_limit"])
+        if "tau_limit" in m:
+            sim.tau_limit = m["tau_limit"].number(positive=True)
         if "mujoco" in m:
             sim.mujoco = parse_mujoco_section(m["mujoco"], self.Q)
         if "t_final" in m:
