@@ -206,6 +206,17 @@ class Checker:
             return 0.0
         return float(np.linalg.svd(A / norms[:, None], compute_uv=False)[-1])
 
+    def best_sigma(self, t: float, first: Solution, extra: int = 3) -> float:
+        """The largest sigma_min over ``first`` and the consistent configurations from ``extra`` more starts."""
+        everything = set(range(self.k))
+        velocity = any(r.is_raw for r in self.prob.rows)
+        best = self.sigma_min(first.q, t)
+        for st in self.starts[1:1 + extra]:
+            s = self.sol.solve_rest(st, t, everything, velocity)
+            if s.worst <= self.tol:
+                best = max(best, self.sigma_min(s.q, t))
+        return best
+
     def vanishing(self, extra: list[np.ndarray]) -> list[tuple[int, float, np.ndarray]]:
         """Rows whose gradient vanishes inside their domain: (row, u there, q there), nearest q0 first."""
         out = []
@@ -275,22 +286,26 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
         if reason is None:
             _, sc = ck.find(set(idx), t_w)
             reason = "least residual " + ", ".join(f"{names[i]} {_g(sc.residuals[i])}" for i in idx)
-        times = f" at {len(bad)} of {len(ck.times)} time samples ({_g(bad[0][0])} .. {_g(bad[-1][0])})" \
-            if len(ck.times) > 1 else ""
+        times = (f" at {len(bad)} of {len(ck.times)} time samples (t = {_runs(ck.times, [t for t, _ in bad])})"
+                 if len(ck.times) > 1 else "")
         findings.append(Finding("error", ", ".join(conflicts),
                                 f"infeasible{times}: {{{', '.join(conflicts)}}} \u2014 {reason}; least residual "
                                 f"{_g(s_w.norm)} from {len(ck.starts)} starts (scaled, units of q: "
                                 + ", ".join(f"{names[i]} {_g(s_w.residuals[i])}" for i in range(len(rows)))
                                 + ")"))
     vanishing: list[dict[str, Any]] = []
+    sigma_best = None
     if good:
         sig = [(t, ck.sigma_min(s.q, t)) for t, s in good]
         t_s, sigma = min(sig, key=lambda x: x[1])
+        sigma_best = ck.best_sigma(t_s, good[[t for t, _ in good].index(t_s)][1])
         level = "warning" if sigma < SIGMA_WARN else "info"
+        other = (f"; other consistent configurations at that time reach {_g(sigma_best)}"
+                 if sigma_best > 2 * sigma else "; no better-conditioned one found from 3 more starts")
         findings.append(Finding(level, None, f"sigma_min of the row-normalised A at the consistent "
-                                f"configuration{'s' if len(good) > 1 else ''} found: {_g(sigma)}"
+                                f"configuration{'s' if len(good) > 1 else ''} reached from q0: {_g(sigma)}"
                                 + (f" (smallest at t = {_g(t_s)})" if len(good) > 1 else "")
-                                + (" (below 1e-3: the controller flags ILL_CONDITIONED at rest)"
+                                + (" (below 1e-3: the controller flags ILL_CONDITIONED at rest" + other + ")"
                                    if level == "warning" else "")))
     if not fast:
         vanishing = vanishing_findings(ck, [s.q for _, s in good[:1]], findings)
@@ -298,9 +313,22 @@ def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int =
     findings.sort(key=lambda f: order[f.level])
     return CheckReport(spec=str(model.spec.file), name=model.name, feasible=feasible, initial=initial,
                        rest_values=rest_values, solution=solution, conflicts=conflicts, reason=reason,
-                       vanishing_rows=vanishing, sigma_min=sigma, findings=findings, times=ck.times,
+                       vanishing_rows=vanishing, sigma_min=sigma, sigma_min_best=sigma_best,
+                       findings=findings, times=ck.times,
                        infeasible_times=[t for t, _ in bad], least_residual=least, starts=starts, seed=seed,
                        fast=fast)
+
+
+def _runs(times: list[float], bad: list[float]) -> str:
+    """``0 .. 1.257, 6.283``: the bad samples as runs of consecutive samples."""
+    idx = [times.index(t) for t in bad]
+    runs: list[list[int]] = []
+    for i in idx:
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return ", ".join(_g(times[r[0]]) if len(r) == 1 else f"{_g(times[r[0]])} .. {_g(times[r[-1]])}" for r in runs)
 
 
 def check_file(path: str, **options: Any) -> CheckReport:

@@ -41,6 +41,7 @@ class CheckReport:
     vanishing_rows: list[dict[str, Any]]
     sigma_min: float | None
     findings: list[Finding]
+    sigma_min_best: float | None = None
     times: list[float] = field(default_factory=list)
     infeasible_times: list[float] = field(default_factory=list)
     least_residual: dict[str, Any] | None = None
@@ -71,7 +72,8 @@ class CheckReport:
             "spec": self.spec, "name": self.name, "feasible": self.feasible, "summary": self.summary,
             "initial": self.initial, "rest_values": self.rest_values, "solution": self.solution,
             "conflicts": self.conflicts, "reason": self.reason, "vanishing_rows": self.vanishing_rows,
-            "sigma_min": self.sigma_min, "findings": [f.as_dict() for f in self.findings],
+            "sigma_min": self.sigma_min,
+            "sigma_min_best": self.sigma_min_best, "findings": [f.as_dict() for f in self.findings],
             "times": self.times, "infeasible_times": self.infeasible_times,
             "least_residual": self.least_residual, "starts": self.starts, "seed": self.seed,
             "fast": self.fast,
