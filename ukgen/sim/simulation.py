@@ -343,8 +343,10 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
             res.targets_final[a.name] = [float(x) for x in np.asarray(a.target(t[-1] if len(t) else 0.0),
                                                                       dtype=float).ravel()]
 
-    extra = finish(res, plant, ctrl, d.model.u_names or [f"tau_{c}" for c in spec.coordinates],
-                   limit_values(d)) if isinstance(ctrl, ActuatedController) and builtin else {}
+    # another plant (MuJoCo): the inputs, B u and the natural rows' residual from the spec along its trajectory
+    extra = finish(res, plant if builtin else NaturalPlant(d), ctrl,
+                   d.model.u_names or [f"tau_{c}" for c in spec.coordinates],
+                   limit_values(d)) if isinstance(ctrl, ActuatedController) else {}
     res.summary = summarize(res)
     res.summary.update(extra)
     if not builtin:
