@@ -20,12 +20,21 @@ import pytest
 import sympy as sp
 
 import ukgen
-from conftest import SPECS, have, spec_ids
+from conftest import SPECS, have
 from ukgen.analysis.sweep_c import ChunkKernel, CPlant, chunk_sources
 from ukgen.core.errors import UkgenError
 from ukgen.sim.plant import Plant
+from ukgen.spec.loader import load_spec
 from ukgen.symbolic.casadi_check import valid_states
 
+def _plain(path) -> bool:
+    """A spec the C plant covers: M q'' + C q' + G + f = tau (no actuators, no plant constraints)."""
+    spec = load_spec(path)
+    return getattr(spec, "actuators", None) is None and not getattr(spec, "plant_constraints", None)
+
+
+PLANT_SPECS = [p for p in SPECS if _plain(p)]
+PLANT_IDS = [p.stem for p in PLANT_SPECS]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wunused", "-fsyntax-only"]
 _CACHE: dict[str, tuple] = {}
 
@@ -54,7 +63,7 @@ def _rel(a, b) -> float:
 
 
 # ------------------------------------------------------------------------------------------------ plant
-@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+@pytest.mark.parametrize("spec", PLANT_SPECS, ids=PLANT_IDS)
 def test_plant_accel_matches_numpy_plant(spec):
     """Nominal values: the C plant's q'' equals ukgen.sim.plant.Plant's (lambdify) to 1e-12 relative."""
     _, d, src = _system(spec)
@@ -86,7 +95,7 @@ def _exact_accel(d, values: dict[str, float], t, q, qd, tau) -> np.ndarray:
         return np.array([float(x[i]) for i in range(F.rows)])
 
 
-@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+@pytest.mark.parametrize("spec", PLANT_SPECS, ids=PLANT_IDS)
 def test_plant_fields_against_exact_evaluation(spec):
     """Every parameter and random variable is a run-time field: moved off its nominal value (x 0.8..1.2),
     the C plant agrees with the exact evaluation of the spec's symbolic dynamics to 1e-12."""
@@ -113,6 +122,21 @@ def test_plant_singular_mass_is_reported():
     _, _, src = _system(next(p for p in SPECS if p.stem == "two_link_arm_circle"))
     a, st = CPlant(src).accel(0.0, [0.1, 1.0], [0, 0], [1, 1], {"m1": 0.0, "m2": 0.0})
     assert st == 1 and np.all(np.isnan(a))
+
+
+def test_actuated_plant_is_refused():
+    """A derivation with an input matrix B (issue 17's actuators) is not the plant the C emitter writes:
+    refused with a message naming the spec, never emitted wrongly."""
+    import dataclasses
+
+    from ukgen.codegen.plant_c import emit_plant_c
+
+    _, d, _ = _system(next(p for p in SPECS if p.stem == "formation_well_posed"))
+    if not any(f.name == "B" for f in dataclasses.fields(d)):
+        pytest.fail("Derivation has no field B any more: update the guard in ukgen/codegen/plant_c.py")
+    fake = dataclasses.replace(d, B=sp.eye(d.model.n))
+    with pytest.raises(UkgenError, match="formation_well_posed.yaml: the C plant has no actuators"):
+        emit_plant_c(fake)
 
 
 def test_band_d_matches_spec_expression():
@@ -240,7 +264,7 @@ def _cppcheck(folder, files) -> None:
     assert res.returncode == 0 and not res.stderr.strip(), res.stderr + res.stdout
 
 
-@pytest.mark.parametrize("spec", SPECS, ids=spec_ids())
+@pytest.mark.parametrize("spec", PLANT_SPECS, ids=PLANT_IDS)
 def test_plant_and_chunk_compile_cleanly(spec, tmp_path):
     """gcc and clang with -Werror -Wextra -Wpedantic -Wshadow on NAME_plant.c and on the chunk translation
     unit (which includes the controller's C); cppcheck on NAME_plant.c/.h."""
@@ -271,7 +295,7 @@ def test_chunk_cppcheck_clean(stem, tmp_path):
 
 def test_sources_deterministic_and_escaped(tmp_path):
     """Two generations are byte-identical; a hostile file name only reaches comments, escaped."""
-    text = (SPECS[0]).read_text(encoding="utf-8")
+    text = next(p for p in SPECS if p.stem == "formation_well_posed").read_text(encoding="utf-8")
     odd = tmp_path / "we*ird ?? name"
     odd.mkdir()
     path = odd / "x*/ .yaml".replace("/", "_")
