@@ -335,3 +335,53 @@ def test_chunk_c_matches_numpy_sweep_path():
         ok = ~np.isnan(x)
         assert np.all(np.abs(x[ok] - y[ok]) <= 1e-9 * np.abs(x[ok]) + 1e-14), key
     assert len(set(np.round(values[:, 0], 12))) == len(index)  # the random values differ per plant
+
+
+FUNCS = """version: 1
+name: funcs
+parameters: {m: 2.0, a: 0.3}
+system:
+  coordinates: [q1, q2]
+  M: {diag: [m, m]}
+  C: {diag: [0.1, 0.1]}
+  G: [0, sin(q2)]
+uncertainty:
+  random:
+    r: {uniform: [0.5, 1.5]}
+  dM: [[0, 0.5*m*r], [2.5*m, 0.2*cos(q1)]]
+  dG:
+    - a*atan2(q2, 1 + q1**2) + sqrt(1 + q1**2)
+    - min(q1, q2) - max(q1, 2*q2)
+  df:
+    - r*abs(q1_dot)*sign(q2_dot) + exp(-t)*tanh(q2)
+    - log(2 + q2**2)*q1_dot**3 + r**(1/3)
+constraints:
+  - {name: s1, servo: {h: q1 - a*sin(t), gain: 2}}
+controller: {kappa: 5, lambda: 0.05, k1: 1, k2: 0.5, alpha0: 1}
+simulation:
+  initial: {q: [0.1, 0.2], qd: [0, 0]}
+"""
+
+
+def test_plant_functions_and_pivoting(tmp_path):
+    """abs, sign, min, max, atan2, sqrt, exp, tanh, log, a cube root and a true mass matrix that is not
+    symmetric and needs a row swap (|M_10| > |M_00|): C against Plant and against the exact evaluation,
+    at nominal and at random values of r."""
+    _, d, src = _from_text(FUNCS, "funcs", tmp_path)
+    assert src.random == ("r",)
+    cp = CPlant(src)
+    rng = np.random.default_rng(9)
+    for t, q, qd in valid_states(d, 8, seed=3):
+        tau = rng.normal(0, 5, 2)
+        a_c, st = cp.accel(t, q, qd, tau)
+        assert st == 0 and _rel(a_c, Plant(d).accel(t, q, qd, tau)) <= 1e-12
+        r = rng.uniform(0.5, 1.5)
+        a_c, st = cp.accel(t, q, qd, tau, {"r": r})
+        assert st == 0
+        assert _rel(a_c, _exact_accel(d, {"m": 2.0, "a": 0.3, "r": r}, t, q, qd, tau)) <= 1e-12
+    for fname, text in src.files:
+        (tmp_path / fname).write_text(text, encoding="utf-8")
+    for cc in ("gcc", "clang"):
+        res = subprocess.run([cc, *WARN, "funcs_plant.c"], cwd=tmp_path, capture_output=True, text=True)
+        assert res.returncode == 0 and not res.stderr, res.stderr
+    _cppcheck(tmp_path, ["funcs_plant.c", "funcs_plant.h"])
