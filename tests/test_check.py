@@ -30,8 +30,9 @@ INFEASIBLE = {
     "infeasible_arm_out_of_reach": {"ee_x", "ee_y"},
     "infeasible_servo_clash": {"hold_a", "hold_b"},
     "infeasible_velocity_vs_servo": {"hold", "push"},
+    "infeasible_beyond_edge_1e4": {"spacing", "arrive_r1", "arrive_r2"},
 }
-FEASIBLE = ["feasible_edge_arm", "feasible_edge_arrivals", "feasible_parallel_servos"]
+FEASIBLE = ["feasible_edge_arm", "feasible_edge_arrivals", "feasible_edge_arrivals_1e4", "feasible_parallel_servos"]
 
 _cache: dict[tuple, object] = {}
 
@@ -92,6 +93,13 @@ def test_feasible_near_the_edge(stem):
     rep = report(CHECK / f"{stem}.yaml")
     assert rep.feasible, rep.summary_line()
     assert not rep.conflicts and rep.reason is None
+
+
+def test_edge_reason_is_read_off_with_enough_digits():
+    # hand: D* = 3.9001 is held, d = 15.21080001; the circles allow |p1 - p2| <= 2.9 + 1 = 3.9, d <= 15.21
+    rep = report(CHECK / "infeasible_beyond_edge_1e4.yaml")
+    assert "spacing holds d = 15.211 " in rep.reason and "allow only d in [3.61, 15.21]" in rep.reason
+    assert rep.least_residual["residual"] < 1e-3  # 1e-4 beyond the edge: a small but decided residual
 
 
 def test_well_posed_solution_satisfies_the_rows_by_hand():

@@ -32,7 +32,7 @@ from ukgen.analysis.check_findings import initial_findings, vanishing_findings, 
 from ukgen.analysis.check_problem import Problem, Row, build_problem
 from ukgen.analysis.check_solve import Solution, Solvers
 from ukgen.analysis.check_types import (FEAS_TOL, SIGMA_WARN, VANISH_TOL, CheckReport, Finding, _g,
-                                        _names)
+                                        _names, digits_apart)
 from ukgen.spec.loader import Spec, load_spec, parse_spec
 from ukgen.symbolic.model import Model, build_model
 
@@ -175,18 +175,19 @@ class Checker:
             span = max(1.0, abs(lo), abs(hi))
             if any(lo - 1e-6 * span <= v <= hi + 1e-6 * span for v in rest):
                 continue  # this member's rest value is reachable: the conflict is not in its quantity alone
+            p = digits_apart(rest, [lo, hi])
             gain = "gain 0" if row.gain <= 0 else f"gain {_g(row.gain)}" + (
                 f", target {_g(row.target)}" if row.kind == "band" else "")
-            held = f"{qname} = {_g(rest[0])} ({gain})"
+            held = f"{qname} = {_g(rest[0], p)} ({gain})"
             if len(rest) > 1:  # a band: the barrier takes each value on both sides of its centre
                 mid = (row.lower2 + row.upper2) / 2  # type: ignore[operator]
                 u0 = float(self.prob.quantity(x)(self.prob.q0, 0.0))
                 same = min(rest, key=lambda v: abs(v - u0))
                 mirror = rest[1] if same == rest[0] else rest[0]
-                held = f"{qname} = {_g(same)} ({gain}; also {qname} = {_g(mirror)}, its mirror across the " \
+                held = f"{qname} = {_g(same, p)} ({gain}; also {qname} = {_g(mirror, p)}, its mirror across the " \
                        f"band's centre {_g(mid)})"
-            lo_t = "-inf" if lo_open else _g(lo)
-            hi_t = "inf" if hi_open else _g(hi)
+            lo_t = "-inf" if lo_open else _g(lo, p)
+            hi_t = "inf" if hi_open else _g(hi, p)
             own = qname if row.kind == "band" else f"{qname} of {row.name}"
             allowed = f"{own} = {lo_t}" if lo_t == hi_t else f"{own} in [{lo_t}, {hi_t}]"
             if not others:

@@ -94,13 +94,21 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
-def _g(x: float) -> str:
-    """A number for messages: 4 significant digits, tiny values against 1 as 0."""
+def _g(x: float, digits: int = 4) -> str:
+    """A number for messages: 4 significant digits (or ``digits``), tiny values against 1 as 0."""
     if not math.isfinite(x):
         return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
     if abs(x) < 5e-10:
         x = 0.0
-    return f"{x:.4g}"
+    return f"{x:.{digits}g}"
+
+
+def digits_apart(values: list[float], bounds: list[float]) -> int:
+    """Significant digits (4 to 10) that print every value differently from every finite bound."""
+    for p in range(4, 11):
+        if all(_g(v, p) != _g(b, p) for v in values for b in bounds if math.isfinite(b)):
+            return p
+    return 10
 
 
 def _names(names: list[str]) -> str:
