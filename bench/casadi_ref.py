@@ -7,14 +7,15 @@ entry point has the signature of ``NAME_control`` with its own parameter struct.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 
+from bench.common import GAINS
 from ukgen.codegen.casadi_backend import casadi_controller
 
-GAINS = ("kappa", "lambda", "k1", "k2")
 
-
-def controller_function(model, name: str) -> ca.Function:
+def controller_function(model: Any, name: str) -> ca.Function:
     """``f(t, q, qd, alpha_hat, [params..., kappa, lambda, k1, k2]) -> (tau, beta, alpha_hat_dot)`` in SX:
     exactly the formulation ukgen's CasADi backend ships, renamed."""
     fn = casadi_controller(model)
@@ -34,7 +35,7 @@ def arithmetic_ops(fn: ca.Function) -> int:
     return sum(1 for i in range(fn.n_instructions()) if fn.instruction_id(i) not in skip)
 
 
-def c_files(model, fn: ca.Function, prefix: str) -> dict[str, str]:
+def c_files(model: Any, fn: ca.Function, prefix: str) -> dict[str, str]:
     """``{prefix}.h`` / ``{prefix}.c``: CasADi's generated code for ``fn`` plus a wrapper
     ``int {prefix}_control(...)`` with ukgen's signature and a struct ``{prefix}_params``."""
     impl = f"{prefix}_impl"

@@ -19,6 +19,7 @@ import subprocess
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 CFLAGS = ("-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L")
 NS = 64  # states per implementation (a power of two)
@@ -37,7 +38,7 @@ class CImpl:
     nq: int
     nc: int
     na: int
-    states: list                  # [(t, q, qd, alpha_hat)] of length NS
+    states: list[Any]             # [(t, q, qd, alpha_hat)] of length NS
     files: dict[str, str] = field(default_factory=dict)  # sources and headers of this implementation
 
 
@@ -258,7 +259,7 @@ def run_instructions(exe: Path, keys: list[str], iters: int = 2048) -> dict[str,
     return res
 
 
-def paired_ratio(times: dict, a: str, b: str, metric: str = "median") -> tuple[float, float, float]:
+def paired_ratio(times: dict[str, Any], a: str, b: str, metric: str = "median") -> tuple[float, float, float]:
     """Median and interquartile range over rounds of time(a) / time(b) measured in the same round."""
     field = "samples" if metric == "median" else "lat_samples"
     r = sorted(x / y for x, y in zip(times[a][field], times[b][field]))

@@ -15,12 +15,14 @@ inverse is the closed form ``adj(X) / det(X)`` of a generic k x k matrix of symb
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-GAINS = ("kappa", "lambda", "k1", "k2")
+from bench.common import GAINS
 
 
 def generic_inverse(X: sp.Matrix) -> sp.Matrix:
@@ -50,7 +52,7 @@ class NaiveController:
         return self.tau + self.beta + self.ahd
 
 
-def naive_controller(d) -> NaiveController:
+def naive_controller(d: Any) -> NaiveController:
     """Eqs. 16-23 from a :class:`ukgen.symbolic.derivation.Derivation`, fully symbolic."""
     A, b, c, M, C, G, f = d.A, d.b, d.c, d.M, d.C, d.G, d.f
     qd = sp.Matrix(d.qd)
@@ -97,14 +99,14 @@ def c_source(nc: NaiveController, func: str, header: str, params_type: str, use_
     return "\n".join(lines), op_count([e for _, e in temps] + list(outs))
 
 
-def op_count(exprs) -> int:
+def op_count(exprs: Iterable[sp.Expr]) -> int:
     """Operations as ukgen counts them (``ukgen.synthesis.kernel.count_ops``)."""
     from ukgen.synthesis.kernel import count_ops
 
     return int(sum(count_ops(e) for e in exprs))
 
 
-def lambdified(nc: NaiveController, use_cse: bool = True):
+def lambdified(nc: NaiveController, use_cse: bool = True) -> Callable[..., Any]:
     """``f(t, q, qd, alpha_hat, p) -> [tau..., beta..., ahd...]`` via sympy.lambdify (NumPy module)."""
     f = sp.lambdify([nc.t, nc.q, nc.qd, nc.alpha, nc.params], nc.outputs, "numpy", cse=use_cse)
     return f
