@@ -274,11 +274,13 @@ def _force_ref(m, name: str, entry: MapEntry | None, target: str) -> ForceRef:
 
 def build_map(m, coordinates: list[str], states: dict[str, MapEntry] | None = None,
               forces: dict[str, MapEntry] | None = None, source: str = "the MuJoCo model",
-              inputs: list[str] | None = None) -> CoordinateMap:
+              inputs: list[str] | None = None, defaults: dict[str, str] | None = None) -> CoordinateMap:
     """Resolve a map against a model. ``states``: entries by coordinate, a missing one is the joint of
     the coordinate's name. ``forces``: entries by coordinate (a missing one: the qfrc_applied of the
     coordinate's joint), or, for a spec with ``actuators``, by input name (``inputs``; a missing one:
-    the actuator of the input's name)."""
+    the actuator of the input's name). ``defaults``: targets for coordinates that have neither an entry
+    nor a joint of their name (a formation robot's ``x_i, y_i, th_i``: the body of the robot's name),
+    used when that body exists."""
     import mujoco
 
     states, forces = dict(states or {}), dict(forces or {})
@@ -293,14 +295,21 @@ def build_map(m, coordinates: list[str], states: dict[str, MapEntry] | None = No
     refs: list[StateRef] = []
     for c in coordinates:
         entry = states.get(c)
+        target = entry.target if entry else f"joint:{c}"
         if entry is None:
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c)
-            if j < 0 or int(m.jnt_type[j]) not in (HINGE, SLIDE):
+            fallback = (defaults or {}).get(c)
+            if (j < 0 or int(m.jnt_type[j]) not in (HINGE, SLIDE)) and fallback is not None and \
+                    mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, fallback.split(":")[1]) > 0:
+                target = fallback
+            elif j < 0 or int(m.jnt_type[j]) not in (HINGE, SLIDE):
                 why = ("has no joint of that name" if j < 0
                        else f"has a {_JOINT_KIND[int(m.jnt_type[j])]} joint of that name, not a hinge or slide")
+                if fallback is not None:
+                    why += f" nor a body {fallback.split(':')[1]!r} (the coordinate's robot)"
                 raise MapError(f"coordinate {c!r} is not mapped: no map.coordinates entry and {source} {why} "
                                f"(its joints: {', '.join(joints) or 'none'})")
-        refs.append(_state_ref(m, c, entry, entry.target if entry else f"joint:{c}"))
+        refs.append(_state_ref(m, c, entry, target))
     seen: dict[int, str] = {}
     for r in refs:
         for dof in r.dofs:

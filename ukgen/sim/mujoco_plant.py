@@ -24,6 +24,7 @@ import numpy as np
 from ukgen.core.errors import UkgenError
 from ukgen.sim.integrators import Stop
 from ukgen.sim.mujoco_map import CoordinateMap, build_map
+from ukgen.sim.result import TRANSIENT_FRACTION
 from ukgen.spec.mujoco_section import MapEntry
 
 #: MuJoCo's integrators by their mjtIntegrator value
@@ -63,6 +64,20 @@ def substeps(dt: float, timestep: float) -> tuple[int, float, str | None]:
                        f"({timestep:g} s, ratio {ratio:.6g}): MuJoCo steps at dt / {k} = {dt / k:.6g} s instead")
 
 
+def robot_bodies(spec) -> dict[str, str]:
+    """Default targets of a planar formation's coordinates: robot ``i`` named ``NAME`` has ``x_i, y_i``
+    (and a unicycle's ``th_i``) on the body ``NAME``: ``body:NAME:x``, ``body:NAME:y``, ``body:NAME:yaw``."""
+    if not spec.robots or (spec.dim or 2) != 2:
+        return {}
+    coords = set(spec.coordinates)
+    out: dict[str, str] = {}
+    for i, robot in enumerate(spec.robots, start=1):
+        for c, axis in ((f"x{i}", "x"), (f"y{i}", "y"), (f"th{i}", "yaw")):
+            if c in coords:
+                out[c] = f"body:{robot.name}:{axis}"
+    return out
+
+
 class MujocoPlant:
     """A MuJoCo model as the true plant, with the map from the spec's coordinates and forces."""
 
@@ -70,13 +85,13 @@ class MujocoPlant:
 
     def __init__(self, model_path: str | Path, coordinates: Sequence[str],
                  states: dict[str, MapEntry] | None = None, forces: dict[str, MapEntry] | None = None,
-                 inputs: Sequence[str] | None = None) -> None:
+                 inputs: Sequence[str] | None = None, defaults: dict[str, str] | None = None) -> None:
         mujoco = import_mujoco()
         self.model_path = Path(model_path)
         self.model = load_model(model_path)
         self.map: CoordinateMap = build_map(self.model, list(coordinates), states, forces,
                                             f"the MuJoCo model {self.model_path}",
-                                            None if inputs is None else list(inputs))
+                                            None if inputs is None else list(inputs), defaults)
         self.version = mujoco.__version__
         self.timestep_model = float(self.model.opt.timestep)
         self.engine = _INTEGRATORS.get(int(self.model.opt.integrator), str(int(self.model.opt.integrator)))
@@ -93,7 +108,7 @@ class MujocoPlant:
                              "simulation.mujoco.model in the spec")
         act = getattr(spec, "actuators", None)  # a spec with actuators: the forces are its inputs u
         return cls(path, spec.coordinates, sec.coordinates if sec else None, sec.forces if sec else None,
-                   act.names if act is not None else None)
+                   act.names if act is not None else None, robot_bodies(spec))
 
     # -- the closed loop ----------------------------------------------------------
     def run(self, ctrl, y0: np.ndarray, n: int, dt: float, steps: int, names: list[str],
@@ -107,9 +122,32 @@ class MujocoPlant:
         saved = m.opt.timestep
         m.opt.timestep = ts
         try:
-            return self._loop(mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub)
+            rec, stop = self._loop(mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub)
         finally:
             m.opt.timestep = saved
+        self.last.update(self._lateral_speeds(rec, n, steps * dt))
+        return rec, stop
+
+    def _lateral_speeds(self, rec: list, n: int, t_final: float) -> dict[str, Any]:
+        """For each body mapped with x, y and yaw: the largest sideways speed of its origin,
+        ``|-x' sin(yaw) + y' cos(yaw)|`` (a wheeled robot's slip), over the run and after the transient."""
+        axes: dict[str, dict[str, int]] = {}
+        for i, s in enumerate(self.map.states):
+            if s.kind == "body":
+                axes.setdefault(s.target.split(":")[1], {})[s.axis] = i
+        bodies = {b: ax for b, ax in axes.items() if len(ax) == 3}
+        if not bodies or not rec:
+            return {}
+        t = np.array([r[0] for r in rec])
+        Y = np.array([r[1] for r in rec])
+        after = t >= TRANSIENT_FRACTION * t_final - 1e-12
+        out: dict[str, Any] = {"lateral_speed_max": {}, "lateral_speed_max_after_transient": {}}
+        for b, ax in bodies.items():
+            yaw, xd, yd = Y[:, ax["yaw"]], Y[:, n + ax["x"]], Y[:, n + ax["y"]]
+            lat = np.abs(-xd * np.sin(yaw) + yd * np.cos(yaw))
+            out["lateral_speed_max"][b] = float(np.max(lat))
+            out["lateral_speed_max_after_transient"][b] = float(np.max(lat[after])) if after.any() else None
+        return out
 
     def _loop(self, mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub) -> tuple[list, Stop | None]:
         d = mujoco.MjData(m)
@@ -159,6 +197,9 @@ class MujocoPlant:
                 "substeps": last.get("substeps"), "note": last.get("note"), "map": self.map.describe(),
                 "ctrl_clamped_steps": last.get("ctrl_clamped_steps", 0),
                 "mujoco_warnings": last.get("mujoco_warnings", {})}
+        for key in ("lateral_speed_max", "lateral_speed_max_after_transient"):
+            if key in last:
+                info[key] = last[key]
         sampling = (f"zero-order hold: tau and alpha_hat_dot computed at the start of each control step dt, "
                     f"tau held over {last.get('substeps')} MuJoCo step(s) of {last.get('timestep'):g} s "
                     f"({self.engine}), alpha_hat by an explicit Euler step") if last else None
