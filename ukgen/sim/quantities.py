@@ -23,6 +23,7 @@ import numpy as np
 import sympy as sp
 
 from ukgen.symbolic.derivation import Derivation
+from ukgen.spec.unicycle import robot_positions
 
 _QUANTITY = {
     "servo": "h(q, t) (rest value 0)",
@@ -63,13 +64,14 @@ def band_geometry(d: Derivation, expr: sp.Expr) -> tuple[list[str], bool]:
     if spec.robots is None:
         return [], False
     dim = spec.dim or 2
-    index = {s: i // dim for i, s in enumerate(d.q)}
+    pos = robot_positions(spec, d.q)  # each robot's position symbols (unicycles: x_i, y_i of x, y, th)
+    index = {s: i for i, ps in enumerate(pos) for s in ps}
     robots = sorted({index[s] for s in expr.free_symbols if s in index})
     names = [spec.robots[i].name for i in robots]
     if len(robots) != 2:
         return names, False
     i, j = robots
-    sq = sum((d.q[i * dim + k] - d.q[j * dim + k]) ** 2 for k in range(dim))
+    sq = sum((pos[i][k] - pos[j][k]) ** 2 for k in range(dim))
     return names, sp.expand(expr - sq) == 0
 
 

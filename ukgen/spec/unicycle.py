@@ -134,3 +134,18 @@ def read_model_formation(reader: Any, node: Node, Robot: type, Field: type, Cons
                                         "c": Field(Expr.num(0), loc, path)}, loc, path)
         for nm, row, loc, path in natural]
     return robots, dim, coords, M, C, [zero] * n, [zero] * n
+
+
+def robot_coordinates(spec: Any) -> list[list[str]]:
+    """Each formation robot's position coordinates (``x_i, y_i`` of a unicycle's ``x_i, y_i, th_i``)."""
+    act = getattr(spec, "actuators", None)
+    if act is not None and act.robot_coords:
+        return [list(c) for c in act.robot_coords]
+    dim = spec.dim or 2
+    return [list(spec.coordinates[i * dim:(i + 1) * dim]) for i in range(len(spec.robots or []))]
+
+
+def robot_positions(spec: Any, symbols: list[Any]) -> list[list[Any]]:
+    """:func:`robot_coordinates` as the given coordinate symbols (matched by name)."""
+    by_name = {str(s): s for s in symbols}
+    return [[by_name[c] for c in cs] for cs in robot_coordinates(spec)]
