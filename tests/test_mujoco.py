@@ -189,6 +189,18 @@ def test_mujoco_plant_refuses_rk45(arm):
         arm.simulate(t_final=0.01, integrator="rk45", plant=MujocoPlant(ARM_XML, arm.spec.coordinates))
 
 
+def test_unstable_mujoco_run_stops_with_an_event(arm, tmp_path):
+    """MuJoCo resets the state when it finds a bad acceleration; the run stops at the last good sample."""
+    xml = tmp_path / "stiff.xml"
+    xml.write_text(ARM_XML.read_text().replace('<joint name="q2" type="hinge" axis="0 0 1" pos="0 0 0"/>',
+                                               '<joint name="q2" type="hinge" axis="0 0 1" pos="0 0 0" '
+                                               'stiffness="1e12"/>'))
+    r = arm.simulate(controller="c", t_final=0.1, plant=MujocoPlant(xml, arm.spec.coordinates))
+    assert not r.completed and r.summary["mujoco"]["mujoco_warnings"] == {"mjWARN_BADQACC": 1}
+    assert [e["kind"] for e in r.events] == ["nonfinite_state"] and "MuJoCo warned" in r.stop_reason
+    assert len(r.t) == 1 and r.q[0].tolist() == [0.2, 1.0]  # the initial sample, not MuJoCo's reset state
+
+
 # ---------------------------------------------------------------------------
 # The map: body coordinates, defaults, errors
 # ---------------------------------------------------------------------------
