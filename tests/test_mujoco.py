@@ -464,6 +464,16 @@ def test_cli_map_errors_name_the_line(tmp_path, capsys, section, where, message)
     assert not (tmp_path / "out").exists()
 
 
+def test_derive_and_check_are_unaffected_by_the_section(tmp_path, capsys):
+    spec = _spec_with_section(tmp_path, SECTION)
+    for verb in (["derive", "--check"], ["check"]):
+        rc, out, err = _cli(verb + [str(spec)], capsys)
+        assert rc == 0, err
+    rc, with_section, _ = _cli(["derive", "--format", "json", str(spec)], capsys)
+    rc2, without, _ = _cli(["derive", "--format", "json", str(ARM_SPEC)], capsys)
+    assert rc == rc2 == 0 and with_section == without
+
+
 def test_cli_plant_flags(tmp_path, capsys):
     base = ["simulate", str(ARM_SPEC), "--t-final", "0.01", "--no-plots", "--out", str(tmp_path / "out")]
     rc, _, err = _cli(base + ["--plant", "mujoco"], capsys)
