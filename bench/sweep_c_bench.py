@@ -68,18 +68,20 @@ def main(argv: list[str] | None = None) -> int:
     ps = args.chunk * steps
     rows = []
     for r in range(args.rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out_np = run_chunk_numpy(ctx, index, values, y0, steps, dt, every, k_tr)
-        t_np = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_np, c_np = time.perf_counter() - t0, time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         out_c = run_chunk_c(ctx, index, values, y0, steps, dt, every, k_tr)
-        t_c = time.perf_counter() - t0
-        rows.append((ps / t_np, ps / t_c, t_np / t_c))
+        t_c, c_c = time.perf_counter() - t0, time.process_time() - c0
+        rows.append((ps / t_np, ps / t_c, t_np / t_c, c_np / c_c))
         print(f"round {r + 1}: chunk {args.chunk} x {steps} steps: NumPy {ps / t_np:,.0f} plant-steps/s "
-              f"({t_np:.2f} s), C {ps / t_c:,.0f} plant-steps/s ({t_c:.3f} s), C / NumPy {t_np / t_c:.1f}x")
+              f"({t_np:.2f} s wall, {c_np:.2f} s CPU), C {ps / t_c:,.0f} plant-steps/s ({t_c:.3f} s wall, "
+              f"{c_c:.3f} s CPU), C / NumPy {t_np / t_c:.1f}x wall, {c_np / c_c:.1f}x CPU")
     med = [statistics.median(x) for x in zip(*rows)]
     print(f"median over {args.rounds} rounds: NumPy {med[0]:,.0f} plant-steps/s, C {med[1]:,.0f} plant-steps/s, "
-          f"C / NumPy {med[2]:.1f}x (issue 16 asks >= 10x)")
+          f"C / NumPy {med[2]:.1f}x wall time, {med[3]:.1f}x CPU time (issue 16 asks >= 10x; on a loaded host "
+          f"the CPU-time ratio is the steadier one)")
     yf_np, yf_c = out_np.y_final, out_c["y_final"]
     dif = float(np.max(np.abs(yf_np - yf_c) / (1 + np.abs(yf_np))))
     same = bool(np.array_equal(out_np.completed, out_c["completed"]) and np.array_equal(out_np.stop, out_c["stop"]))
