@@ -51,6 +51,22 @@ class NaturalPlant(Plant):
         self._An = sp.lambdify(args, d.A[:nn, :].subs(subs), "numpy", cse=True) if nn else None
         self._bn = sp.lambdify(args, d.b[:nn, :].subs(subs), "numpy", cse=True) if nn else None
         self._cn = sp.lambdify(args, d.c[:nn, :].subs(subs), "numpy", cse=True) if nn else None
+        # formation robots: indices of x_i, y_i (and th_i of a unicycle), and the controlled point
+        # (a unicycle's reference point) for distances and plots
+        spec = d.model.spec
+        self.robot_index: list[tuple[int, int, int | None]] = []
+        self._points = None
+        if spec.robots is not None:
+            from ukgen.spec.unicycle import robot_coordinates
+
+            names = list(d.model.coordinates)
+            for xs, ys in robot_coordinates(spec):
+                th = f"th{xs[1:]}"
+                self.robot_index.append((names.index(xs), names.index(ys), names.index(th) if th in names else None))
+            pts = spec.actuators.points if spec.actuators is not None else {}
+            exprs = [d.lower(pts[c]) if c in pts else d.q[names.index(c)]
+                     for xs, ys in robot_coordinates(spec) for c in (xs, ys)]
+            self._points = sp.lambdify(d.q, sp.Matrix(exprs).subs(subs), "numpy")
         self._LinvT = None  # L^-T of a constant true M, factored once
         if self._Minv is not None:
             self._LinvT = np.linalg.inv(np.linalg.cholesky(self.mass(0.0, np.zeros(self.n), np.zeros(self.n)))).T
@@ -155,6 +171,16 @@ def finish(res: Any, plant: NaturalPlant, ctrl: ActuatedController, u_names: lis
         resid[i] = float(np.max(np.abs(r))) if r.size else 0.0
     res.tau = tau
     res.plant_residual = resid
+    res.robot_index = plant.robot_index
+    if plant._points is not None and len(res.t):
+        import itertools
+
+        P = np.array([np.asarray(plant._points(*q), dtype=float).ravel() for q in res.q]).reshape(len(res.t), -1, 2)
+        res.points = P  # each robot's controlled point (a unicycle's reference point)
+        pairs = list(itertools.combinations(range(P.shape[1]), 2))
+        if pairs:
+            i, j = (np.array(x) for x in zip(*pairs))
+            res.distances = np.linalg.norm(P[:, i, :] - P[:, j, :], axis=2)  # between the controlled points
     saturated = int(np.count_nonzero((np.asarray(res.status) & 64) != 0))
     out: dict[str, Any] = {
         "plant_constraint_residual_max": float(np.max(resid)) if len(resid) else 0.0,

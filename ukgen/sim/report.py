@@ -310,6 +310,10 @@ def _decimate(res: SimulationResult, max_points: int = 4000) -> SimulationResult
 def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None = None) -> dict[str, Path]:
     """beta (Fig. 2), distances against the bands (Fig. 3), alpha_hat (Fig. 4), paths, errors, states."""
     files: dict[str, Path] = {}
+    if getattr(res, "u", None) is not None:  # issue 17: unicycle paths as triangles, inputs with limits
+        from ukgen.sim.wheeled_plots import plot_wheeled
+
+        files.update(plot_wheeled(res, out, _figure, _save))
     res = _decimate(res)
     compare = _decimate(compare) if compare is not None else None
     t = res.t
@@ -383,7 +387,7 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
         ax[0, 0].set_title(f"adaptive parameter: {tag}", fontsize=9)
         ax[0, 0].legend(fontsize=8)
         files["plot_alpha_hat"] = _save(fig, out / "alpha_hat.png")
-    if res.dim and len(t):
+    if res.dim and len(t) and "plot_paths" not in files:
         import matplotlib.patches as mpatches
 
         fig, ax = _figure(1, 1, (7, 6))
