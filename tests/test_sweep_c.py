@@ -35,7 +35,9 @@ def _plain(path) -> bool:
 
 PLANT_SPECS = [p for p in SPECS if _plain(p)]
 PLANT_IDS = [p.stem for p in PLANT_SPECS]
-WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wunused", "-fsyntax-only"]
+#: compiled for real at the kernel's -O3 (inlining brings warnings such as maybe-uninitialized that
+#: -fsyntax-only never sees)
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wunused", "-O3", "-c", "-o", "/dev/null"]
 _CACHE: dict[str, tuple] = {}
 
 
