@@ -27,6 +27,7 @@ from ukgen.sim.plant import Plant
 from ukgen.spec.loader import load_spec
 from ukgen.symbolic.casadi_check import valid_states
 
+
 def _plain(path) -> bool:
     """A spec the C plant covers: M q'' + C q' + G + f = tau (no actuators, no plant constraints)."""
     spec = load_spec(path)
@@ -230,7 +231,7 @@ def test_blowup_is_a_result_like_simulate(case, unc, kind, tmp_path):
 
 def test_rows_do_not_depend_on_the_chunk():
     """Seven perturbed plants in one call, in calls of 1, 2 and 4, and again: identical rows."""
-    s, d, src = _system(next(p for p in SPECS if p.stem == "formation_well_posed"))
+    _, _, src = _system(next(p for p in SPECS if p.stem == "formation_well_posed"))
     rng = np.random.default_rng(1)
     B = 7
     q0 = np.array(src.q0) + 0.05 * rng.standard_normal((B, src.nq))

@@ -20,9 +20,9 @@ import hashlib
 import math
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
@@ -130,7 +130,7 @@ class ChunkKernel:
 
     @classmethod
     def for_spec(cls, spec: Spec | str | Path, derivation: Derivation | None = None,
-                 plan: Plan | None = None) -> "ChunkKernel":
+                 plan: Plan | None = None) -> ChunkKernel:
         return cls(chunk_sources(spec, derivation, plan))
 
     def __getstate__(self) -> dict:  # a worker gets the sources and compiles (or hits its cache)

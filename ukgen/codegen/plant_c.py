@@ -11,8 +11,8 @@ printer through an explicit name table; spec names only ever appear as struct fi
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import sympy as sp
 
