@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ukgen.core.errors import UkgenError
 from ukgen.core.version import __version__
 from ukgen.symbolic.casadi_lower import CasadiBackend, casadi_model
 from ukgen.synthesis.controller import STATUS_FLAGS
@@ -53,6 +54,9 @@ def casadi_controller(model: Model) -> ca.Function:
 def emit_casadi(model: Model, precision: str = "double") -> dict[str, str]:
     """Return ``{'NAME_casadi.h': ..., 'NAME_casadi.c': ...}``."""
     check_identifiers([model.name, *model.parameters])
+    if model.B is not None:  # issue 17: no allocation/saturation in this backend
+        raise UkgenError(f"{model.name}: the CasADi backend has no actuator form (allocation to u, saturation); "
+                         "build specs with 'actuators' with the ukgen backend")
     fn = casadi_controller(model)
     real = "float" if precision == "float" else "double"
     cg = ca.CodeGenerator(f"{model.name}_casadi_impl.c", {"with_header": False, "casadi_real": real,
