@@ -19,6 +19,7 @@ only when no bit would be set, so the two can differ only in rounding.
 """
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import sympy as sp
@@ -69,11 +70,17 @@ def fill_reducing_order(S: dict[tuple[int, int], object], k: int) -> list[int]:
     degree0 = {i: len(a) for i, a in adj.items()}
     order: list[int] = []
     left = set(range(k))
+    # a heap with lazy deletion: an entry is current when its degree is the vertex's degree now
+    heap = [(len(adj[i]), degree0[i], i) for i in range(k)]
+    heapq.heapify(heap)
     while left:
-        v = min(left, key=lambda i: (len(adj[i]), degree0[i], i))
+        deg, _, v = heapq.heappop(heap)
+        if v not in left or deg != len(adj[v]):
+            continue
         for a in adj[v]:
             adj[a] |= adj[v] - {a}
             adj[a].discard(v)
+            heapq.heappush(heap, (len(adj[a]), degree0[a], a))
         left.discard(v)
         order.append(v)
     return order
@@ -97,19 +104,32 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
     inv = [sp.Symbol(f"{prefix}r{j}") for j in range(k)]  # 1/d_j: one division per pivot
     L: dict[tuple[int, int], sp.Symbol] = {}
     U: dict[tuple[int, int], sp.Expr] = {}
+    # sparsity: row[i] = the m < i with L[i, m] (ascending), col[m] = the i > m with L[i, m]
+    # (ascending), below[j] = the i > j with S[i, j] != 0: each entry is visited once per
+    # structural candidate, not once per (i, j, m) (the scan was O(k^3))
+    row: list[list[int]] = [[] for _ in range(k)]
+    col: list[list[int]] = [[] for _ in range(k)]
+    below: list[list[int]] = [[] for _ in range(k)]
+    for (i, j) in S:
+        if i > j:
+            below[j].append(i)
     fact: list[tuple[sp.Symbol, sp.Expr]] = []
     temps: list[sp.Symbol] = list(pivot)
     tests: list[sp.Basic] = []
     for j in range(k):
-        dj = _entry(S, j, j) - sp.Add(*[L[j, m] * U[j, m] for m in range(j) if (j, m) in L])
+        dj = _entry(S, j, j) - sp.Add(*[L[j, m] * U[j, m] for m in row[j]])
         fact.append((pivot[j], dj))
         fact.append((inv[j], 1 / pivot[j]))
         if dj != _entry(S, j, j):  # a reduced pivot, relative to its diagonal
             tests.append(sp.StrictGreaterThan(pivot[j], COND_TOL * _entry(S, j, j)))
         if floor is not None:  # and to the row's typical size (S2): a vanishing row
             tests.append(sp.StrictGreaterThan(pivot[j], COND_TOL * floor[j]))
-        for i in range(j + 1, k):
-            e = _entry(S, i, j) - sp.Add(*[L[i, m] * U[j, m] for m in range(j) if (i, m) in L and (j, m) in L])
+        cand = set(below[j])
+        for m in row[j]:
+            cand.update(i for i in col[m] if i > j)
+        rj = set(row[j])
+        for i in sorted(cand):
+            e = _entry(S, i, j) - sp.Add(*[L[i, m] * U[j, m] for m in row[i] if m in rj])
             if e != 0:
                 if not isinstance(e, sp.Symbol):
                     u = sp.Symbol(f"{prefix}U{i}_{j}")
@@ -121,15 +141,17 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
                 temps.append(s)
                 L[i, j] = s
                 U[i, j] = e
+                row[i].append(j)
+                col[j].append(i)
         if len(fact) > MAX_STATEMENTS:
             return None
     test = sp.And(*tests)
     solve: list[tuple[sp.Symbol, sp.Expr]] = []
     z = [sp.Symbol(f"{prefix}z{i}") for i in range(k)]
     for i in range(k):
-        solve.append((z[i], rhs[i] - sp.Add(*[L[i, m] * z[m] for m in range(i) if (i, m) in L])))
+        solve.append((z[i], rhs[i] - sp.Add(*[L[i, m] * z[m] for m in row[i]])))
     sol = [sp.Symbol(f"{prefix}y{i}") for i in range(k)]
     for i in reversed(range(k)):
-        solve.append((sol[i], z[i] * inv[i] - sp.Add(*[L[m, i] * sol[m] for m in range(i + 1, k) if (m, i) in L])))
+        solve.append((sol[i], z[i] * inv[i] - sp.Add(*[L[m, i] * sol[m] for m in col[i]])))
     solve += [(rhs[i], sol[i]) for i in range(k)]
     return SolveProgram(fact, test, solve, temps + inv + z + sol)
