@@ -10,10 +10,24 @@ from ukgen.core.fsutil import check_output_file, write_file
 from ukgen.core.limits import MAX_ROBOTS
 from ukgen.spec.scaffold import TOPOLOGIES, scaffold_formation
 
+GUARANTEES = """N point-mass robots with spacing bands and arrival targets.
+
+What every scaffold guarantees (written as comments at the top of the spec too):
+  targets: the initial formation translated; every band distance is the same at
+  q0 and where the formation arrives (1.43..2.48, inside the band (1, 4) and off
+  its centre, where the band row vanishes); all robots start with one velocity.
+  chain, ring: arrivals on every second robot, so sigma_min of the row-normalised
+  A is >= sqrt((1 - c)/6) (>= 0.22 at q0) for every N, at q0 and on the target
+  set, whatever the arrival directions (c: |cos| of the band angle at a robot
+  without arrival, written into the spec).
+  grid: square lattice, arrivals on row 0 and column 0: full row rank at q0 and
+  on the translation to the targets; sigma_min decays like N^-0.7 (0.041 at
+  N = 64, 0.0055 at N = 1024)."""
+
 def _add(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="kind", required=True)
     f = sub.add_parser("formation", help="N point-mass robots with spacing bands and arrival targets",
-                       description="N point-mass robots with spacing bands and arrival targets")
+                       description=GUARANTEES, formatter_class=argparse.RawDescriptionHelpFormatter)
     f.add_argument("--robots", type=positive_int, required=True, help="number of robots N (>= 2)")
     f.add_argument("--topology", choices=list(TOPOLOGIES), default="chain",
                    help="neighbour pairs that get a spacing band (default chain)")
