@@ -42,6 +42,7 @@ class BatchPlant:
         #: the true mass matrix does not change with t, q, qd: factored once per batch in :meth:`prepare`
         self.constant_mass = not (Mt.free_symbols & state)
         self._Minv: np.ndarray | None = None
+        self._rows: list[list[int]] = []
         self._values = np.zeros((len(self.random), 1))
         self.n_entries = n * n
 
@@ -60,6 +61,11 @@ class BatchPlant:
                 if ok.size:
                     Minv[ok] = np.linalg.inv(M[ok])
             self._Minv = np.ascontiguousarray(np.moveaxis(Minv, 0, -1))  # (n, n, B)
+            # the entries that are not zero in every plant (a diagonal M: n of n^2). Dropping a term 0 * r_j
+            # changes nothing while r_j is finite; when it is not, row j's own entry makes the state non-finite
+            # in the same step, so the plant stops at the same sample either way.
+            nz = np.any(self._Minv != 0, axis=2) | ~np.all(np.isfinite(self._Minv), axis=2)
+            self._rows = [[j for j in range(self.n) if nz[i, j]] for i in range(self.n)]
 
     def _stack(self, fn, t: float, Q: np.ndarray, QD: np.ndarray, shape: tuple[int, ...],
                values: np.ndarray | None = None) -> np.ndarray:
@@ -81,9 +87,12 @@ class BatchPlant:
             if self._Minv is not None:  # entry by entry in a fixed order: a column's result is the same for any B
                 Minv = self._Minv
                 out = np.empty_like(R)
-                for i in range(self.n):
-                    acc = Minv[i, 0] * R[0]
-                    for j in range(1, self.n):
+                for i, cols in enumerate(self._rows):
+                    if not cols:
+                        out[i] = 0.0
+                        continue
+                    acc = Minv[i, cols[0]] * R[cols[0]]
+                    for j in cols[1:]:
                         acc = acc + Minv[i, j] * R[j]
                     out[i] = acc
                 return out
