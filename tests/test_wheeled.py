@@ -278,3 +278,21 @@ def test_closed_loop_keeps_no_slip_and_limits():
     assert not res.status[-1] & 64  # and cleared by the end
     assert np.all(np.isfinite(res.beta))
     assert np.linalg.norm(res.beta[-1]) < 0.05 * np.linalg.norm(res.beta[0])
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("text", [UNDER, spec_text("0.5")], ids=["no_limits", "limits"])
+def test_generated_c_compiles_clean(text, precision, tmp_path):
+    import shutil
+    import subprocess
+
+    for cc in ("gcc", "clang"):
+        assert shutil.which(cc), f"{cc} is needed (README: apt-get install gcc clang)"
+    files = generate_files(parse_spec(text, "t.yaml"), targets=("c",), precision=precision)
+    for name, body in files.items():
+        (tmp_path / name).write_text(body, encoding="utf-8")
+    src = next(tmp_path.glob("*.c"))
+    flags = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"] + (["-Wdouble-promotion"] if precision == "float" else [])
+    for cc in ("gcc", "clang"):
+        res = subprocess.run([cc, *flags, "-c", str(src), "-o", str(tmp_path / "o.o")], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
