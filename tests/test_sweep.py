@@ -403,3 +403,11 @@ def test_ctrl_c_writes_the_finished_chunks(tmp_path):
     # the finished rows are the plants an uninterrupted run computes
     ref = sweep(ukgen.load(EXAMPLE).spec, s["samples_done"], chunk=2, t_final=0.02, progress=False)
     assert _csv(ref).splitlines() == rows
+
+
+def test_engine_argument_errors(capsys):
+    base = ["sweep", str(EXAMPLE), "--samples", "2", "--t-final", "0.01", "--no-plots"]
+    assert main(base + ["--engine", "dask", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(base + ["--engine", "dask", "--scheduler", "no-port-here"]) == 2
+    assert "cannot reach the dask scheduler at no-port-here" in capsys.readouterr().err

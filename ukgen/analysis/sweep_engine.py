@@ -84,8 +84,8 @@ def _dask(jobs: list[ChunkJob], workers: int | None, scheduler: str | None, prog
             client = Client(cluster)
         else:
             try:
-                client = Client(scheduler, timeout=20)
-            except (OSError, TimeoutError) as exc:
+                client = Client(scheduler, timeout=10)
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise UkgenError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
         with client:
             run.workers = len(client.nthreads()) if scheduler else (workers or 1)
