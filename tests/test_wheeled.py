@@ -296,3 +296,20 @@ def test_generated_c_compiles_clean(text, precision, tmp_path):
     for cc in ("gcc", "clang"):
         res = subprocess.run([cc, *flags, "-c", str(src), "-o", str(tmp_path / "o.o")], capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
+
+
+def test_numpy_batch_equals_single_states(uni):
+    d, mod, c = uni
+    rng = np.random.default_rng(21)
+    B = 64
+    t = rng.uniform(0, 5, B)
+    q, qd = rng.uniform(-2, 2, (3, B)), rng.uniform(-1.5, 1.5, (3, B))
+    alpha = rng.uniform(0.1, 1.0, (1, B))
+    q[:, 5] = np.nan  # a zeroing bit in the batch leaves the other columns alone
+    batch = mod.control(t, q, qd, alpha)
+    for b in range(B):
+        single = mod.control(t[b], q[:, b], qd[:, b], alpha[:, b])
+        assert batch[-1][b] == single[-1]
+        for x, y in zip(batch[:-1], single[:-1]):
+            np.testing.assert_allclose(x[:, b], y, rtol=1e-13, atol=1e-13)
+    assert batch[-1][5] == 8 and not np.any(batch[0][:, 5])
