@@ -411,3 +411,9 @@ def test_engine_argument_errors(capsys):
     assert "not both" in capsys.readouterr().err
     assert main(base + ["--engine", "dask", "--scheduler", "no-port-here"]) == 2
     assert "cannot reach the dask scheduler at no-port-here" in capsys.readouterr().err
+
+
+def test_spec_without_random_set_is_refused(capsys):
+    spec = ROOT / "specs" / "formation_well_posed.yaml"
+    assert main(["sweep", str(spec), "--samples", "2", "--out", "unused"]) == 2
+    assert "no uncertainty.random or uncertainty.initial" in capsys.readouterr().err

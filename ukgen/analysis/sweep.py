@@ -92,6 +92,9 @@ def sweep(spec: Spec, samples: int, seed: int = 0, engine: str = "local", worker
         raise UkgenError(f"unknown controller {controller!r} ({', '.join(CONTROLLERS)})")
     if not spec.text:
         raise UkgenError("the spec has no source text (load it with ukgen.load or parse_spec)")
+    if not spec.random and spec.random_initial is None:
+        raise UkgenError(f"{spec.file}: no uncertainty.random or uncertainty.initial: every sampled plant would "
+                         "be the same (see 'Robustness campaigns' in the README; one plant: ukgen simulate)")
     T, h, steps = horizon(spec, t_final, dt)
     if chunk is None:
         chunk = DEFAULT_CHUNK if engine == "local" else max(1, min(DEFAULT_CHUNK, -(-samples // (4 * (workers or 2)))))
