@@ -21,7 +21,7 @@ import pytest
 import ukgen
 from ukgen.analysis.sweep import sweep
 from ukgen.analysis.sweep_chunk import context_for, run_chunk_numpy, transient_index
-from ukgen.analysis.sweep_output import sample_rows, write_outputs
+from ukgen.analysis.sweep_output import sample_rows
 from ukgen.analysis.sweep_sampling import generator, initial_states, sample
 from ukgen.cli.main import main
 from ukgen.core.errors import SpecError
@@ -154,7 +154,7 @@ def test_controller_never_sees_the_random_set(tmp_path):
     a = generate_files(parse_spec(text, "formation_random.yaml"))
     b = generate_files(parse_spec(plain, "formation_random.yaml"))
     assert sorted(a) == sorted(b)
-    strip = lambda s: "\n".join(ln for ln in s.splitlines() if "sha256" not in ln)  # noqa: E731
+    strip = lambda s: "\n".join(ln for ln in s.splitlines() if "sha256" not in ln)
     for name in a:
         assert strip(a[name]) == strip(b[name]), name
 
@@ -299,7 +299,7 @@ def _free_port() -> int:
 
 def test_engines_give_identical_samples_csv(tmp_path):
     spec = ukgen.load(EXAMPLE).spec
-    kw = dict(seed=11, t_final=0.05, progress=False)
+    kw = {"seed": 11, "t_final": 0.05, "progress": False}
     local = _csv(sweep(spec, 20, chunk=20, **kw))
     lc = sweep(spec, 20, engine="dask", workers=2, chunk=3, **kw)
     assert lc.summary["engine"] == "dask" and lc.summary["workers"] == 2

@@ -20,7 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.sweep_chunk import ChunkJob, ChunkSummary, TRANSIENT_FRACTION, transient_index
+from ukgen.analysis.sweep_chunk import (
+    TRANSIENT_FRACTION,
+    ChunkJob,
+    ChunkSummary,
+    transient_index,
+)
 from ukgen.analysis.sweep_engine import EngineRun, execute
 from ukgen.core.errors import UkgenError
 from ukgen.sim.batch_plant import STOP_KINDS
@@ -66,16 +71,16 @@ def horizon(spec: Spec, t_final: float | None, dt: float | None) -> tuple[float,
         raise UkgenError("t_final and dt must be positive")
     if h > T:
         raise UkgenError(f"dt = {h:g} is larger than t_final = {T:g}")
-    steps = int(round(T / h))
+    steps = round(T / h)
     if abs(steps * h - T) > 1e-9 * T:
-        steps = int(math.ceil(T / h))
+        steps = math.ceil(T / h)
     return T, h, steps
 
 
 def plan_jobs(spec: Spec, samples: int, seed: int, chunk: int, steps: int, dt: float, T: float,
               envelope_points: int, controller: str) -> list[ChunkJob]:
     """The chunks ``[start, stop)`` of the campaign."""
-    every = max(1, int(math.ceil(steps / max(1, envelope_points - 1))))
+    every = max(1, math.ceil(steps / max(1, envelope_points - 1)))
     k_tr = transient_index(steps, dt, T)
     return [ChunkJob(spec.text, spec.file, seed, s, min(s + chunk, samples), steps, dt, every, k_tr, controller)
             for s in range(0, samples, chunk)]

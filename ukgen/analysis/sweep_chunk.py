@@ -185,7 +185,7 @@ def run_chunk(job: ChunkJob) -> ChunkSummary:
 def transient_index(steps: int, dt: float, t_final: float) -> int:
     """The first sample ``k`` with ``k dt >= 0.25 t_final`` (``ukgen simulate``'s transient, to 1e-12)."""
     t_tr = TRANSIENT_FRACTION * t_final
-    k = max(0, int(math.floor(t_tr / dt)) - 1)
+    k = max(0, math.floor(t_tr / dt) - 1)
     while k <= steps and k * dt < t_tr - 1e-12:
         k += 1
     return k

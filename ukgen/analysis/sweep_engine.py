@@ -10,8 +10,8 @@ chunks; Ctrl-C (KeyboardInterrupt) stops cleanly: the chunks finished so far are
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from ukgen.analysis.sweep_chunk import ChunkJob, ChunkSummary, run_chunk
 from ukgen.core.errors import UkgenError

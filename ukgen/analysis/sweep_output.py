@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ from ukgen.sim.batch_plant import STOP_KINDS
 
 def _num(x: Any) -> str:
     x = float(x)
-    return repr(x) if np.isfinite(x) else ("nan" if x != x else ("inf" if x > 0 else "-inf"))
+    return repr(x) if np.isfinite(x) else ("nan" if math.isnan(x) else ("inf" if x > 0 else "-inf"))
 
 
 def sample_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
@@ -93,11 +94,10 @@ def write_outputs(res: SweepResult, out: Path, plots: bool = True) -> dict[str, 
 def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "numpy") -> list[Path]:
     """Re-simulate the ``k`` worst plants in full with ``ukgen simulate``'s machinery (their sampled random
     values and initial state), each into ``out/worst/RANK_iINDEX/``."""
+    from ukgen.analysis.sweep_chunk import context_for
     from ukgen.analysis.sweep_resim import SampledPlant
     from ukgen.sim.report import write_outputs as write_sim
     from ukgen.sim.simulation import simulate
-
-    from ukgen.analysis.sweep_chunk import context_for
 
     ctx = context_for(res.spec.text, res.spec.file)  # the derivation (and controller) the sweep used here
     folders = []

@@ -9,7 +9,7 @@ order), its own initial state and its own adaptive parameter. The dynamics are t
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import sympy as sp
