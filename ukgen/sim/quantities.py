@@ -12,7 +12,10 @@
     the first sample, whatever its kind;
   - ``velocity``: no error function; the residual is ``beta = A(q, t) q' - c(q, t)`` itself,
     evaluated from the state (so it is defined also where the controller is not);
-* :func:`pair_distances`: ``|p_i - p_j|`` of every robot pair of a formation.
+* :func:`pair_distances`: ``|p_i - p_j|`` of the reported robot pairs (:func:`reported_pairs`),
+  :func:`pair_extremes` the min and max over every pair (chunked);
+* :func:`cond_aat`: cond(A A^T) of the generated constraints() along the trajectory, on a decimated
+  grid for large systems (the one quantity taken from the controller).
 """
 from __future__ import annotations
 
@@ -102,12 +105,91 @@ def constraint_residuals(d: Derivation, t: np.ndarray, Q: np.ndarray, QD: np.nda
     return out
 
 
-def pair_distances(Q: np.ndarray, robots: list[str], dim: int) -> tuple[list[str], np.ndarray]:
-    """Names ``ri_rj`` and distances ``|p_i - p_j|`` (N, pairs) of every robot pair."""
-    pairs = list(itertools.combinations(range(len(robots)), 2))
+#: robots up to which every pair gets a distance column (beyond: band pairs only)
+ALL_PAIRS_ROBOTS = 8
+#: at most this many A entries (samples x k x n) are factorised for cond(A A^T) (beyond: a decimated grid)
+COND_BUDGET = 20_000_000
+_CHUNK_BYTES = 64 * 2 ** 20
+
+
+def pair_distances(Q: np.ndarray, robots: list[str], dim: int,
+                   pairs: list[tuple[int, int]] | None = None) -> tuple[list[str], np.ndarray]:
+    """Names ``ri_rj`` and distances ``|p_i - p_j|`` (N, pairs) of ``pairs`` (default: every robot pair)."""
+    if pairs is None:
+        pairs = list(itertools.combinations(range(len(robots)), 2))
     names = [f"{robots[i]}_{robots[j]}" for i, j in pairs]
     P = Q[:, :len(robots) * dim].reshape(len(Q), len(robots), dim)
     if not pairs:
         return names, np.zeros((len(Q), 0))
     i, j = (np.array(x) for x in zip(*pairs))
     return names, np.linalg.norm(P[:, i, :] - P[:, j, :], axis=2)
+
+
+def reported_pairs(robots: list[str], band_pairs: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The pairs with a distance column: every pair of a small formation, else the band pairs
+    (a 64-robot formation has 2016 pairs and 63 bands)."""
+    if len(robots) <= ALL_PAIRS_ROBOTS:
+        return list(itertools.combinations(range(len(robots)), 2))
+    return sorted(set(band_pairs))
+
+
+def pair_extremes(t: np.ndarray, Q: np.ndarray, robots: list[str], dim: int) -> dict | None:
+    """min and max of ``|p_i - p_j|`` over every robot pair and sample, with the pair and time,
+    computed in chunks of samples (vectorised, never all pairs x samples at once)."""
+    r = len(robots)
+    if r < 2 or len(t) == 0:
+        return None
+    iu, ju = np.triu_indices(r, 1)
+    P = Q[:, :r * dim].reshape(len(Q), r, dim)
+    step = max(1, _CHUNK_BYTES // (8 * r * r * (dim + 1)))
+    best = {"min": (np.inf, 0, 0), "max": (-np.inf, 0, 0)}
+    for a in range(0, len(t), step):
+        X = P[a:a + step]
+        D = np.sqrt(np.sum((X[:, :, None, :] - X[:, None, :, :]) ** 2, axis=-1))[:, iu, ju]
+        with np.errstate(invalid="ignore"):
+            k_min, k_max = np.unravel_index(np.nanargmin(D), D.shape), np.unravel_index(np.nanargmax(D), D.shape)
+        if D[k_min] < best["min"][0]:
+            best["min"] = (float(D[k_min]), a + int(k_min[0]), int(k_min[1]))
+        if D[k_max] > best["max"][0]:
+            best["max"] = (float(D[k_max]), a + int(k_max[0]), int(k_max[1]))
+    out: dict = {"pairs": len(iu)}
+    for key, (v, ti, pi) in best.items():
+        out[key] = v
+        out[f"{key}_pair"] = f"{robots[iu[pi]]}_{robots[ju[pi]]}"
+        out[f"{key}_t"] = float(t[ti])
+    return out
+
+
+def cond_aat(ctrl, t: np.ndarray, Q: np.ndarray, QD: np.ndarray, budget: int = COND_BUDGET
+             ) -> tuple[np.ndarray, int]:
+    """cond(A A^T) = (s_max / s_min)^2 of the generated A, and the stride of the samples where it was
+    computed: every sample while samples x k x n <= ``budget``, else a decimated grid of
+    ``budget / (k n)`` samples (every stride-th sample and the last); NaN at the samples not
+    evaluated. The SVDs run in chunks of samples, so memory stays bounded."""
+    N = len(t)
+    if ctrl.NC == 0 or N == 0:
+        return np.zeros(N), 1
+    size = ctrl.NC * ctrl.NQ
+    stride = max(1, -(-N * size // budget))
+    idx = np.unique(np.r_[np.arange(0, N, stride), N - 1])
+    cond = np.full(N, np.nan)
+    chunk = max(1, _CHUNK_BYTES // (8 * size))
+    numpy_ctrl = getattr(ctrl, "kind", "") == "numpy"
+    for a in range(0, len(idx), chunk):
+        sel = idx[a:a + chunk]
+        if numpy_ctrl:
+            A, _, _, status = ctrl.constraints(t[sel], Q[sel].T, QD[sel].T)
+            A = np.moveaxis(A, -1, 0)  # (samples, k, n)
+        else:
+            out = [ctrl.constraints(t[i], Q[i], QD[i]) for i in sel]
+            A = np.array([o[0] for o in out]).reshape(len(sel), ctrl.NC, ctrl.NQ)
+            status = np.array([o[3] for o in out])
+        with np.errstate(all="ignore"):
+            finite = np.all(np.isfinite(A), axis=(1, 2)) & (np.asarray(status) == 0)  # zeroed where status != 0
+            s = np.zeros((len(sel), min(A.shape[1], A.shape[2])))
+            if finite.any():
+                s[finite] = np.linalg.svd(A[finite], compute_uv=False)
+            c = np.where(s[:, -1] > 0, (s[:, 0] / np.where(s[:, -1] > 0, s[:, -1], 1.0)) ** 2, np.inf)
+            c[~finite] = np.nan
+        cond[sel] = c
+    return cond, int(stride)

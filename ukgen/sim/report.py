@@ -76,14 +76,20 @@ def _distances(res: SimulationResult) -> dict[str, Any]:
         "distance_final": dict(zip(res.pair_names, map(_f, D[-1]))),
         "distance_range": {p: [_f(D[:, i].min()), _f(D[:, i].max())] for i, p in enumerate(res.pair_names)},
     }
-    imin = np.unravel_index(int(np.argmin(D)), D.shape)
-    imax = np.unravel_index(int(np.argmax(D)), D.shape)
+    ext = getattr(res, "pair_extremes", None)
+    if ext is None:  # a result from elsewhere: the reported pairs are all it has
+        imin = np.unravel_index(int(np.argmin(D)), D.shape)
+        imax = np.unravel_index(int(np.argmax(D)), D.shape)
+        ext = {"pairs": len(res.pair_names),
+               "min": D[imin], "min_pair": res.pair_names[imin[1]], "min_t": res.t[imin[0]],
+               "max": D[imax], "max_pair": res.pair_names[imax[1]], "max_t": res.t[imax[0]]}
     s["distance_all_pairs"] = {
-        "pairs": len(res.pair_names),
+        "pairs": ext["pairs"],
         "note": "over every robot pair, banded or not; per band constraint see bands[name]",
-        "min": _f(D[imin]), "min_pair": res.pair_names[imin[1]], "min_t": _f(res.t[imin[0]]),
-        "max": _f(D[imax]), "max_pair": res.pair_names[imax[1]], "max_t": _f(res.t[imax[0]]),
+        **{k: (_f(v) if not isinstance(v, str) else v) for k, v in ext.items() if k != "pairs"},
     }
+    if len(res.pair_names) < ext["pairs"]:
+        s["distance_pairs_reported"] = "band pairs only (distance_initial/final/range and the CSV columns)"
     return s
 
 
@@ -131,6 +137,7 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
             s["cond_AAT_max"] = _f(np.max(res.cond_AAT[valid])) if valid.any() else None
             s["cond_AAT_max_t"] = _f(t[valid][np.argmax(res.cond_AAT[valid])]) if valid.any() else None
             s["cond_AAT_final"] = _f(res.cond_AAT[-1])
+            s["cond_AAT_every"] = int(getattr(res, "cond_stride", 1))  # computed at every n-th sample (and the last)
             s["cond_AAT_singular_samples"] = int(np.count_nonzero(singular))
             s["cond_AAT_singular_first_t"] = _f(t[np.flatnonzero(singular)[0]]) if singular.any() else None
         s["status_nonzero_samples"] = int(np.count_nonzero(res.status))
@@ -165,6 +172,29 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
             s["arrival_error_final"][a.name] = _f(err)
             s["arrival_reached"][a.name] = bool(err <= res.arrival_tol)
     return s
+
+
+#: beyond this many bands, distance.png shows their envelope in one panel (64 panels are unreadable)
+MAX_BAND_PANELS = 8
+
+
+def _band_envelope(res: SimulationResult, t: np.ndarray, tag: str, out: Path) -> Path:
+    """min, median and max over the bands of sqrt(d) / upper, with lower/upper marked."""
+    with np.errstate(invalid="ignore"):
+        Y = np.array([np.sqrt(np.maximum(res.band_d[b.name], 0)) / b.upper for b in res.bands])
+        lows = sorted({b.lower / b.upper for b in res.bands})
+    fig, ax = _figure(1, 1, (8, 4))
+    a = ax[0, 0]
+    a.fill_between(t, np.nanmin(Y, axis=0), np.nanmax(Y, axis=0), alpha=0.3, label=f"min..max over {len(Y)} bands")
+    a.plot(t, np.nanmedian(Y, axis=0), lw=1, label="median")
+    for lo in lows:
+        a.axhline(lo, color="r", ls=":", lw=0.8)
+    a.axhline(1.0, color="r", ls="-.", label="upper (1) and lower / upper")
+    a.set_ylabel("sqrt(d) / upper")
+    a.set_xlabel("t [s]")
+    a.set_title(f"distance against the bands: {tag}", fontsize=9)
+    a.legend(fontsize=8)
+    return _save(fig, out / "distance.png")
 
 
 def write_csv(res: SimulationResult, path: str | Path) -> None:
@@ -347,7 +377,9 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
         ax[1, 0].set_ylabel("|beta| (log)")
         ax[1, 0].legend(fontsize=8, ncol=2)
         files["plot_beta"] = _save(fig, out / "beta.png")
-    if res.bands or (res.distances is not None and res.distances.size):
+    if len(res.bands) > MAX_BAND_PANELS:  # one panel: the envelope of every band's sqrt(d)
+        files["plot_distance"] = _band_envelope(res, t, tag, out)
+    elif res.bands or (res.distances is not None and res.distances.size):
         panels = res.bands or [None]
         fig, ax = _figure(len(panels), 1, (8, 3.6 * len(panels)))
         for p, b in enumerate(panels):

@@ -78,7 +78,8 @@ from ukgen.sim.report import summarize
 from ukgen.sim.result import (DEFAULT_ARRIVAL_TOL, DEFAULT_COND_LIMIT, ERROR_BITS, STATUS_EVENTS,
                               Arrival, Band, EventLog, SimulationResult)
 from ukgen.symbolic.model import build_model
-from ukgen.sim.quantities import band_geometry, constraint_residuals, pair_distances
+from ukgen.sim.quantities import (band_geometry, cond_aat, constraint_residuals, pair_distances, pair_extremes,
+                                  reported_pairs)
 from ukgen.spec.loader import Spec, parse_spec
 
 CONTROLLERS = ("numpy", "c")
@@ -195,27 +196,6 @@ def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], li
 # ---------------------------------------------------------------------------
 # Running a simulation (the integrators are in ukgen/sim/integrators.py)
 # ---------------------------------------------------------------------------
-def _cond_AAT(ctrl, t: np.ndarray, Q: np.ndarray, QD: np.ndarray) -> np.ndarray:
-    """cond(A A^T) = (s_max / s_min)^2 of the generated A along the trajectory."""
-    if ctrl.NC == 0 or len(t) == 0:
-        return np.zeros(len(t))
-    if getattr(ctrl, "kind", "") == "numpy":
-        A, _, _, status = ctrl.constraints(t, Q.T, QD.T)
-        A = np.moveaxis(A, -1, 0)  # (N, k, n)
-    else:
-        out = [ctrl.constraints(ti, qi, qdi) for ti, qi, qdi in zip(t, Q, QD)]
-        A = np.array([o[0] for o in out])
-        status = np.array([o[3] for o in out])
-    with np.errstate(all="ignore"):
-        finite = np.all(np.isfinite(A), axis=(1, 2)) & (np.asarray(status) == 0)  # zeroed where status != 0
-        s = np.zeros((len(t), min(A.shape[1], A.shape[2])))
-        if finite.any():
-            s[finite] = np.linalg.svd(A[finite], compute_uv=False)
-        cond = np.where(s[:, -1] > 0, (s[:, 0] / np.where(s[:, -1] > 0, s[:, -1], 1.0)) ** 2, np.inf)
-        cond[~finite] = np.nan
-    return cond
-
-
 def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: float | None = None,
              dt: float | None = None, integrator: str = "rk4", drop: Sequence[str] = (),
              progress: bool | None = None, cond_limit: float = DEFAULT_COND_LIMIT,
@@ -297,7 +277,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     Q, QD, AL = Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:]
     invalid = (status & ERROR_BITS) != 0  # the controller zeroed its outputs: beta is undefined there
     beta[invalid] = np.nan
-    cond = _cond_AAT(ctrl, t, Q, QD)
+    cond, cond_stride = cond_aat(ctrl, t, Q, QD)  # every sample, or a decimated grid for large systems
     cond[invalid] = np.nan
 
     events = EventLog()
@@ -332,13 +312,17 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         arrival_tol=arrival_tol, cond_limit=cond_limit,
     )
     res.wall_time_integration_s = runtime
+    res.cond_stride = cond_stride
     res.residuals = constraint_residuals(d, t, Q, QD, set(active) | {c.name for c in spec.plant_constraints})
     res.errors = {k: r.e for k, r in res.residuals.items() if r.e is not None}
     if spec.robots is not None:
         dim = spec.dim or 2
         res.robots = [r.name for r in spec.robots]
         res.dim = dim
-        res.pair_names, res.distances = pair_distances(Q, res.robots, dim)
+        index = {r: i for i, r in enumerate(res.robots)}
+        band_pairs = [tuple(sorted(index[r] for r in b.robots)) for b in bands if b.is_distance]
+        res.pair_names, res.distances = pair_distances(Q, res.robots, dim, reported_pairs(res.robots, band_pairs))
+        res.pair_extremes = pair_extremes(t, Q, res.robots, dim)
         for a in arrivals:
             res.targets_final[a.name] = [float(x) for x in np.asarray(a.target(t[-1] if len(t) else 0.0),
                                                                       dtype=float).ravel()]
