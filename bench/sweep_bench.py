@@ -3,12 +3,13 @@
 1. the batched NumPy chunk (one batch of ``--chunk`` plants, the generated NumPy controller on a trailing
    batch axis) against ``ukgen simulate``'s single-plant loop (``run_rk4`` with ``Plant`` at the sample's
    values) run once per sample, in plant-steps/s; the single loop is timed without (loop only) and with
-   the per-sample plant set-up (``Plant(d, values)``: SymPy lambdify);
+   the per-sample plant set-up (``Plant(d, values)``: SymPy lambdify); both in interleaved rounds, the best
+   of each reported;
 2. the Dask engine with 2 workers against 1 worker (each a ``LocalCluster`` started and warmed before the
    timing: the figures are the campaign's steady state, the workers' start-up is printed apart).
 
 Usage: ``.venv/bin/python -m bench.sweep_bench [--spec specs/formation_random.yaml] [--chunk 1000]
-[--t-final 0.5] [--single 5] [--dask-samples 2000]``. The C chunk kernel's figures: bench/sweep_c_bench.py.
+[--t-final 0.5] [--single 5] [--dask-samples 4000]``. The C chunk kernel's figures: bench/sweep_c_bench.py.
 """
 from __future__ import annotations
 
@@ -71,7 +72,7 @@ def dask_rate(spec, workers: int, samples: int, chunk: int, t_final: float) -> t
     from ukgen.analysis.sweep import sweep
 
     t0 = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as cluster:
         addr = cluster.scheduler_address
         sweep(spec, 4 * workers, engine="dask", scheduler=addr, chunk=1, t_final=0.01, progress=False)  # warm-up
@@ -88,8 +89,9 @@ def main() -> None:
     ap.add_argument("--chunk", type=int, default=1000)
     ap.add_argument("--t-final", type=float, default=0.5)
     ap.add_argument("--single", type=int, default=5, help="samples of the single-plant loop")
-    ap.add_argument("--dask-samples", type=int, default=2000)
+    ap.add_argument("--dask-samples", type=int, default=4000)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (best of each is reported)")
     a = ap.parse_args()
 
     import ukgen
@@ -103,14 +105,17 @@ def main() -> None:
     T, dt, steps = horizon(spec, a.t_final, None)
     print(f"# ukgen sweep speed: {spec.name}, {steps} steps of dt = {dt:g} s, {os.cpu_count()} CPU(s), "
           f"load average {os.getloadavg()[0]:.2f} at the start")
-    rb = batched(ctx, a.chunk, steps, dt)
-    r1, r1s = single(ctx, a.single, steps, dt)
-    print(f"batched NumPy chunk of {a.chunk}: {rb:,.0f} plant-steps/s")
+    rb = r1 = r1s = 0.0
+    for _ in range(a.rounds):  # interleaved, best of each: a busy machine slows both alike
+        rb = max(rb, batched(ctx, a.chunk, steps, dt))
+        x, y = single(ctx, a.single, steps, dt)
+        r1, r1s = max(r1, x), max(r1s, y)
+    print(f"batched NumPy chunk of {a.chunk}: {rb:,.0f} plant-steps/s (best of {a.rounds} interleaved rounds)")
     print(f"single-plant loop (ukgen simulate's run_rk4), {a.single} samples: {r1:,.0f} plant-steps/s loop only, "
           f"{r1s:,.0f} with the per-sample plant set-up")
     print(f"ratio batched / single: {rb / r1:.1f}x (loop only), {rb / r1s:.1f}x (with set-up)   [target >= 100x]")
     if not a.no_dask:
-        chunk = max(1, a.dask_samples // 8)
+        chunk = a.chunk  # the same batch size as the local figure: the ratio is the engine's
         d1, w1 = dask_rate(spec, 1, a.dask_samples, chunk, T)
         d2, w2 = dask_rate(spec, 2, a.dask_samples, chunk, T)
         print(f"dask, {a.dask_samples} plants in chunks of {chunk}: 1 worker {d1:,.0f} plant-steps/s, "

@@ -80,7 +80,7 @@ def _dask(jobs: list[ChunkJob], workers: int | None, scheduler: str | None, prog
     try:
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address=":0", silence_logs=40)
             client = Client(cluster)
         else:
             try:
