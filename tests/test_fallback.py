@@ -61,8 +61,7 @@ def test_straight_line_and_routine_decide_alike(which, precision, tmp_path):
     if which == "paper":
         spec = PAPER
     else:
-        spec = tmp_path / "ring4.yaml"
-        spec.write_text(scaffold_formation(4, "ring", 2, "ring4"))
+        spec = ROOT / "tests" / "specs" / "ring4_rank_loss.yaml"  # not the scaffold: well-posed since issue 19
     d = ukgen.derive_file(spec)
     folder, _ = build(spec, tmp_path / "gen", targets=("c",), precision=precision)
     c_file = next(folder.glob("*.c"))
