@@ -378,14 +378,14 @@ def test_ctrl_c_writes_the_finished_chunks(tmp_path):
     import signal
 
     out = tmp_path / "sw"
-    p = subprocess.Popen([sys.executable, "-m", "ukgen", "sweep", str(EXAMPLE), "--samples", "400", "--chunk", "2",
-                          "--t-final", "0.02", "--out", str(out), "--no-plots", "--progress"],
+    p = subprocess.Popen([sys.executable, "-m", "ukgen", "sweep", str(EXAMPLE), "--samples", "20000", "--chunk", "2",
+                          "--t-final", "0.05", "--out", str(out), "--no-plots", "--progress"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
     try:
         os.set_blocking(p.stderr.fileno(), False)
         seen = b""
         deadline = time.monotonic() + 180
-        while not re.search(rb"\b([2-9]|\d\d+)/200\b", seen):  # the bar shows at least 2 chunks done
+        while not re.search(rb"\b([2-9]|\d\d+)/10000\b", seen):  # the bar shows at least 2 chunks done
             assert time.monotonic() < deadline and p.poll() is None, seen.decode(errors="replace")[-500:]
             seen += p.stderr.read() or b""
             time.sleep(0.05)
@@ -397,11 +397,11 @@ def test_ctrl_c_writes_the_finished_chunks(tmp_path):
             p.wait()
     assert p.returncode == 130, stdout
     s = json.loads((out / "summary.json").read_text())
-    assert s["interrupted"] and 2 <= s["chunks_done"] < 200 and s["samples_done"] == 2 * s["chunks_done"]
+    assert s["interrupted"] and 2 <= s["chunks_done"] < 10000 and s["samples_done"] == 2 * s["chunks_done"]
     rows = (out / "samples.csv").read_text().splitlines()
     assert len(rows) == 1 + s["samples_done"]
     # the finished rows are the plants an uninterrupted run computes
-    ref = sweep(ukgen.load(EXAMPLE).spec, s["samples_done"], chunk=2, t_final=0.02, progress=False)
+    ref = sweep(ukgen.load(EXAMPLE).spec, s["samples_done"], chunk=2, t_final=0.05, progress=False)
     assert _csv(ref).splitlines() == rows
 
 
