@@ -114,13 +114,17 @@ def test_check_non_utf8_and_directory(built, tmp_path, capsys):
     assert rc == 2 and str(gen / "tiny" / "tiny.h") in err and "is a folder" in err
 
 
-def test_simulate_out_is_a_file(tmp_path, capsys):
+def test_simulate_out_is_a_file(tmp_path, capsys, monkeypatch):
     f = tmp_path / "afile"
     f.write_text("x")
-    t0 = time.perf_counter()
+    import ukgen.system
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the simulation ran before the output folder was checked")
+
+    monkeypatch.setattr(ukgen.system.System, "simulate", no_run)  # refused before the run
     rc, err = _run(["simulate", str(_spec(tmp_path)), "--out", str(f), "--no-plots"], capsys)
     assert rc == 2 and str(f) in err and "not a folder" in err
-    assert time.perf_counter() - t0 < 5  # refused before the run
 
 
 def test_simulate_outputs_published_as_a_set(tmp_path, capsys):

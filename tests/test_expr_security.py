@@ -112,10 +112,10 @@ def _no_marker():
 
 @pytest.mark.parametrize("source", MALICIOUS, ids=[f"m{i}" for i in range(len(MALICIOUS))])
 def test_rejected_by_parser(source):
-    start = time.monotonic()
+    start = time.process_time()  # CPU time: a guard against runaway work, not a speed target
     with pytest.raises(ExprError):
         parse(source, NAMES)
-    assert time.monotonic() - start < 5
+    assert time.process_time() - start < 5
 
 
 SPEC = """\
@@ -142,10 +142,10 @@ controller: {kappa: 1, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 5}
                          ids=[f"m{i}" for i, s in enumerate(MALICIOUS) if s.strip()])
 def test_rejected_in_a_spec(source):
     text = SPEC.replace("EXPR", json.dumps(source))  # a JSON string is a YAML double-quoted scalar
-    start = time.monotonic()
+    start = time.process_time()  # CPU time: a guard against runaway work, not a speed target
     with pytest.raises(SpecError) as info:
         ukgen.derive(ukgen.build_model(ukgen.parse_spec(text, "x.yaml")))
-    assert time.monotonic() - start < 10
+    assert time.process_time() - start < 10
     assert str(info.value).startswith("x.yaml:14:")
     assert "constraints[1].servo.h: " in str(info.value)
 

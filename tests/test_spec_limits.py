@@ -37,10 +37,10 @@ simulation:
 
 def fails_fast(text: str, needle: str | None, path: str | None, pattern: str, limit_s: float = 10.0) -> SpecError:
     """Load + model + derive must raise a SpecError at ``needle``'s line within ``limit_s`` seconds."""
-    start = time.monotonic()
+    start = time.process_time()  # CPU time: a guard against runaway work, not a speed target
     with pytest.raises(SpecError) as info:
         ukgen.derive(ukgen.build_model(ukgen.parse_spec(text, "x.yaml")))
-    assert time.monotonic() - start < limit_s, "not fast"
+    assert time.process_time() - start < limit_s, "not fast"
     msg = str(info.value)
     if needle is not None:
         line = text[:text.index(needle)].count("\n") + 1
@@ -83,10 +83,10 @@ def test_example_specs_are_well_inside_the_budget():
 def test_file_size_limit(tmp_path):
     big = tmp_path / "big.yaml"
     big.write_text("version: 1\nname: x\nparameters:\n" + "".join(f"  p{i}: 1\n" for i in range(1_000_000)))
-    start = time.monotonic()
+    start = time.process_time()  # CPU time: a guard against runaway work, not a speed target
     with pytest.raises(SpecError, match="larger than 1048576 bytes"):
         ukgen.load_spec(big)
-    assert time.monotonic() - start < 2
+    assert time.process_time() - start < 2
     # a 5000-robot formation from the scaffold is over the size limit too (it is about 2 MB)
     assert len(scaffold_formation(5000, "chain", 2).encode()) > limits.MAX_FILE_BYTES
 
@@ -140,9 +140,9 @@ def test_expression_size_limits(h, pattern):
 
 def test_deep_yaml_is_located():
     text = SYSTEM.replace("  m: 1\n", "  m: " + "[" * 2000 + "]" * 2000 + "\n").replace("HHH", "q1")
-    start = time.monotonic()
+    start = time.process_time()  # CPU time: a guard against runaway work, not a speed target
     fails_fast(text, "  m: [", None, "nested too deeply (at most 32", limit_s=5)
-    assert time.monotonic() - start < 5
+    assert time.process_time() - start < 5
     block = "".join("  " * i + f"k{i}:\n" for i in range(1, 60))
     fails_fast("version: 1\n" + block, "k32:", None, "nested too deeply")
 
