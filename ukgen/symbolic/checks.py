@@ -160,12 +160,14 @@ def _values(exprs: list[sp.Expr], syms: list[sp.Symbol], point: dict) -> list:
 def _check_rows(d) -> None:
     """Reject rows of A that are identically zero (or not finite symbolically)."""
 
+    # one pass over A; the structural zeros can hold neither zoo/nan/oo nor I, so only the
+    # non-zero entries are searched (A is k x n: every entry three times was O(N^2) per search)
     rows = [[e for e in d.A.row(i) if e != 0] for i in range(d.model.k)]
     for i, cm in enumerate(d.model.constraints):
-        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*d.A.row(i), d.b[i], d.c[i]]):
+        if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*rows[i], d.b[i], d.c[i]]):
             raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
                             cm.source.loc, cm.source.path)
-        if any(e.has(sp.I) for e in [*d.A.row(i), d.b[i], d.c[i]]):
+        if any(e.has(sp.I) for e in [*rows[i], d.b[i], d.c[i]]):
             raise SpecError(f"constraint {cm.name!r} has a complex constant (the square root or "
                             f"logarithm of a negative number?)", cm.source.loc, cm.source.path)
         if not rows[i]:
