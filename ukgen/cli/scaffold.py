@@ -17,7 +17,7 @@ What every scaffold guarantees (written as comments at the top of the spec too):
   q0 and where the formation arrives (1.43..2.48, inside the band (1, 4) and off
   its centre, where the band row vanishes); all robots start with one velocity.
   chain, ring: arrivals on every second robot, so sigma_min of the row-normalised
-  A is >= sqrt((1 - c)/6) (>= 0.22 at q0) for every N, at q0 and on the target
+  A is >= sqrt((1 - c)/6) (>= 0.15 at q0, >= 0.22 from N = 6) for every N, at q0 and on the target
   set, whatever the arrival directions (c: |cos| of the band angle at a robot
   without arrival, written into the spec).
   grid: square lattice, arrivals on row 0 and column 0: full row rank at q0 and

@@ -8,10 +8,10 @@ band ``d_min < |p_i - p_j| < d_max`` on ``d = |p_i - p_j|^2``; an arrival constr
 
 What a scaffold guarantees (checked independently by tests/test_scaffold.py for several N):
 
-* **Layout.** Every neighbour spacing is in ``[SPACING_MIN, SPACING]`` = [1.43, 2] at ``q0``, well
+* **Layout.** Every neighbour spacing is in [1.43, 2.48] at ``q0`` (N = 2..1024), well
   inside the band (1, 4) and away from its centre ``sqrt((1 + 16) / 2) = 2.92`` where the band row
   vanishes. Chain: a zig-zag whose bars meet at right angles. Ring (N >= 4): a crown (radii
-  alternating ``R +- h``) whose bars meet at 85-135 degrees; N = 3 is a triangle. Grid: a square
+  alternating ``R +- h``); N = 3 is a triangle. Grid: a square
   lattice (spacing 2) filled row by row.
 * **Targets.** ``target_i = p_i(0) + OFFSET``: the initial formation translated, so at every state
   the formation reaches by translation, with each arrival robot on its arrival circle, every band
@@ -24,8 +24,9 @@ What a scaffold guarantees (checked independently by tests/test_scaffold.py for 
   divided by its norm at that state), ``sigma_min >= sqrt((1 - c) / 6)`` whatever the arrival
   rows' directions (proof: ``|A^T y|`` at a robot without arrival bounds the two band
   coefficients there by ``(1 - c)``; an arrival coefficient is then bounded by the bands at its
-  robot). ``c`` at q0 is written into the spec (0 for chains, <= 0.71 for rings: bound >= 0.22);
-  an arrival robot off its formation place by ``s_arr = 0.25`` turns a band by at most 7.2 degrees,
+  robot). ``c`` at q0 is written into the spec (0 for chains; rings: 0.86 at N = 4, 0.78 at 5,
+  <= 0.71 from N = 6: bound >= 0.15, >= 0.22 from N = 6);
+  an arrival robot off its formation place by ``s_arr = 0.25`` turns a band by at most asin(0.25/1.43) = 10 degrees,
   so the bound holds on the target set with ``c`` evaluated there.
 * **Grid: full row rank at q0 and along the translation, sigma_min decaying like N^-0.7.** Bars
   on the exact lattice act on x along rows and on y along columns only; their null space is the
