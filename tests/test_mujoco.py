@@ -189,8 +189,9 @@ def test_mujoco_plant_refuses_rk45(arm):
         arm.simulate(t_final=0.01, integrator="rk45", plant=MujocoPlant(ARM_XML, arm.spec.coordinates))
 
 
-def test_unstable_mujoco_run_stops_with_an_event(arm, tmp_path):
+def test_unstable_mujoco_run_stops_with_an_event(arm, tmp_path, monkeypatch):
     """MuJoCo resets the state when it finds a bad acceleration; the run stops at the last good sample."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working folder
     xml = tmp_path / "stiff.xml"
     xml.write_text(ARM_XML.read_text().replace('<joint name="q2" type="hinge" axis="0 0 1" pos="0 0 0"/>',
                                                '<joint name="q2" type="hinge" axis="0 0 1" pos="0 0 0" '
