@@ -165,9 +165,11 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
     s["arrival_error_final"] = {}  # |p - target| - radius at t_end: the distance to the circle, < 0 inside
     s["arrival_reached"] = {}
     s["arrival_tol"] = res.arrival_tol
+    points = getattr(res, "points", None)  # each robot's controlled point (wheeled robots: the reference point)
     if res.dim and len(t):
         for a in res.arrivals:
-            p = res.q[-1, a.robot * res.dim:(a.robot + 1) * res.dim]
+            p = (points[-1, a.robot] if points is not None
+                 else res.q[-1, a.robot * res.dim:(a.robot + 1) * res.dim])
             err = float(np.linalg.norm(p - np.array(res.targets_final[a.name])) - a.radius)
             s["arrival_error_final"][a.name] = _f(err)
             s["arrival_reached"][a.name] = bool(err <= res.arrival_tol)
