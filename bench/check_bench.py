@@ -42,7 +42,7 @@ def cli_time(spec: Path) -> dict:
 
 
 def in_process(spec: Path) -> tuple[float, float, str]:
-    from ukgen.analysis.check import check_system
+    from ukgen.analysis.check.run import check_system
     from ukgen.spec.loader import load_spec
 
     s = load_spec(spec)

@@ -30,8 +30,8 @@ class _Bar:
 
 def batched(ctx, chunk: int, steps: int, dt: float) -> float:
     """plant-steps/s of one batched NumPy chunk (context and controller already built)."""
-    from ukgen.analysis.sweep_chunk import run_chunk_numpy, transient_index
-    from ukgen.analysis.sweep_sampling import initial_states, sample
+    from ukgen.analysis.sweep.chunk import run_chunk_numpy, transient_index
+    from ukgen.analysis.sweep.sampling import initial_states, sample
 
     idx = np.arange(chunk)
     values, dq, dqd = sample(ctx.spec, 0, idx)
@@ -44,7 +44,7 @@ def batched(ctx, chunk: int, steps: int, dt: float) -> float:
 
 def single(ctx, samples: int, steps: int, dt: float) -> tuple[float, float]:
     """plant-steps/s of ``ukgen simulate``'s loop per sample: (loop only, with the plant's set-up)."""
-    from ukgen.analysis.sweep_sampling import initial_states, sample
+    from ukgen.analysis.sweep.sampling import initial_states, sample
     from ukgen.sim.integrators import run_rk4
     from ukgen.sim.plant import Plant
 
@@ -69,7 +69,7 @@ def dask_rate(spec, workers: int, samples: int, chunk: int, t_final: float) -> t
     """(plant-steps/s of a warmed campaign, the cluster's start-up + warm-up in s) on a LocalCluster."""
     from dask.distributed import LocalCluster
 
-    from ukgen.analysis.sweep import sweep
+    from ukgen.analysis.sweep.run import sweep
 
     t0 = time.perf_counter()
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
@@ -95,8 +95,8 @@ def main() -> None:
     a = ap.parse_args()
 
     import ukgen
-    from ukgen.analysis.sweep import horizon
-    from ukgen.analysis.sweep_chunk import context_for
+    from ukgen.analysis.sweep.run import horizon
+    from ukgen.analysis.sweep.chunk import context_for
     from ukgen.sim.simulation import generated_controller
 
     spec = ukgen.load(a.spec).spec

@@ -5,8 +5,8 @@
 
 1. Throughput: the same chunk of ``--chunk`` sampled plants (the sweep's own sampling, seed 0) over
    ``--horizon`` seconds at the spec's dt, once with the batched NumPy path
-   (``ukgen.analysis.sweep_chunk.run_chunk_numpy``) and once with the C kernel
-   (``ukgen.analysis.sweep_c.run_chunk_c``), alternating, 3 rounds; prints the plant-steps/s of each
+   (``ukgen.analysis.sweep.chunk.run_chunk_numpy``) and once with the C kernel
+   (``ukgen.analysis.sweep.c_kernel.run_chunk_c``), alternating, 3 rounds; prints the plant-steps/s of each
    and their ratio per round (median), and the largest difference between the two paths' results.
 2. The absolute figure: 10 000 plants x 20 s at dt = 1e-3, C kernel, one process. Without ``--full`` it
    runs ``--plants`` of them over the whole 20 s and extrapolates linearly in the number of plants
@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def _inputs(ctx, seed: int, start: int, B: int):
-    from ukgen.analysis.sweep_sampling import initial_states, sample
+    from ukgen.analysis.sweep.sampling import initial_states, sample
 
     index = np.arange(start, start + B, dtype=np.int64)
     values, dq, dqd = sample(ctx.spec, seed, index)
@@ -48,8 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--full", action="store_true", help="run all 10 000 plants x 20 s (no extrapolation)")
     args = ap.parse_args(argv)
 
-    from ukgen.analysis.sweep_c import horizon_steps, kernel_for, run_chunk_c, transient_index
-    from ukgen.analysis.sweep_chunk import context_for, run_chunk_numpy
+    from ukgen.analysis.sweep.c_kernel import horizon_steps, kernel_for, run_chunk_c, transient_index
+    from ukgen.analysis.sweep.chunk import context_for, run_chunk_numpy
 
     text = Path(args.spec).read_text(encoding="utf-8")
     ctx = context_for(text, args.spec)

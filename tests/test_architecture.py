@@ -152,3 +152,12 @@ def test_architecture_doc_names_every_stage():
     for stage in STAGES:
         where = "ukgen/system.py" if stage == "system" else f"ukgen/{stage}/"
         assert where in text, f"docs/architecture.md does not describe {where}"
+
+
+def test_every_package_is_installed():
+    """pyproject's explicit package list names every package under ukgen/ (a wheel would miss it otherwise)."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {_module_name(p) for p in PKG.rglob("__init__.py")}
+    assert found - listed == set()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import ukgen
-from ukgen.analysis.check import check_system
+from ukgen.analysis.check.run import check_system
 from ukgen.sim.simulation import drop_constraints
 from ukgen.system import System
 

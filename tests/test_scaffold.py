@@ -230,7 +230,6 @@ def test_scaffold_is_well_posed(n_robots, topology, dim):
 @pytest.mark.parametrize("n_robots,topology", [(5, "chain"), (6, "ring"), (6, "grid")])
 def test_numpy_rows_equal_the_derived_A(n_robots, topology):
     """The NumPy rows used above are SymPy's derived A (at q0 and at a target-set state)."""
-    import sympy as sp
 
     spec = parse_spec(scaffold_formation(n_robots, topology, 2), "s.yaml")
     d = derive(build_model(spec))

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 import ukgen
-from ukgen.analysis.sweep import sweep
-from ukgen.analysis.sweep_chunk import context_for, run_chunk_numpy, transient_index
-from ukgen.analysis.sweep_output import sample_rows
-from ukgen.analysis.sweep_sampling import generator, initial_states, sample
+from ukgen.analysis.sweep.run import sweep
+from ukgen.analysis.sweep.chunk import context_for, run_chunk_numpy, transient_index
+from ukgen.analysis.sweep.output import sample_rows
+from ukgen.analysis.sweep.sampling import generator, initial_states, sample
 from ukgen.cli.main import main
 from ukgen.core.errors import SpecError
 from ukgen.sim.integrators import run_rk4

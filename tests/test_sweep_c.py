@@ -21,7 +21,7 @@ import sympy as sp
 
 import ukgen
 from conftest import SPECS, have
-from ukgen.analysis.sweep_c import ChunkKernel, CPlant, chunk_sources
+from ukgen.analysis.sweep.c_kernel import ChunkKernel, CPlant, chunk_sources
 from ukgen.core.errors import UkgenError
 from ukgen.sim.plant import Plant
 from ukgen.spec.loader import load_spec
@@ -313,11 +313,11 @@ def test_sources_deterministic_and_escaped(tmp_path):
 
 
 def test_chunk_c_matches_numpy_sweep_path():
-    """run_chunk_c against the sweep's batched NumPy path (ukgen.analysis.sweep_chunk.run_chunk_numpy, its
+    """run_chunk_c against the sweep's batched NumPy path (ukgen.analysis.sweep.chunk.run_chunk_numpy, its
     own plant and the generated NumPy controller) on the same sampled plants of formation_random."""
-    from ukgen.analysis.sweep_c import run_chunk_c, transient_index
-    from ukgen.analysis.sweep_chunk import context_for, run_chunk_numpy
-    from ukgen.analysis.sweep_sampling import initial_states, sample
+    from ukgen.analysis.sweep.c_kernel import run_chunk_c, transient_index
+    from ukgen.analysis.sweep.chunk import context_for, run_chunk_numpy
+    from ukgen.analysis.sweep.sampling import initial_states, sample
 
     spec = next(p for p in SPECS if p.stem == "formation_random")
     ctx = context_for(spec.read_text(encoding="utf-8"), str(spec))

@@ -23,8 +23,8 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 @command("check", "will this constraint set work? feasibility, rank and domain analysis (IPOPT)")(_add)
 def _run(args: argparse.Namespace) -> int:
-    from ukgen.analysis.check import check_file
-    from ukgen.analysis.check_report import format_text
+    from ukgen.analysis.check.run import check_file
+    from ukgen.analysis.check.report import format_text
 
     status = 0
     for path in args.specs:

@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from ukgen.analysis.check import precheck_line
+from ukgen.analysis.check.run import precheck_line
 from ukgen.cli.main import command, positive_float
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder

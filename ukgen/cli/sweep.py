@@ -1,4 +1,4 @@
-"""``ukgen sweep``: a robustness campaign over a spec's random uncertainty set (see ukgen.analysis.sweep)."""
+"""``ukgen sweep``: a robustness campaign over a spec's random uncertainty set (see ukgen.analysis.sweep.run)."""
 from __future__ import annotations
 
 import argparse
@@ -52,8 +52,8 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 @command("sweep", "Monte-Carlo campaign: N sampled plants of the random uncertainty set in closed loop")(_add)
 def _run(args: argparse.Namespace) -> int:
-    from ukgen.analysis.sweep import sweep
-    from ukgen.analysis.sweep_output import resimulate_worst, write_outputs
+    from ukgen.analysis.sweep.run import sweep
+    from ukgen.analysis.sweep.output import resimulate_worst, write_outputs
     from ukgen.core.errors import UkgenError
     from ukgen.system import load
 

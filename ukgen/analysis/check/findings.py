@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.check_solve import Solution
-from ukgen.analysis.check_types import COND_WARN, VANISH_TOL, Finding, _g, _names
+from ukgen.analysis.check.solve import Solution
+from ukgen.analysis.check.types import COND_WARN, VANISH_TOL, Finding, _g, _names
 
 def initial_findings(ck: Any, findings: list[Finding]) -> dict[str, Any]:
     prob = ck.prob

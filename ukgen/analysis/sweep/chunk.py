@@ -1,9 +1,9 @@
 """One chunk of a sweep: B sampled plants integrated together, reduced to per-plant summaries.
 
 A :class:`ChunkJob` is what an engine ships to a worker (the spec text, the sample indices, the horizon);
-:func:`run_chunk` draws the samples (:mod:`ukgen.analysis.sweep_sampling`), integrates them in one batch
+:func:`run_chunk` draws the samples (:mod:`ukgen.analysis.sweep.sampling`), integrates them in one batch
 (:func:`ukgen.sim.batch_plant.run_rk4_batch` with the generated NumPy controller, or the C chunk kernel
-``ukgen.analysis.sweep_c.run_chunk_c`` for ``controller="c"``) and returns a :class:`ChunkSummary`:
+``ukgen.analysis.sweep.c_kernel.run_chunk_c`` for ``controller="c"``) and returns a :class:`ChunkSummary`:
 per-plant figures and a decimated ``||beta||(t)``, never trajectories. The per-process
 :class:`SweepContext` (spec, derivation, controller, plant) is built once per worker and cached.
 """
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from ukgen.analysis.sweep_sampling import initial_states, sample
+from ukgen.analysis.sweep.sampling import initial_states, sample
 from ukgen.sim.batch_plant import BatchPlant, run_rk4_batch
 from ukgen.sim.result import ERROR_BITS
 from ukgen.sim.simulation import _bands_and_arrivals, generated_controller
@@ -171,7 +171,7 @@ def run_chunk(job: ChunkJob) -> ChunkSummary:
     values, dq, dqd = sample(ctx.spec, job.seed, index)
     y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)
     if job.controller == "c":
-        from ukgen.analysis.sweep_c import run_chunk_c  # helper H3's C chunk kernel
+        from ukgen.analysis.sweep.c_kernel import run_chunk_c  # helper H3's C chunk kernel
 
         fields = run_chunk_c(ctx, index, values, y0, job.steps, job.dt, job.every, job.k_transient)
         out = fields if isinstance(fields, ChunkSummary) else ChunkSummary(**fields)

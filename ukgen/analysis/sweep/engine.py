@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ukgen.analysis.sweep_chunk import ChunkJob, ChunkSummary, run_chunk
+from ukgen.analysis.sweep.chunk import ChunkJob, ChunkSummary, run_chunk
 from ukgen.core.errors import UkgenError
 
 ENGINES = ("local", "dask")

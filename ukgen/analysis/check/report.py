@@ -1,7 +1,7 @@
 """The text form of a ``ukgen check`` report (the JSON form is :meth:`CheckReport.as_dict`)."""
 from __future__ import annotations
 
-from ukgen.analysis.check_types import CheckReport, _g
+from ukgen.analysis.check.types import CheckReport, _g
 
 
 def format_text(rep: CheckReport) -> str:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.sweep import SweepResult
+from ukgen.analysis.sweep.run import SweepResult
 from ukgen.sim.batch_plant import STOP_KINDS
 
 
@@ -85,7 +85,7 @@ def write_outputs(res: SweepResult, out: Path, plots: bool = True) -> dict[str, 
     files["summary"] = out / "summary.json"
     files["summary"].write_text(json.dumps(res.summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     if plots and len(res.columns["index"]):
-        from ukgen.analysis.sweep_plots import plot_all
+        from ukgen.analysis.sweep.plots import plot_all
 
         files.update(plot_all(res, table, out))
     return files
@@ -94,8 +94,8 @@ def write_outputs(res: SweepResult, out: Path, plots: bool = True) -> dict[str, 
 def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "numpy") -> list[Path]:
     """Re-simulate the ``k`` worst plants in full with ``ukgen simulate``'s machinery (their sampled random
     values and initial state), each into ``out/worst/RANK_iINDEX/``."""
-    from ukgen.analysis.sweep_chunk import context_for
-    from ukgen.analysis.sweep_resim import SampledPlant
+    from ukgen.analysis.sweep.chunk import context_for
+    from ukgen.analysis.sweep.resim import SampledPlant
     from ukgen.sim.report import write_outputs as write_sim
     from ukgen.sim.simulation import simulate
 

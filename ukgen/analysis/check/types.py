@@ -1,4 +1,4 @@
-"""The report of ``ukgen check`` (:mod:`ukgen.analysis.check`): findings, the JSON interface, thresholds."""
+"""The report of ``ukgen check`` (:mod:`ukgen.analysis.check.run`): findings, the JSON interface, thresholds."""
 from __future__ import annotations
 
 import math

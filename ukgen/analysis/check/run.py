@@ -28,10 +28,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ukgen.analysis.check_findings import initial_findings, vanishing_findings, velocity_findings
-from ukgen.analysis.check_problem import Problem, Row, build_problem
-from ukgen.analysis.check_solve import Solution, Solvers
-from ukgen.analysis.check_types import (FEAS_TOL, SIGMA_WARN, VANISH_TOL, CheckReport, Finding, _g,
+from ukgen.analysis.check.findings import initial_findings, vanishing_findings, velocity_findings
+from ukgen.analysis.check.problem import Problem, Row, build_problem
+from ukgen.analysis.check.solve import Solution, Solvers
+from ukgen.analysis.check.types import (FEAS_TOL, SIGMA_WARN, VANISH_TOL, CheckReport, Finding, _g,
                                         _names, digits_apart)
 from ukgen.spec.loader import Spec, load_spec, parse_spec
 from ukgen.symbolic.model import Model, build_model

@@ -1,4 +1,4 @@
-"""The constraint rows of a model as CasADi functions, for ``ukgen check`` (:mod:`ukgen.analysis.check`).
+"""The constraint rows of a model as CasADi functions, for ``ukgen check`` (:mod:`ukgen.analysis.check.run`).
 
 Everything is lowered from the neutral expression tree (:mod:`ukgen.spec.expr`), never from strings,
 at the nominal parameter values. For every row ``i`` it provides

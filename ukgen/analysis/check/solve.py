@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ukgen.analysis.check_problem import Problem
+from ukgen.analysis.check.problem import Problem
 
 #: IPOPT silenced (no banner, no timing lines), tight tolerance (a rest residual is decided at 1e-6)
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-14,

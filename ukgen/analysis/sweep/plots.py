@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ukgen.analysis.sweep import SweepResult
+from ukgen.analysis.sweep.run import SweepResult
 
 _FLOOR = 1e-16
 

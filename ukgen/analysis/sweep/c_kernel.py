@@ -336,12 +336,12 @@ class CPlant:
 
 
 #: the kernel's stop codes (CHUNK_STOPS order) -> the sweep's (0 none, 1 nonfinite_state, 2 plant_singular,
-#: 3 nonfinite_control; see ukgen.analysis.sweep_chunk.ChunkSummary)
+#: 3 nonfinite_control; see ukgen.analysis.sweep.chunk.ChunkSummary)
 _SWEEP_STOP = np.array([0, 3, 1, 2], dtype=np.int8)
 
 
 def kernel_for(ctx) -> ChunkKernel:
-    """The compiled kernel of a sweep context (``ukgen.analysis.sweep_chunk.SweepContext``), built once per
+    """The compiled kernel of a sweep context (``ukgen.analysis.sweep.chunk.SweepContext``), built once per
     process and kept in ``ctx.scratch``."""
     kern = ctx.scratch.get("sweep_c")
     if kern is None:
@@ -354,7 +354,7 @@ def run_chunk_c(ctx, index: np.ndarray, values: np.ndarray, y0: np.ndarray, step
                 k_transient: int) -> dict[str, np.ndarray]:
     """One sweep chunk in C: ``values`` ``(B, R)`` random values in spec order, ``y0`` ``(B, 2n + nalpha)``.
 
-    Returns the fields of ``ukgen.analysis.sweep_chunk.ChunkSummary`` as a dict (that module calls this one,
+    Returns the fields of ``ukgen.analysis.sweep.chunk.ChunkSummary`` as a dict (that module calls this one,
     so it wraps the dict itself: importing it here would be an import cycle)."""
     kern = kernel_for(ctx)
     src = kern.sources

@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.sweep_chunk import ChunkJob
-from ukgen.analysis.sweep_engine import EngineRun
+from ukgen.analysis.sweep.chunk import ChunkJob
+from ukgen.analysis.sweep.engine import EngineRun
 from ukgen.spec.loader import Spec
 
 
@@ -68,7 +68,7 @@ def _quantiles(x: np.ndarray) -> dict[str, float | None]:
 
 def summarize(res: Any, run: EngineRun, jobs: list[ChunkJob], samples: int, seed: int, chunk: int,
               controller: str, steps: int, beta_tol: float, wall: float, t_transient: float) -> dict[str, Any]:
-    """``summary.json`` of a :class:`ukgen.analysis.sweep.SweepResult` ``res``: counts, the pass fraction, quantiles, the worst plant, throughput, engine facts."""
+    """``summary.json`` of a :class:`ukgen.analysis.sweep.run.SweepResult` ``res``: counts, the pass fraction, quantiles, the worst plant, throughput, engine facts."""
     c = res.columns
     done = len(c["index"])
     plant_steps = int(np.sum(np.rint(c["t_end"] / res.dt))) if done else 0

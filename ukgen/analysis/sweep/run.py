@@ -2,10 +2,10 @@
 closed loop with the generated controller, reduced to per-plant figures and an envelope of ``||beta||``.
 
 Plant ``i`` draws its values from ``numpy.random.SeedSequence(seed).spawn(N)[i]``
-(:mod:`ukgen.analysis.sweep_sampling`); chunks of ``chunk`` plants are integrated together in one batch
-(:mod:`ukgen.analysis.sweep_chunk`, the same zero-order-hold RK4 as ``ukgen simulate``) on an engine
-(:mod:`ukgen.analysis.sweep_engine`), so the rows are the same for any chunk size, worker count or engine.
-Files and plots: :mod:`ukgen.analysis.sweep_output`.
+(:mod:`ukgen.analysis.sweep.sampling`); chunks of ``chunk`` plants are integrated together in one batch
+(:mod:`ukgen.analysis.sweep.chunk`, the same zero-order-hold RK4 as ``ukgen simulate``) on an engine
+(:mod:`ukgen.analysis.sweep.engine`), so the rows are the same for any chunk size, worker count or engine.
+Files and plots: :mod:`ukgen.analysis.sweep.output`.
 
 A plant *passes* when it completed the horizon and ``max ||beta||`` after the transient (the first 25 % of
 the horizon, as in ``ukgen simulate``) is at most ``beta_tol``. A plant that blows up (non-finite state,
@@ -20,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.sweep_chunk import (
+from ukgen.analysis.sweep.chunk import (
     TRANSIENT_FRACTION,
     ChunkJob,
     ChunkSummary,
     transient_index,
 )
-from ukgen.analysis.sweep_engine import EngineRun, execute
+from ukgen.analysis.sweep.engine import EngineRun, execute
 from ukgen.core.errors import UkgenError
 from ukgen.sim.batch_plant import STOP_KINDS
 from ukgen.sim.result import STATUS_EVENTS
@@ -139,7 +139,7 @@ def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
         "band_d_min": _cat(res, "band_d_min"), "band_d_max": _cat(res, "band_d_max"),
     }
     env = _cat(res, "envelope", G).reshape(len(idx), G)
-    from ukgen.analysis.sweep_metrics import arrival_errors, band_margins, plant_events
+    from ukgen.analysis.sweep.metrics import arrival_errors, band_margins, plant_events
 
     ctx_bands, arrivals = _geometry(spec)
     cols["arrival_error"] = arrival_errors(spec, arrivals, cols["y_final"], cols["t_end"])
@@ -150,7 +150,7 @@ def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
         passed = cols["completed"] & np.isfinite(bmax) & (bmax <= beta_tol)
     t_grid = np.arange(G) * every * h
     result = SweepResult(spec, cols, names, t_grid, env, {}, passed, events, h, T)
-    from ukgen.analysis.sweep_metrics import summarize
+    from ukgen.analysis.sweep.metrics import summarize
 
     result.summary = summarize(result, run, jobs, samples, seed, chunk, controller, steps, beta_tol, wall,
                                TRANSIENT_FRACTION * T)
@@ -158,7 +158,7 @@ def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
 
 
 def _geometry(spec: Spec):
-    from ukgen.analysis.sweep_chunk import context_for
+    from ukgen.analysis.sweep.chunk import context_for
 
     ctx = context_for(spec.text, spec.file)
     return ctx.bands, ctx.arrivals
