@@ -8,8 +8,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ukgen.core.errors import UkgenError
+
 if TYPE_CHECKING:
     from ukgen.sim.plant import Plant
+
+
+def horizon_steps(t_final: float, dt: float) -> int:
+    """The number of steps ``ukgen simulate`` (and ``ukgen sweep``) takes for ``t_final`` at ``dt``: the
+    nearest integer when ``steps * dt`` hits ``t_final`` to 1e-9 relative, else rounded up."""
+    if not (t_final > 0 and dt > 0 and math.isfinite(t_final) and math.isfinite(dt)):
+        raise UkgenError("t_final and dt must be positive")
+    if dt > t_final:
+        raise UkgenError(f"dt = {dt:g} is larger than t_final = {t_final:g}")
+    steps = int(round(t_final / dt))
+    if abs(steps * dt - t_final) > 1e-9 * t_final:
+        steps = int(math.ceil(t_final / dt))
+    return steps
 
 
 def progress_bar(total: int, enabled: bool | None, desc: str):

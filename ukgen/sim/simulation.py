@@ -60,7 +60,6 @@ Metrics (``summary.json``):
 from __future__ import annotations
 
 import io
-import math
 import time
 from pathlib import Path
 from typing import Sequence
@@ -71,7 +70,7 @@ import sympy as sp
 from ukgen.symbolic.derivation import Derivation, derive
 from ukgen.core.errors import UkgenError
 from ukgen.sim.events import force_growth_events
-from ukgen.sim.integrators import progress_bar, run_rk4, run_rk45
+from ukgen.sim.integrators import horizon_steps, progress_bar, run_rk4, run_rk45
 from ukgen.sim.plant import Plant
 from ukgen.sim.actuated import ActuatedController, NaturalPlant, finish, is_actuated, limit_values
 from ukgen.sim.report import summarize
@@ -228,13 +227,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     sim = spec.simulation
     T = float(t_final if t_final is not None else sim.t_final)
     h = float(dt if dt is not None else sim.dt)
-    if not (T > 0 and h > 0 and math.isfinite(T) and math.isfinite(h)):
-        raise UkgenError("t_final and dt must be positive")
-    if h > T:
-        raise UkgenError(f"dt = {h:g} is larger than t_final = {T:g}")
-    steps = int(round(T / h))
-    if abs(steps * h - T) > 1e-9 * T:
-        steps = int(math.ceil(T / h))
+    steps = horizon_steps(T, h)
     drop = list(dict.fromkeys(drop))
     all_names = [c.name for c in spec.constraints]
     if ctrl is None:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ukgen.codegen.plant_c import CHUNK_STOPS, CHUNK_SUMMARY, emit_chunk_c, emit_plant_c
 from ukgen.core.errors import UkgenError
+from ukgen.sim.integrators import horizon_steps
 from ukgen.sim.report import TRANSIENT_FRACTION
 from ukgen.spec.loader import Spec, load_spec
 from ukgen.symbolic.derivation import Derivation, derive
@@ -97,18 +98,6 @@ def chunk_sources(spec: Spec | str | Path, derivation: Derivation | None = None,
         alpha0=tuple(float(a) for a in plan.alpha0), t_final=float(sim.t_final), dt=float(sim.dt),
         q0=tuple(float(x) for x in sim.q0), qd0=tuple(float(x) for x in (sim.qd0 or [0.0] * n)),
     )
-
-
-def horizon_steps(t_final: float, dt: float) -> int:
-    """The number of steps ``ukgen simulate`` takes for ``t_final`` at ``dt`` (same rule)."""
-    if not (t_final > 0 and dt > 0 and math.isfinite(t_final) and math.isfinite(dt)):
-        raise UkgenError("t_final and dt must be positive")
-    if dt > t_final:
-        raise UkgenError(f"dt = {dt:g} is larger than t_final = {t_final:g}")
-    steps = int(round(t_final / dt))
-    if abs(steps * dt - t_final) > 1e-9 * t_final:
-        steps = int(math.ceil(t_final / dt))
-    return steps
 
 
 def transient_index(steps: int, dt: float, t_transient: float) -> int:

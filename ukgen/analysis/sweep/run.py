@@ -29,6 +29,7 @@ from ukgen.analysis.sweep.chunk import (
 from ukgen.analysis.sweep.engine import EngineRun, execute
 from ukgen.core.errors import UkgenError
 from ukgen.sim.batch_plant import STOP_KINDS
+from ukgen.sim.integrators import horizon_steps
 from ukgen.sim.result import STATUS_EVENTS
 from ukgen.spec.loader import Spec
 
@@ -67,14 +68,7 @@ def horizon(spec: Spec, t_final: float | None, dt: float | None) -> tuple[float,
     """(T, dt, steps) exactly as ``ukgen simulate`` rounds them."""
     T = float(t_final if t_final is not None else spec.simulation.t_final)
     h = float(dt if dt is not None else spec.simulation.dt)
-    if not (T > 0 and h > 0 and math.isfinite(T) and math.isfinite(h)):
-        raise UkgenError("t_final and dt must be positive")
-    if h > T:
-        raise UkgenError(f"dt = {h:g} is larger than t_final = {T:g}")
-    steps = round(T / h)
-    if abs(steps * h - T) > 1e-9 * T:
-        steps = math.ceil(T / h)
-    return T, h, steps
+    return T, h, horizon_steps(T, h)
 
 
 def plan_jobs(spec: Spec, samples: int, seed: int, chunk: int, steps: int, dt: float, T: float,
