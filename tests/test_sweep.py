@@ -371,6 +371,14 @@ def test_cli_outputs_and_worst(tmp_path):
     assert main(["sweep", str(EXAMPLE), "--samples", "2", "--workers", "2"]) == 2  # needs --engine dask
 
 
+def _default_sigint() -> None:
+    """CI may start the suite as a background job, with SIGINT ignored; a child inherits that and Python
+    then never raises KeyboardInterrupt. Restore the default so the test sends a real Ctrl-C."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_writes_the_finished_chunks(tmp_path):
     """SIGINT to a running ``ukgen sweep``: exit 130, the chunks finished so far are in the files."""
     import json
@@ -380,7 +388,8 @@ def test_ctrl_c_writes_the_finished_chunks(tmp_path):
     out = tmp_path / "sw"
     p = subprocess.Popen([sys.executable, "-m", "ukgen", "sweep", str(EXAMPLE), "--samples", "20000", "--chunk", "2",
                           "--t-final", "0.05", "--out", str(out), "--no-plots", "--progress"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path,
+                         preexec_fn=_default_sigint)
     try:
         os.set_blocking(p.stderr.fileno(), False)
         seen = b""

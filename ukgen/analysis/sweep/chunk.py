@@ -47,7 +47,7 @@ class ChunkJob:
 
 @dataclass
 class ChunkSummary:
-    """Per-plant results of one chunk (arrays over the batch; see /tmp/team/sweep_interface.md)."""
+    """Per-plant results of one chunk: arrays over the batch, one entry per plant (envelope: decimated ||beta||)."""
 
     index: np.ndarray
     completed: np.ndarray
