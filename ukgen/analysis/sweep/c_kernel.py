@@ -35,10 +35,13 @@ from ukgen.symbolic.derivation import Derivation, derive
 from ukgen.symbolic.model import build_model
 from ukgen.synthesis.controller import Plan, synthesize
 
-#: -O3 on top of compile_shared's -std=c99 -O2: about 10 % fewer instructions per plant-step (measured with
-#: callgrind on formation_random); no fast-math, so every operation is rounded as written (ISO C mode keeps
-#: -ffp-contract=off: no fused multiply-adds either)
-KERNEL_FLAGS = ("-O3",)
+#: On top of compile_shared's -std=c99 -O2 -fPIC: -O3, and -fno-semantic-interposition so that the
+#: controller and plant functions (extern in their own files, included here) may be inlined into the
+#: time loop although the library is position-independent: without it GCC keeps every call, and
+#: callgrind counts 1625 instructions per plant-step on formation_random instead of 1312 (results are
+#: bit-identical). No fast-math, so every operation is rounded as written (ISO C mode keeps
+#: -ffp-contract=off: no fused multiply-adds either); no -march, so a cached library runs on any x86-64.
+KERNEL_FLAGS = ("-O3", "-fno-semantic-interposition")
 #: default number of envelope intervals (the envelope has about this many + 1 points)
 ENVELOPE_POINTS = 500
 
