@@ -371,6 +371,35 @@ def test_cli_outputs_and_worst(tmp_path):
     assert main(["sweep", str(EXAMPLE), "--samples", "2", "--workers", "2"]) == 2  # needs --engine dask
 
 
+def test_worst_with_the_c_controller_compiles_once(tmp_path, monkeypatch):
+    """``--worst K --controller c``: one C controller for the K re-simulations (stateless: alpha_hat is in
+    the state), and each re-simulation still reproduces its plant's row of the C sweep."""
+    import json
+
+    import ukgen.sim.simulation as simulation
+
+    calls = []
+    real = simulation.generated_controller
+
+    def counting(*a, **kw):
+        calls.append(kw.get("kind", a[1] if len(a) > 1 else "numpy"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(simulation, "generated_controller", counting)
+    out = tmp_path / "swc"
+    rc = main(["sweep", str(EXAMPLE), "--samples", "4", "--chunk", "4", "--t-final", "0.1", "--worst", "3",
+               "--controller", "c", "--no-plots", "--out", str(out)])
+    assert rc == 0
+    assert calls == ["c"]
+    rows = {int(r["index"]): r for r in np.genfromtxt(out / "samples.csv", delimiter=",", names=True)}
+    folders = sorted((out / "worst").iterdir())
+    assert len(folders) == 3
+    for f in folders:
+        ws = json.loads((f / "summary.json").read_text())
+        i = int(f.name.split("_i")[1])
+        assert abs(ws["beta_norm_max_after_transient"] - rows[i]["beta_norm_max_after_transient"]) < 1e-12
+
+
 def _default_sigint() -> None:
     """CI may start the suite as a background job, with SIGINT ignored; a child inherits that and Python
     then never raises KeyboardInterrupt. Restore the default so the test sends a real Ctrl-C."""

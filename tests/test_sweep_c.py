@@ -21,7 +21,7 @@ import sympy as sp
 
 import ukgen
 from conftest import SPECS, have
-from ukgen.analysis.sweep.c_kernel import ChunkKernel, CPlant, chunk_sources
+from ukgen.analysis.sweep.c_kernel import KERNEL_FLAGS, ChunkKernel, CPlant, chunk_sources
 from ukgen.core.errors import UkgenError
 from ukgen.sim.plant import Plant
 from ukgen.spec.loader import load_spec
@@ -36,9 +36,10 @@ def _plain(path) -> bool:
 
 PLANT_SPECS = [p for p in SPECS if _plain(p)]
 PLANT_IDS = [p.stem for p in PLANT_SPECS]
-#: compiled for real at the kernel's -O3 (inlining brings warnings such as maybe-uninitialized that
+#: compiled for real with the kernel's flags (inlining brings warnings such as maybe-uninitialized that
 #: -fsyntax-only never sees)
-WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wunused", "-O3", "-c", "-o", "/dev/null"]
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wunused", "-fPIC", *KERNEL_FLAGS,
+        "-c", "-o", "/dev/null"]
 _CACHE: dict[str, tuple] = {}
 
 

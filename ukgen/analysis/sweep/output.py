@@ -97,16 +97,18 @@ def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "num
     from ukgen.analysis.sweep.chunk import context_for
     from ukgen.analysis.sweep.resim import SampledPlant
     from ukgen.sim.report import write_outputs as write_sim
-    from ukgen.sim.simulation import simulate
+    from ukgen.sim.simulation import generated_controller, simulate
 
     ctx = context_for(res.spec.text, res.spec.file)  # the derivation (and controller) the sweep used here
+    # one controller for all K runs (it is stateless: alpha_hat is part of the simulated state)
+    ctrl = ctx.ctrl if controller == "numpy" and ctx.ctrl is not None else generated_controller(res.spec, controller)
     folders = []
     c = res.columns
     for rank, j in enumerate(res.worst(k), start=1):
         plant = SampledPlant(res.spec, int(c["index"][j]), dict(zip(res.random_names, map(float, c["values"][j]))),
                              c["dq0"][j], c["dqd0"][j], derivation=ctx.d)
         sim = simulate(res.spec, controller=controller, t_final=res.t_final, dt=res.dt, progress=False,
-                       derivation=ctx.d, plant=plant, ctrl=ctx.ctrl if controller == "numpy" else None)
+                       derivation=ctx.d, plant=plant, ctrl=ctrl)
         folder = out / "worst" / f"{rank:02d}_i{int(c['index'][j])}"
         folder.mkdir(parents=True, exist_ok=True)
         write_sim(sim, folder)
