@@ -65,7 +65,7 @@ CASADI_MACROS = frozenset(
 #: Suffixes of the macros each generated header and source define, after ``NAME_`` (upper case).
 GENERATED_MACRO_SUFFIXES = (
     "H", "NQ", "NC", "NALPHA", "NPARAMS", "ZERO_TOL", "RANK_TOL", "FAST_RANK_TOL", "DAMPING", "COND_TOL",
-    "LIKELY", "UNLIKELY", "ERRORS", "NGUARD", "CASADI_H", "CASADI_NQ", "CASADI_NC", "CASADI_NALPHA",
+    "LIKELY", "UNLIKELY", "ERRORS", "NGUARD", "WORK_SIZE", "CASADI_H", "CASADI_NQ", "CASADI_NC", "CASADI_NALPHA",
 )
 
 
