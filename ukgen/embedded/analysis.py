@@ -288,8 +288,30 @@ def parse_disassembly(text: str) -> CallGraph:
     jump into a shared tail such as libgcc's soft-float routines), and falling off the end
     of a function into the next one (hand-written assembly with several entry points).
     Branches are counted like calls, which over-estimates by at most the caller's frame.
+
+    A branch target is the function whose code contains the target *address* (the last function
+    header at or below it), not objdump's ``<label+offset>``: objdump labels an address with the
+    nearest symbol below it, which can be an absolute linker symbol (the image is larger than 16 kB,
+    so ``STACK_SIZE = 0x4000`` names addresses inside a libgcc routine) rather than the function.
     """
+    import bisect
+
     g = CallGraph()
+    starts: list[tuple[int, str]] = sorted((int(m.group(1), 16), m.group(2)) for m in
+                                           (_FUNC_HDR.match(ln) for ln in text.splitlines()) if m)
+    addrs = [a for a, _ in starts]
+
+    def target(ops: str) -> str | None:
+        t = _TARGET.search(ops)
+        if t is None:
+            return None
+        a = re.match(r"(?:[^,]*,\s*)?([0-9a-f]+)\s+<", ops)  # "4114 <f+0x14>" or "r3, 4114 <f+0x14>" (cbz)
+        if a is not None:
+            i = bisect.bisect_right(addrs, int(a.group(1), 16)) - 1
+            if i >= 0:
+                return starts[i][1]
+        return t.group(1)
+
     order: list[str] = []
     last: dict[str, tuple[str, str]] = {}
     cur: str | None = None
@@ -320,16 +342,16 @@ def parse_disassembly(text: str) -> CallGraph:
         elif base in ("str", "strd", "vstr") and re.search(r"\[sp,\s*#-\d+\]!", ops):
             fr.size += int(re.search(r"#-(\d+)", ops).group(1))
         elif base in ("bl", "blx") and "<" in ops:
-            t = _TARGET.search(ops)
-            if t and t.group(1) != cur:
-                g.add_call(cur, t.group(1))
+            t = target(ops)
+            if t and t != cur:
+                g.add_call(cur, t)
         elif base == "blx" or (base == "bx" and not ops.startswith("lr")) or \
                 (base in ("mov", "ldr") and ops.startswith("pc") and "[sp]" not in ops):
             g.indirect.add(cur)
         elif re.fullmatch(r"(b|cbz|cbnz)(eq|ne|cs|hs|cc|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le|al)?", base) and "<" in ops:
-            t = _TARGET.search(ops)
-            if t and t.group(1) != cur:
-                g.add_call(cur, t.group(1))  # tail call or jump into another function's code
+            t = target(ops)
+            if t and t != cur:
+                g.add_call(cur, t)  # tail call or jump into another function's code
     for fn, nxt in zip(order, order[1:]):
         if fn in last and not _is_terminator(*last[fn]):
             g.add_call(fn, nxt)  # falls through into the next function
