@@ -283,10 +283,10 @@ class CController:
     def control(self, t, q, qd, alpha_hat, params=None):
         """(tau, beta, alpha_hat_dot, status) for one state, or for a batch on the trailing axis
         (``q``, ``qd`` of shape ``(NQ, B)``; ``t`` scalar or ``(B,)``; ``alpha_hat`` ``(NALPHA,)`` or
-        ``(NALPHA, B)``): then the loop runs in C and ``status`` is an int array of shape ``(B,)``."""
+        ``(NALPHA, B)``): then the loop runs in C and ``status`` is an int array of shape ``(B,)``.
+        A spec with ``actuators`` (``NU > 0``) returns ``(u, tau, beta, alpha_hat_dot, status)``, ``u`` of
+        shape ``(NU,)`` or ``(NU, B)``, like its NumPy module."""
         if np.ndim(q) == 2 or np.ndim(qd) == 2:
-            if self.NU:
-                raise ValueError("batched calls of a controller with actuators: use the NumPy module")
             return self._control_batch(t, q, qd, alpha_hat, params)
         tau = np.zeros(self.NQ, self.dtype)
         beta = np.zeros(self.NC, self.dtype)
@@ -316,8 +316,10 @@ class CController:
         beta = np.zeros((B, self.NC), self.dtype)
         ahd = np.zeros((B, self.NALPHA), self.dtype)
         status = np.zeros(B, np.int32)
-        self._batch()(B, tt, Q, QD, AL, ctypes.byref(self._params(params)), tau, beta, ahd, status)
-        return tau.T.astype(float), beta.T.astype(float), ahd.T.astype(float), status.astype(np.int64)
+        u = [np.zeros((B, self.NU), self.dtype)] if self.NU else []  # actuators: (u, tau, beta, ...)
+        self._batch()(B, tt, Q, QD, AL, ctypes.byref(self._params(params)), *u, tau, beta, ahd, status)
+        return (*[x.T.astype(float) for x in u], tau.T.astype(float), beta.T.astype(float), ahd.T.astype(float),
+                status.astype(np.int64))
 
     def _batch(self):
         """``NAME_control_batch``: a loop over ``NAME_control`` in a runtime-only translation unit that
@@ -325,14 +327,17 @@ class CController:
         if self._batch_lib is None:
             c_name, c_bytes, h_bytes, flags = self._sources
             n = self.name
+            # a spec with actuators: NAME_control(..., u, tau, beta, alpha_hat_dot), u of NU per state
+            u_par = f"{n}_real *u, " if self.NU else ""
+            u_arg = f"u + i * {self.NU}, " if self.NU else ""
             wrapper = (f"/* runtime-only: a batch loop over {n}_control (see ukgen.codegen.runtime) */\n"
                        f'#include "{c_name}"\n'
                        f"void {n}_control_batch(int nb, const {n}_real *t, const {n}_real *q, const {n}_real *qd,\n"
-                       f"    const {n}_real *alpha_hat, const {n}_params *p, {n}_real *tau, {n}_real *beta,\n"
+                       f"    const {n}_real *alpha_hat, const {n}_params *p, {u_par}{n}_real *tau, {n}_real *beta,\n"
                        f"    {n}_real *alpha_hat_dot, int *status)\n{{\n"
                        f"    int i;\n    for (i = 0; i < nb; ++i) {{\n"
                        f"        status[i] = {n}_control(t[i], q + i * {self.NQ}, qd + i * {self.NQ},\n"
-                       f"            alpha_hat + i * {self.NALPHA}, p, tau + i * {self.NQ}, beta + i * {self.NC},\n"
+                       f"            alpha_hat + i * {self.NALPHA}, p, {u_arg}tau + i * {self.NQ}, beta + i * {self.NC},\n"
                        f"            alpha_hat_dot + i * {self.NALPHA});\n    }}\n}}\n")
             with tempfile.TemporaryDirectory(prefix="ukgen-batch-") as tmp:
                 folder = Path(tmp)
@@ -344,7 +349,8 @@ class CController:
             fn = getattr(lib, f"{n}_control_batch")
             ptr = np.ctypeslib.ndpointer(dtype=self.dtype, flags="C_CONTIGUOUS")
             iptr = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
-            fn.argtypes = [ctypes.c_int, ptr, ptr, ptr, ptr, ctypes.POINTER(self._Params), ptr, ptr, ptr, iptr]
+            fn.argtypes = [ctypes.c_int, ptr, ptr, ptr, ptr, ctypes.POINTER(self._Params), *([ptr] if self.NU else []),
+                           ptr, ptr, ptr, iptr]
             fn.restype = None
             self._batch_lib = lib
             self._batch_fn = fn
