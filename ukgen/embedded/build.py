@@ -133,7 +133,8 @@ def build_image(files: dict[str, str], precision: str, states: Sequence, workdir
     support = copy_support(work)
     nq = _macro(header, f"{name.upper()}_NQ")
     nalpha = _macro(header, f"{name.upper()}_NALPHA")
-    (work / "main.c").write_text(generate_test_program(name, precision, states, nq, nalpha, measure_stack),
+    nu = actuator_inputs(header, name)
+    (work / "main.c").write_text(generate_test_program(name, precision, states, nq, nalpha, measure_stack, nu=nu),
                                  encoding="utf-8")
 
     use_ci = _supports_callgraph_info(gcc, work)
@@ -157,6 +158,14 @@ def _macro(header: str, macro: str) -> int:
     if m is None:
         raise UkgenError(f"the generated header does not define {macro}")
     return int(m.group(1))
+
+
+def actuator_inputs(header: str, name: str) -> int:
+    """``NAME_NU`` of a spec with ``actuators`` (control and step then take ``u[]`` before ``tau[]``),
+    0 for a header without it (the four-output form)."""
+    if re.search(rf"^\s*#\s*define\s+{re.escape(name.upper())}_NU\b", header, re.M) is None:
+        return 0
+    return _macro(header, f"{name.upper()}_NU")
 
 
 _CI_SUPPORT: dict[str, bool] = {}
@@ -197,7 +206,7 @@ def run_on_qemu(spec_path: str | None, precision: str, states: Sequence, files: 
     """Evaluate the generated entry points on QEMU at ``states``.
 
     ``states`` are ``(t, q, qd)`` (alpha_hat = the spec's default) or ``(t, q, qd, alpha_hat)``.
-    Returns the parsed outputs (``.tau``, ``.beta``, ``.alpha_hat_dot``, ``.control_status``,
+    Returns the parsed outputs (``.u`` for a spec with ``actuators``, else None; ``.tau``, ``.beta``, ``.alpha_hat_dot``, ``.control_status``,
     ``.values[kind]``, ``.status[kind]``, ``.stack``), values as float64 arrays of shape
     (states, size). ``files`` skips the generation step (already generated sources).
     """

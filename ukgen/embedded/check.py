@@ -40,6 +40,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from ukgen.embedded.analysis import CallGraph, StackResult, SymbolRow, Totals, _union_length, size_report, stack_analysis
 from ukgen.embedded.opcount import OpCount, count_ops, generator_op_count
 from ukgen.embedded.build import _DOUBLE_HELPER, CFLAGS, Image, build_image, generate_files, require_tools, run_image
@@ -73,6 +75,14 @@ class EmbedReport:
     #: float image: worst relative tau error against the double C at the same (float-rounded)
     #: inputs, over the states where the target returned status 0
     float_error_worst: float | None = None
+    #: NAME_NU of a spec with ``actuators`` (0: the four-output form)
+    inputs: int = 0
+    #: float image, spec with actuators: worst relative u error against the double C (same states)
+    float_u_error_worst: float | None = None
+    #: states compared with the host NumPy module, and the worst relative tau (u) error there
+    numpy_states: int | None = None
+    numpy_error_worst: float | None = None
+    numpy_u_error_worst: float | None = None
 
     def to_json(self) -> dict:
         def rowd(r: SymbolRow) -> dict:
@@ -89,6 +99,9 @@ class EmbedReport:
             "double_helper_flash": self.double_helper_flash,
             "qemu_states": self.qemu_states, "qemu_status": self.qemu_status, "errors": self.errors,
             "host_status_agrees": self.host_status_agrees, "float_error_worst": self.float_error_worst,
+            "inputs": self.inputs, "float_u_error_worst": self.float_u_error_worst,
+            "numpy_states": self.numpy_states, "numpy_error_worst": self.numpy_error_worst,
+            "numpy_u_error_worst": self.numpy_u_error_worst,
             "ok": not self.errors,
         }
 
@@ -116,22 +129,51 @@ def embed_check(spec_path: str | None, precision: str = "float", files: dict[str
     return rep
 
 
-#: float status 0 promises a relative tau error within this of the double result (README "Numerics")
+#: float status 0 promises a relative tau error within this of the double result (README "Numerics");
+#: for a spec with ``actuators`` the same bound is checked on ``u`` (docs/wheeled.md "Embedded")
 FLOAT_TAU_BOUND = 1e-3
+#: the double image against the host NumPy module (a separate emitter, double precision, other
+#: evaluation order) at the same inputs: relative error of tau (and u) at states where both agree
+#: on the status and it has no zeroing bit
+NUMPY_DOUBLE_BOUND = 1e-9
+#: status bits after which the outputs are zero (MASS_NOT_PD, NONFINITE_INPUT, OUTSIDE_DOMAIN,
+#: NONFINITE_OUTPUT): nothing to compare
+ZEROING_BITS = 4 | 8 | 16 | 32
+#: warning bits of a spec with actuators that leave tau and u exact (SATURATED: u scaled by one
+#: factor, tau untouched): states with only these are compared like status 0
+SATURATED = 64
+
+
+def _outputs(ctrl, t, q, qd, a) -> tuple[np.ndarray | None, np.ndarray, int]:
+    """(u or None, tau, status) of a CController or a generated NumPy module at one state."""
+    out = ctrl.control(t, q, qd, a)
+    if len(out) == 5:  # a spec with actuators: (u, tau, beta, alpha_hat_dot, status)
+        return np.asarray(out[0], dtype=float), np.asarray(out[1], dtype=float), int(out[4])
+    return None, np.asarray(out[0], dtype=float), int(out[3])
+
+
+def _rel(x: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.linalg.norm(x - ref) / max(float(np.linalg.norm(ref)), 1e-300))
 
 
 def _compare_with_host(rep: EmbedReport, res, files: dict[str, str], states: Sequence, spec_path: str | None) -> None:
     """The same C compiled for the host must give the target's status bits at every state; a float
-    image's status-0 results must be within FLOAT_TAU_BOUND of the double C at the same inputs."""
-    import numpy as np
+    image's status-0 results must be within FLOAT_TAU_BOUND of the double C at the same inputs; and
+    both images' results are compared with the host NumPy module (double) at the same inputs.
 
-    from ukgen.codegen.runtime import CController
+    For a spec with ``actuators`` the comparison covers ``u`` as well as ``tau``, and states whose
+    only bit is SATURATED count like status 0 (saturation scales ``u`` by one factor and leaves
+    ``tau`` alone); a state is compared with a reference only where the reference reports the same
+    status (float and double may disagree on a state at the saturation boundary)."""
+    from ukgen.codegen.runtime import CController, load_numpy_module
 
     with tempfile.TemporaryDirectory(prefix="ukgen-embed-host-") as tmp:
         for fname, text in files.items():
             (Path(tmp) / fname).write_text(text, encoding="utf-8")
         host = CController(Path(tmp) / f"{rep.name}.c")
         double = None
+        numpy_file = f"{rep.name}_numpy.py"
+        numpy_text = files.get(numpy_file)
         if rep.precision == "float" and spec_path is not None:
             dfiles = generate_files(spec_path, "double")
             ddir = Path(tmp) / "double"
@@ -139,28 +181,67 @@ def _compare_with_host(rep: EmbedReport, res, files: dict[str, str], states: Seq
             for fname, text in dfiles.items():
                 (ddir / fname).write_text(text, encoding="utf-8")
             double = CController(ddir / f"{rep.name}.c")
+            numpy_text = numpy_text or dfiles.get(numpy_file)
+        npmod = None
+        if numpy_text is not None:
+            (Path(tmp) / "np").mkdir()
+            (Path(tmp) / "np" / numpy_file).write_text(numpy_text, encoding="utf-8")
+            npmod = load_numpy_module(Path(tmp) / "np" / numpy_file)
+        rep.inputs = host.NU
         alpha = host.default_alpha()
-        agree, worst = True, 0.0
+        agree, worst, worst_u = True, 0.0, 0.0
+        np_worst, np_worst_u, np_compared = 0.0, 0.0, 0
+        np_bound = FLOAT_TAU_BOUND if rep.precision == "float" else NUMPY_DOUBLE_BOUND
+        res_u = res.u
         for i, st in enumerate(states):
             t, q, qd = st[0], st[1], st[2]
             a = st[3] if len(st) > 3 else alpha
             if rep.precision == "float":
                 t, q, qd, a = (np.asarray(v, dtype=np.float32).astype(float) for v in (t, q, qd, a))
                 t = float(t)
-            tau_h, _, _, s_h = host.control(t, q, qd, a)
+            s_h = _outputs(host, t, q, qd, a)[2]
             s_t = int(res.control_status[i])
+            u_t = None if res_u is None else res_u[i]
             if s_h != s_t:
                 agree = False
                 rep.errors.append(f"state {i}: status {s_t} on the target but {s_h} on the host")
-            if double is not None and s_t == 0:
-                tau_d = double.control(t, q, qd, a)[0]
-                err = float(np.linalg.norm(res.tau[i] - tau_d) / max(float(np.linalg.norm(tau_d)), 1e-300))
+            comparable = s_t & ~SATURATED == 0 if res_u is not None else s_t == 0
+            if double is not None and comparable:
+                u_d, tau_d, s_d = _outputs(double, t, q, qd, a)
+                err = _rel(res.tau[i], tau_d)
                 worst = max(worst, err)
                 if err > FLOAT_TAU_BOUND:
-                    rep.errors.append(f"state {i}: float tau with status 0 is {err:.2e} (relative) from the double "
-                                      f"result, more than the promised {FLOAT_TAU_BOUND:g}")
+                    rep.errors.append(f"state {i}: float tau with status {s_t} is {err:.2e} (relative) from the "
+                                      f"double result, more than the promised {FLOAT_TAU_BOUND:g}")
+                if u_t is not None and s_d == s_t:
+                    err_u = _rel(u_t, u_d)
+                    worst_u = max(worst_u, err_u)
+                    if err_u > FLOAT_TAU_BOUND:
+                        rep.errors.append(f"state {i}: float u with status {s_t} is {err_u:.2e} (relative) from "
+                                          f"the double result, more than {FLOAT_TAU_BOUND:g}")
+            if npmod is not None and s_t & ZEROING_BITS == 0:
+                u_n, tau_n, s_n = _outputs(npmod, t, q, qd, a)
+                if s_n != s_t or (rep.precision == "float" and not comparable):
+                    continue  # float rank loss / ill-conditioning, or a status at a boundary: not comparable
+                np_compared += 1
+                err = _rel(res.tau[i], tau_n)
+                np_worst = max(np_worst, err)
+                if err > np_bound:
+                    rep.errors.append(f"state {i}: tau on the target is {err:.2e} (relative) from the host NumPy "
+                                      f"module, more than {np_bound:g}")
+                if u_t is not None:
+                    err_u = _rel(u_t, u_n)
+                    np_worst_u = max(np_worst_u, err_u)
+                    if err_u > np_bound:
+                        rep.errors.append(f"state {i}: u on the target is {err_u:.2e} (relative) from the host "
+                                          f"NumPy module, more than {np_bound:g}")
         rep.host_status_agrees = agree
         rep.float_error_worst = worst if double is not None else None
+        rep.float_u_error_worst = worst_u if double is not None and res_u is not None else None
+        if npmod is not None:
+            rep.numpy_states = np_compared
+            rep.numpy_error_worst = np_worst
+            rep.numpy_u_error_worst = np_worst_u if res_u is not None else None
 
 
 def _default_states(spec_path: str | None, count: int) -> list:
@@ -316,9 +397,20 @@ def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
     if rep.host_status_agrees is not None:
         L.append("Host build of the same C: " + ("every status bit agrees with the target's" if rep.host_status_agrees
                                                   else "status bits DISAGREE with the target's"))
+    over = "status-0 states" if not rep.inputs else "states with status 0 or SATURATED only"
     if rep.float_error_worst is not None:
         L.append(f"Float accuracy: worst relative tau error {rep.float_error_worst:.2e} against the double C at the "
-                 f"same inputs, over the status-0 states (bound {FLOAT_TAU_BOUND:g})")
+                 f"same inputs, over the {over} (bound {FLOAT_TAU_BOUND:g})")
+    if rep.float_u_error_worst is not None:
+        L.append(f"Float accuracy of the {rep.inputs} actuator inputs u: worst relative error "
+                 f"{rep.float_u_error_worst:.2e} against the double C (same states, same status; bound "
+                 f"{FLOAT_TAU_BOUND:g})")
+    if rep.numpy_error_worst is not None:
+        bound = FLOAT_TAU_BOUND if rep.precision == "float" else NUMPY_DOUBLE_BOUND
+        L.append(f"Host NumPy module (double) at the same inputs, {rep.numpy_states} states with the same status: "
+                 f"worst relative tau error {rep.numpy_error_worst:.2e}"
+                 + (f", u {rep.numpy_u_error_worst:.2e}" if rep.numpy_u_error_worst is not None else "")
+                 + f" (bound {bound:g})")
     L.append("")
     L.append("embed-check: " + ("OK" if not rep.errors else "FAILED"))
     for e in rep.errors:

@@ -10,7 +10,8 @@ support is needed (newlib-nano lacks it).  Output lines are
 
 with kinds ``alpha`` (alpha_hat used), ``con_status``, ``A``, ``b``, ``c``, ``ctl_status``,
 ``tau``, ``beta``, ``ahd`` (alpha_hat_dot), ``step_status``, ``step_tau``, ``step_beta``,
-``step_alpha``; on the target also ``stack <entry point> <bytes>`` (the deepest stack use
+``step_alpha``; for a spec with ``actuators`` (``NAME_NU`` inputs: ``NAME_control(..., u, tau,
+beta, alpha_hat_dot)``, ``NAME_step(..., u, tau, beta)``) also ``u`` and ``step_u``; on the target also ``stack <entry point> <bytes>`` (the deepest stack use
 measured by painting the stack before each call) and finally ``done <count>``.
 
 Built with ``-DUKGEN_HOST`` it prints with ``fputs`` instead of semihosting (used for the
@@ -30,6 +31,8 @@ STEP_DT = 1e-3
 
 KINDS = ("alpha", "con_status", "A", "b", "c", "ctl_status", "tau", "beta", "ahd",
          "step_status", "step_tau", "step_beta", "step_alpha")
+#: printed only for a controller with actuators (nu > 0): the inputs of NAME_control and NAME_step
+ACTUATOR_KINDS = ("u", "step_u")
 ENTRY_POINTS = ("constraints", "control", "step")
 
 
@@ -60,17 +63,32 @@ def _state_parts(state) -> tuple[float, list[float], list[float], list[float] | 
 
 
 def generate_test_program(name: str, precision: str, states: Sequence, nq: int, nalpha: int,
-                 measure_stack: bool = True) -> str:
+                          measure_stack: bool = True, nu: int = 0) -> str:
     """C source of the test program for controller ``name`` (header ``name.h``).
 
     ``states`` are ``(t, q, qd)`` (alpha_hat from ``NAME_default_alpha``) or
-    ``(t, q, qd, alpha_hat)``.
+    ``(t, q, qd, alpha_hat)``. ``nu``: the controller's ``NAME_NU`` (a spec with ``actuators``;
+    its control and step functions take ``u[]`` before ``tau[]``), 0 for the four-output form
+    (the program then fails to compile if the header defines ``NAME_NU``).
     """
     if precision not in ("float", "double"):
         raise ValueError(f"precision must be 'float' or 'double', not {precision!r}")
     if not states:
         raise ValueError("the test program needs at least one state")
+    if nu < 0:
+        raise ValueError(f"nu must be >= 0, not {nu}")
     NAME = name.upper()
+    # the actuator form: u[] before tau[] in control and step (a header without NAME_NU has neither)
+    if nu:
+        nu_check = f"typedef char ukgen_check_nu[({NAME}_NU == {nu}) ? 1 : -1];"
+        u_decl = f"\n        real_t u[{NAME}_NU], u2[{NAME}_NU];"
+        u_arg, u2_arg = "u, ", "u2, "
+        u_put = f'\n        put_reals("u", s, u, {NAME}_NU);'
+        u2_put = f'\n        put_reals("step_u", s, u2, {NAME}_NU);'
+    else:
+        nu_check = (f"#ifdef {NAME}_NU\n#error \"{name}.h has actuators ({NAME}_NU): generate the program with nu\"\n"
+                    "#endif")
+        u_decl = u_arg = u2_arg = u_put = u2_put = ""
     width = 1 + 2 * nq + nalpha
     utype = "uint32_t" if precision == "float" else "uint64_t"
     rows, have_alpha = [], []
@@ -110,6 +128,7 @@ typedef {utype} bits_t;
 typedef char ukgen_check_nq[({NAME}_NQ == {nq}) ? 1 : -1];
 typedef char ukgen_check_nalpha[({NAME}_NALPHA == {nalpha}) ? 1 : -1];
 typedef char ukgen_check_real[(sizeof(real_t) == sizeof(bits_t)) ? 1 : -1];
+{nu_check}
 
 #define NSTATES {n}
 #define WIDTH {width} /* t, q[NQ], qd[NQ], alpha_hat[NALPHA] */
@@ -256,7 +275,7 @@ int main(void)
         real_t t, q[{NAME}_NQ], qd[{NAME}_NQ], alpha[{NAME}_NALPHA], alpha_step[{NAME}_NALPHA];
         real_t A[{NAME}_NC * {NAME}_NQ], b[{NAME}_NC], c[{NAME}_NC];
         real_t tau[{NAME}_NQ], beta[{NAME}_NC], ahd[{NAME}_NALPHA];
-        real_t tau2[{NAME}_NQ], beta2[{NAME}_NC];
+        real_t tau2[{NAME}_NQ], beta2[{NAME}_NC];{u_decl}
         const real_t dt = ({name}_real){STEP_DT!r};
         int st;
         unsigned i;
@@ -283,18 +302,18 @@ int main(void)
         put_reals("c", s, c, {NAME}_NC);
 
         MEASURE_BEGIN();
-        st = {name}_control(t, q, qd, alpha, &p, tau, beta, ahd);
+        st = {name}_control(t, q, qd, alpha, &p, {u_arg}tau, beta, ahd);
         MEASURE_END(1);
-        put_status("ctl_status", s, st);
+        put_status("ctl_status", s, st);{u_put}
         put_reals("tau", s, tau, {NAME}_NQ);
         put_reals("beta", s, beta, {NAME}_NC);
         put_reals("ahd", s, ahd, {NAME}_NALPHA);
 
         memcpy(alpha_step, alpha, sizeof alpha);
         MEASURE_BEGIN();
-        st = {name}_step(t, dt, q, qd, alpha_step, &p, tau2, beta2);
+        st = {name}_step(t, dt, q, qd, alpha_step, &p, {u2_arg}tau2, beta2);
         MEASURE_END(2);
-        put_status("step_status", s, st);
+        put_status("step_status", s, st);{u2_put}
         put_reals("step_tau", s, tau2, {NAME}_NQ);
         put_reals("step_beta", s, beta2, {NAME}_NC);
         put_reals("step_alpha", s, alpha_step, {NAME}_NALPHA);
@@ -341,6 +360,11 @@ class ProgramOutput:
         return self.values["ahd"]
 
     @property
+    def u(self) -> np.ndarray | None:
+        """The actuator inputs of NAME_control (a spec with ``actuators``), else None."""
+        return self.values.get("u")
+
+    @property
     def control_status(self) -> np.ndarray:
         return self.status["ctl_status"]
 
@@ -354,7 +378,7 @@ def _decode(h: str, precision: str) -> float:
 
 def parse_output(text: str, precision: str) -> ProgramOutput:
     """Parse the test program's output; raises ValueError if it is incomplete."""
-    rows: dict[str, dict[int, list[str]]] = {k: {} for k in KINDS}
+    rows: dict[str, dict[int, list[str]]] = {k: {} for k in KINDS + ACTUATOR_KINDS}
     stack: dict[str, int] = {}
     done = None
     for raw in text.splitlines():
@@ -374,6 +398,9 @@ def parse_output(text: str, precision: str) -> ProgramOutput:
         tail = "\n".join(text.splitlines()[-5:])
         raise ValueError(f"the test program did not finish (no 'done' line); last output:\n{tail}")
     out = ProgramOutput(precision=precision, states=done, stack=stack)
+    if not any(rows[k] for k in ACTUATOR_KINDS):  # a controller without actuators prints no u lines
+        for k in ACTUATOR_KINDS:
+            del rows[k]
     for kind, by_idx in rows.items():
         if sorted(by_idx) != list(range(done)):
             raise ValueError(f"the test program printed {len(by_idx)} '{kind}' lines for {done} states")
