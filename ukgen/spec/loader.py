@@ -179,6 +179,15 @@ class _SpecReader:
         self.random_names: set[str] = set()
         self.random: dict[str, Distribution] = {}
         self.random_initial: InitialPerturbation | None = None
+        self._sets: dict[tuple[str, int, int], frozenset[str]] = {}
+
+    def _names(self, which: str) -> frozenset[str]:
+        """The allowed symbols of a field, built once ('QPT': coordinates, parameters, t; 'P': parameters),
+        not once per expression: a formation of 1024 robots has over 2000 of them."""
+        key = (which, len(self.Q) if which == "QPT" else 0, len(self.P))
+        if key not in self._sets:
+            self._sets[key] = frozenset(self.Q + self.P + [TIME]) if which == "QPT" else frozenset(self.P)
+        return self._sets[key]
 
     def _claim(self, name: str, node: Node, what: str) -> None:
         if name in RESERVED:
@@ -336,12 +345,14 @@ class _SpecReader:
         n = len(self.Q)
         if len(cnodes) > n:  # checked before the rows are parsed: a long list fails at once
             raise cnodes[n].error(f"{len(cnodes)} constraints for {n} coordinates: at most {n} are allowed (k <= n)")
+        seen: set[str] = set()
         for cn in cnodes:
             m = cn.mapping(required=["name"], optional=list(CONSTRAINT_KINDS))
             cname = m["name"].identifier("constraint name")
             self._check_name(cname, m["name"], "constraint")
-            if any(c.name == cname for c in out):
+            if cname in seen:
                 raise m["name"].error(f"duplicate constraint name {cname!r}")
+            seen.add(cname)
             kinds = [k for k in CONSTRAINT_KINDS if k in m]
             if len(kinds) != 1:
                 raise cn.error(f"constraint {cname!r} needs exactly one kind key out of {', '.join(CONSTRAINT_KINDS)}")
@@ -363,7 +374,7 @@ class _SpecReader:
 
     def _c_servo(self, node: Node) -> dict[str, object]:
         m = node.mapping(required=["h", "gain"])
-        return {"h": self._field(m["h"], self.Q + self.P + [TIME]), "gain": self._constant(m["gain"])}
+        return {"h": self._field(m["h"], self._names("QPT")), "gain": self._constant(m["gain"])}
 
     def _c_arrival(self, node: Node) -> dict[str, object]:
         m = node.mapping(required=["robot", "target", "radius", "gain"])
@@ -385,7 +396,7 @@ class _SpecReader:
         m = node.mapping(required=["d", "lower", "upper"], optional=["gain", "target"])
         zero = Field(Expr.num(0), node.loc, node.path)
         return {
-            "d": self._field(m["d"], self.Q + self.P + [TIME]),
+            "d": self._field(m["d"], self._names("QPT")),
             "lower": self._constant(m["lower"]),
             "upper": self._constant(m["upper"]),
             "gain": self._constant(m["gain"]) if "gain" in m else zero,
@@ -441,7 +452,7 @@ class _SpecReader:
         return sim
 
     # -- helpers ----------------------------------------------------------
-    def _field(self, node: Node, names: list[str]) -> Field:
+    def _field(self, node: Node, names: list[str] | frozenset[str]) -> Field:
         try:
             return Field(node.expr(names), node.loc, node.path)
         except SpecError as exc:
@@ -450,7 +461,7 @@ class _SpecReader:
     def _constant(self, node: Node) -> Field:
         """A field that must not change with the state: numbers and parameters only."""
         try:
-            return self._field(node, self.P)
+            return self._field(node, self._names("P"))
         except SpecError as exc:
             m = re.match(r"unknown symbol '(\w+)'", exc.message)
             if m and m.group(1) in set(self.Q) | set(self.V) | {TIME}:
@@ -458,17 +469,19 @@ class _SpecReader:
                                 exc.location, exc.path) from None
             raise
 
-    def _vector(self, node: Node, n: int | None, names: list[str]) -> list[Field]:
-        return [self._field(x, names) for x in node.seq(min_len=1, length=n)]
+    def _vector(self, node: Node, n: int | None, names: list[str] | frozenset[str]) -> list[Field]:
+        allowed = frozenset(names)  # once for all entries (a formation of 1024 robots has 2048+ names)
+        return [self._field(x, allowed) for x in node.seq(min_len=1, length=n)]
 
-    def _matrix(self, node: Node, n: int, names: list[str]) -> list[list[Field]]:
+    def _matrix(self, node: Node, n: int, names: list[str] | frozenset[str]) -> list[list[Field]]:
+        allowed = frozenset(names)
         if node.is_map():
             m = node.mapping(required=["diag"])
-            diag = self._vector(m["diag"], n, names)
+            diag = self._vector(m["diag"], n, allowed)
             zero = Field(Expr.num(0), node.loc, node.path)
             return [[diag[i] if i == j else zero for j in range(n)] for i in range(n)]
         rows = node.seq(length=n)
-        return [[self._field(x, names) for x in r.seq(length=n)] for r in rows]
+        return [[self._field(x, allowed) for x in r.seq(length=n)] for r in rows]
 
 
 def _zeros(rows: int, cols: int, node: Node) -> list[list[Field]]:

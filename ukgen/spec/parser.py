@@ -52,7 +52,7 @@ def parse(source: str, names: Iterable[str]) -> Expr:
                         "see 'Limits' in the README)", lead) from None
     except ValueError as exc:
         raise ExprError(f"cannot parse expression {_short(source)}: {exc}", lead) from None
-    allowed = set(names)
+    allowed = names if isinstance(names, frozenset) else frozenset(names)  # callers may pass one set for many
     try:
         return _Converter(allowed, lead).visit(tree.body, 0)
     except RecursionError:
