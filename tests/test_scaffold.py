@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import shutil
 import subprocess
 
@@ -42,23 +43,18 @@ def test_scaffold_is_valid_and_builds(n_robots, topology, dim, tmp_path):
     n = dim * n_robots
     assert model.n == n and model.k <= n
     bands = [c for c in spec.constraints if c.kind == "band"]
-    arrivals = [c for c in spec.constraints if c.kind == "arrival"]
+    servos = [c for c in spec.constraints if c.kind == "servo"]
     assert len(bands) == _expected_edges(n_robots, topology)
-    cols = math.ceil(math.sqrt(n_robots))
-    want = n_robots // 2 if topology != "grid" else cols + math.ceil(n_robots / cols) - 1
-    assert len(arrivals) == want and model.k < n
-    # targets keep neighbour distances inside the bands (with margin for the arrival radius)
+    assert len(bands) + len(servos) == model.k == n  # k = n: the rows fix every robot's motion
+    # targets keep neighbour distances inside the bands: the formation translated
     p = spec.parameters
+    T = _targets(spec)
+    q0 = np.array(spec.simulation.q0).reshape(n_robots, dim)
     for c in bands:
         i, j = (int(x) for x in c.name.split("_")[1:])
         lo, hi = p["d_min"], p["d_max"]
-        q0 = np.array(spec.simulation.q0).reshape(n_robots, dim)
         assert lo < np.linalg.norm(q0[i - 1] - q0[j - 1]) < hi
-        ti = [p[f"{a}t{i}" if a != "z" else "zt"] for a in "xyz"[:dim]]
-        tj = [p[f"{a}t{j}" if a != "z" else "zt"] for a in "xyz"[:dim]]
-        if True:  # every robot has a target (arrival robots steer to theirs)
-            dist = np.linalg.norm(np.array(ti) - np.array(tj))
-            assert lo + 2 * p["s_arr"] < dist < hi - 2 * p["s_arr"]
+        assert abs(np.linalg.norm(T[i - 1] - T[j - 1]) - np.linalg.norm(q0[i - 1] - q0[j - 1])) < 1e-5
 
     d = derive(model)
     rep = check_against_casadi(d, count=12, seed=3)
@@ -71,9 +67,9 @@ def test_scaffold_is_valid_and_builds(n_robots, topology, dim, tmp_path):
     for fname, body in files.items():
         (tmp_path / fname).write_text(body, encoding="utf-8")
     mod = load_numpy_module(tmp_path / f"{name}_numpy.py")
-    # A (from the generated module) has full row rank at the initial state
+    # A (from the generated module) is square with full rank at the initial state
     A0, _, _, _ = mod.constraints(0.0, np.array(spec.simulation.q0), np.array(spec.simulation.qd0))
-    assert np.linalg.matrix_rank(A0) == model.k
+    assert A0.shape == (n, n) and np.linalg.matrix_rank(A0) == model.k
     tau, beta, ahd, status = mod.control(0.0, np.array(spec.simulation.q0), np.array(spec.simulation.qd0),
                                          mod.default_alpha())
     assert int(status) & ~3 == 0 and np.all(np.isfinite(tau))
@@ -94,11 +90,26 @@ def test_layout_edges_and_errors():
             scaffold_formation(*bad)
 
 
-def test_grid_arrivals_are_row_0_and_column_0():
+def test_grid_servos_are_one_per_row_and_column():
+    """3 x 3 lattice: x servo on each row's middle robot, y servo on each column's middle robot."""
     spec = parse_spec(scaffold_formation(9, "grid", 2), "g.yaml")
     kinds = [c.kind for c in spec.constraints]
-    assert kinds.count("band") == 12 and kinds.count("arrival") == 5 and len(kinds) == 17
-    assert [c.name for c in spec.constraints if c.kind == "arrival"] == [f"arrive_r{i}" for i in (1, 2, 3, 4, 7)]
+    assert kinds.count("band") == 12 and kinds.count("servo") == 6 and len(kinds) == 18
+    assert sorted(c.name for c in spec.constraints if c.kind == "servo") == sorted(
+        ["pin_x_r2", "pin_x_r5", "pin_x_r8", "pin_y_r4", "pin_y_r5", "pin_y_r6"])
+
+
+def test_chain_and_ring_pins():
+    """Pins (x and y) on r1, r3, ...; a half pin on a chain's last robot when N is even and on a ring's
+    last robot when N is odd (never a band between two pinned robots)."""
+    def servos(n, topo):
+        spec = parse_spec(scaffold_formation(n, topo, 2), "s.yaml")
+        return [c.name for c in spec.constraints if c.kind == "servo"]
+    assert servos(5, "chain") == ["pin_x_r1", "pin_y_r1", "pin_x_r3", "pin_y_r3", "pin_x_r5", "pin_y_r5"]
+    assert servos(4, "chain") == ["pin_x_r1", "pin_y_r1", "pin_x_r3", "pin_y_r3", "pin_n_r4"]
+    assert servos(6, "ring") == ["pin_x_r1", "pin_y_r1", "pin_x_r3", "pin_y_r3", "pin_x_r5", "pin_y_r5"]
+    assert servos(5, "ring") == ["pin_x_r1", "pin_y_r1", "pin_x_r3", "pin_y_r3", "pin_n_r5"]
+    assert servos(3, "ring") == ["pin_x_r1", "pin_y_r1", "pin_n_r3"]
 
 
 def test_cli_writes_file_and_stdout(tmp_path, capsys):
@@ -134,15 +145,37 @@ def test_scaffold_refuses_what_the_loader_refuses(tmp_path, capsys):
 
 
 # -- what a scaffold guarantees (docstring of ukgen.spec.scaffold), computed here from the spec --------
-# A is built with NumPy from the loaded spec (band rows F'(d) dd/dq, arrival rows 2 (p - target));
+# A is built with NumPy from the spec (band rows F'(d) dd/dq; servo rows read from the spec's text);
 # test_numpy_rows_equal_the_derived_A checks that formula against SymPy's derived A at small N.
 
+_SERVO = re.compile(r"- name: (pin_\w+)\n    servo: \{h: (.*), gain: g_pin\}")
+_TERM = re.compile(r"(?:(-?[0-9.]+(?:e-?[0-9]+)?)\*)?\(([xyz])([0-9]+) - (?:([xyz])t([0-9]+)|zt)\)")
+
+
+def _servo_rows(text: str, dim: int, n_robots: int) -> dict[str, np.ndarray]:
+    """Each servo's A row from the spec text: h = sum of w*(axis_i - its target) terms, row = the w's."""
+    out = {}
+    for name, h in _SERVO.findall(text):
+        row = np.zeros(dim * n_robots)
+        terms = [t for t in re.split(r" \+ | - (?=[0-9(])", h)]
+        signs = [1.0] + [(-1.0 if m == " - " else 1.0) for m in re.findall(r" \+ | - (?=[0-9(])", h)]
+        for sign, term in zip(signs, terms):
+            m = _TERM.fullmatch(term)
+            assert m, (name, term)
+            w, ax, i = float(m.group(1) or 1.0), m.group(2), int(m.group(3))
+            assert m.group(4) is None or (m.group(4), int(m.group(5))) == (ax, i)  # its own target
+            row[(i - 1) * dim + "xyz".index(ax)] += sign * w
+        out[name] = row
+    return out
+
+
 def _rows(spec, q: np.ndarray) -> np.ndarray:
-    """A(q) of a scaffold, from the spec's constraints, band pairs and arrival robots."""
+    """A(q) of a scaffold, from the spec's band pairs and servo texts."""
     dim, n_robots = spec.dim, len(spec.robots)
     p = spec.parameters
     P = q.reshape(n_robots, dim)
     lo2, hi2 = p["d_min"] ** 2, p["d_max"] ** 2
+    servos = _servo_rows(spec.text, dim, n_robots)
     out = []
     for c in spec.constraints:
         row = np.zeros(dim * n_robots)
@@ -153,9 +186,8 @@ def _rows(spec, q: np.ndarray) -> np.ndarray:
             row[i * dim:(i + 1) * dim] = dF * 2 * (P[i] - P[j])
             row[j * dim:(j + 1) * dim] = -dF * 2 * (P[i] - P[j])
         else:
-            i = int(c.fields["robot"])
-            t = np.array([p[f"{ax}t{i + 1}" if ax != "z" else "zt"] for ax in "xyz"[:dim]])
-            row[i * dim:(i + 1) * dim] = 2 * (P[i] - t)
+            assert c.kind == "servo"
+            row = servos[c.name]
         out.append(row)
     return np.array(out)
 
@@ -171,28 +203,15 @@ def _targets(spec) -> np.ndarray:
                      for i in range(len(spec.robots))])
 
 
-def _target_states(spec, count: int, seed: int):
-    """States on the target set: the formation at its targets moved back by s_arr along the offset
-    (where a translation arrives), then ``count`` states with every arrival robot at a random point of
-    its arrival circle (sphere in 3-D) and the others at their targets."""
-    dim, n_robots = spec.dim, len(spec.robots)
-    T = _targets(spec)
-    q0 = np.array(spec.simulation.q0).reshape(n_robots, dim)
-    s = spec.parameters["s_arr"]
-    off = T - q0
-    yield (T - s * off / np.linalg.norm(off, axis=1, keepdims=True)).ravel()
-    arr = [int(c.fields["robot"]) for c in spec.constraints if c.kind == "arrival"]
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        P = T.copy()
-        w = rng.normal(size=(len(arr), dim))
-        P[arr] += s * w / np.linalg.norm(w, axis=1, keepdims=True)
-        yield P.ravel()
+def _translated(spec, s: float) -> np.ndarray:
+    """q0 moved by s times the way to the targets (s = 1: at the targets)."""
+    q0 = np.array(spec.simulation.q0).reshape(len(spec.robots), spec.dim)
+    return (q0 + s * (_targets(spec) - q0)).ravel()
 
 
 def _bands_feasible(spec, q: np.ndarray) -> None:
     """Every band distance inside (d_min, d_max) with margin and away from the band's centre, where
-    its row vanishes."""
+    its row vanishes; the band's target is its barrier at this distance."""
     dim, n_robots = spec.dim, len(spec.robots)
     P = q.reshape(n_robots, dim)
     lo, hi = spec.parameters["d_min"], spec.parameters["d_max"]
@@ -201,39 +220,43 @@ def _bands_feasible(spec, q: np.ndarray) -> None:
             i, j = (int(x) - 1 for x in c.name.split("_")[1:])
             r = float(np.linalg.norm(P[i] - P[j]))
             assert lo + 0.2 < r < hi - 1.0 and abs(r * r - (lo * lo + hi * hi) / 2) > 1.5, (c.name, r)
+            target = float(re.search(rf"name: {c.name}\n    band: .*target: ([-0-9.e]+)\}}", spec.text).group(1))
+            assert abs(math.log((hi * hi - r * r) * (r * r - lo * lo)) - target) < 1e-5
 
 
-GUARANTEE = [(n, t, d) for t in ("chain", "ring") for n in (3, 8, 17, 64) for d in (2, 3)] + \
-    [(n, "grid", d) for n in (4, 16, 30, 64) for d in (2, 3)]
+GUARANTEE = [(n, t, d) for t in ("chain", "ring") for n in (3, 4, 5, 8, 17, 64) for d in (2, 3)] + \
+    [(n, "grid", d) for n in (4, 7, 16, 30, 64) for d in (2, 3)]
 
 
 @pytest.mark.parametrize("n_robots,topology,dim", GUARANTEE, ids=[f"{t}-{n}-{d}d" for n, t, d in GUARANTEE])
 def test_scaffold_is_well_posed(n_robots, topology, dim):
-    """sigma_min of the row-normalised A at q0 and on the target set: chain and ring >= 0.2 at q0 and
-    >= 0.1 at random points of the target set for every N (the scaffold's bound sqrt((1 - c)/6));
-    grid >= 0.25 N^-0.7 at q0 and where a translation arrives. Bands feasible there. The old scaffold
-    failed this: grid rank-deficient at N = 16, ring 9e-9 at N = 64."""
+    """A is square (k = n) and sigma_min of the row-normalised A is >= 0.3 for chains and rings at
+    every N, >= 0.8 N^-0.5 for grids, at q0, on the way to the targets and at the targets (the
+    nominal motion is a translation). Bands feasible there. The old scaffold failed this: grid
+    rank-deficient at N = 16, ring 9e-9 at N = 64, and the ring-16 closed loop folded."""
     spec = parse_spec(scaffold_formation(n_robots, topology, dim), "s.yaml")
     q0 = np.array(spec.simulation.q0)
-    _bands_feasible(spec, q0)
-    s0 = _sigma_min(_rows(spec, q0))
-    floor = 0.2 if topology != "grid" else 0.25 * n_robots ** -0.7
-    assert s0 >= floor, s0
+    A0 = _rows(spec, q0)
+    assert A0.shape == (dim * n_robots, dim * n_robots)
+    floor = 0.3 if topology != "grid" else 0.8 * n_robots ** -0.5
     qd0 = np.array(spec.simulation.qd0).reshape(n_robots, dim)
     assert np.all(qd0 == qd0[0])  # one common velocity: the bands start with d' = 0
-    for k, q in enumerate(_target_states(spec, 3 if topology != "grid" else 0, seed=n_robots)):
+    for s in (0.0, 0.4, 1.0):
+        q = _translated(spec, s)
         _bands_feasible(spec, q)
-        s = _sigma_min(_rows(spec, q))
-        assert s >= (floor if k == 0 else 0.1), (k, s)
+        sig = _sigma_min(_rows(spec, q))
+        assert sig >= floor, (s, sig)
+        np.testing.assert_allclose(_rows(spec, q), A0, atol=1e-5)  # A(q(t)) = A(q0) on the translation
 
 
-@pytest.mark.parametrize("n_robots,topology", [(5, "chain"), (6, "ring"), (6, "grid")])
+@pytest.mark.parametrize("n_robots,topology", [(5, "chain"), (4, "chain"), (5, "ring"), (6, "ring"), (7, "grid")])
 def test_numpy_rows_equal_the_derived_A(n_robots, topology):
-    """The NumPy rows used above are SymPy's derived A (at q0 and at a target-set state)."""
+    """The NumPy rows used above are SymPy's derived A (at q0 and at a state off the translation)."""
 
     spec = parse_spec(scaffold_formation(n_robots, topology, 2), "s.yaml")
     d = derive(build_model(spec))
-    for q in [np.array(spec.simulation.q0), next(iter(_target_states(spec, 0, 1)))]:
+    rng = np.random.default_rng(n_robots)
+    for q in [np.array(spec.simulation.q0), _translated(spec, 0.5) + rng.uniform(-0.1, 0.1, 2 * n_robots)]:
         subs = {**dict(zip(d.q, q)), **{d.params[k]: v for k, v in spec.parameters.items() if k in d.params},
                 d.t: 0.0}
         A = np.array(d.A.subs(subs).evalf(), dtype=float)
@@ -243,5 +266,5 @@ def test_numpy_rows_equal_the_derived_A(n_robots, topology):
 def test_guarantee_is_written_into_the_spec():
     text = scaffold_formation(8, "ring", 2)
     head = [line for line in text.splitlines() if line.startswith("# Guarantee")]
-    assert head and "sigma_min(row-normalised A) >= sqrt((1 - c)/6)" in text
-    assert "Guarantee (grid): A has full row rank" in scaffold_formation(9, "grid", 2)
+    assert head and "k = n" in head[0]
+    assert "one x servo per row" in scaffold_formation(9, "grid", 2)

@@ -8,30 +8,37 @@ from ukgen.cli.main import command, positive_int
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_file, write_file
 from ukgen.core.limits import MAX_ROBOTS
-from ukgen.spec.scaffold import TOPOLOGIES, scaffold_formation
+from ukgen.spec.scaffold import MODELS, TOPOLOGIES, scaffold_formation
 
-GUARANTEES = """N point-mass robots with spacing bands and arrival targets.
+GUARANTEES = """N robots with spacing bands and servo rows that move the formation to its targets.
 
 What every scaffold guarantees (written as comments at the top of the spec too):
-  targets: the initial formation translated; every band distance is the same at
-  q0 and where the formation arrives (1.43..2.48, inside the band (1, 4) and off
-  its centre, where the band row vanishes); all robots start with one velocity.
-  chain, ring: arrivals on every second robot, so sigma_min of the row-normalised
-  A is >= sqrt((1 - c)/6) (>= 0.15 at q0, >= 0.22 from N = 6) for every N, at q0 and on the target
-  set, whatever the arrival directions (c: |cos| of the band angle at a robot
-  without arrival, written into the spec).
-  grid: square lattice, arrivals on row 0 and column 0: full row rank at q0 and
-  on the translation to the targets; sigma_min decays like N^-0.7 (0.041 at
-  N = 64, 0.0055 at N = 1024)."""
+  k = n: the rows fix every robot's motion, and A is square and invertible at q0.
+  targets: the initial formation translated; every servo has the same gain and
+  offset and every robot the same velocity, so the nominal motion is that
+  translation, along which A(q(t)) = A(q0): the margin below holds at q0, on
+  the way and at the targets. Every band spacing is 2 there (inside the band
+  (1, 4), off its centre 2.92 where the band row vanishes).
+  chain, ring: pins (x and y servos) on r1, r3, ..., the others held by two
+  bands at right angles; sigma_min of the row-normalised A >= 0.35 for every N
+  (0.541 chains; rings 0.348 at N = 3, 0.54 at 1024).
+  grid: square lattice, one x servo per lattice row and one y servo per column;
+  sigma_min decays like N^-0.4 (0.354 at N = 16, 0.214 at 64, 0.121 at 256).
+  --model unicycle: differential-drive robots (wheel torques with limits, the
+  no-slip row as a plant constraint); the same rows act on each robot's reference
+  point, and each robot starts facing its target."""
 
 def _add(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="kind", required=True)
-    f = sub.add_parser("formation", help="N point-mass robots with spacing bands and arrival targets",
+    f = sub.add_parser("formation", help="N robots with spacing bands and servo rows to their targets",
                        description=GUARANTEES, formatter_class=argparse.RawDescriptionHelpFormatter)
     f.add_argument("--robots", type=positive_int, required=True, help="number of robots N (>= 2)")
     f.add_argument("--topology", choices=list(TOPOLOGIES), default="chain",
                    help="neighbour pairs that get a spacing band (default chain)")
     f.add_argument("--dim", type=int, choices=[2, 3], default=2, help="plane or space (default 2)")
+    f.add_argument("--model", choices=list(MODELS), default="point",
+                   help="point: point masses pushed by forces (default); unicycle: differential-drive robots "
+                        "(issue 17 shorthand: wheel torques, no slip, rows on the reference point; --dim 2)")
     f.add_argument("-o", "--out", help="output file (default: standard output)")
     f.add_argument("--name", help="spec name (default formation_<topology>_<N>_<dim>d)")
 
@@ -43,7 +50,7 @@ def _run(args: argparse.Namespace) -> int:
                          "(see 'Limits' in the README)")
     if args.out:
         check_output_file(args.out)
-    text = scaffold_formation(args.robots, args.topology, args.dim, args.name)
+    text = scaffold_formation(args.robots, args.topology, args.dim, args.name, args.model)
     if args.out:
         write_file(args.out, text)
         print(f"wrote {args.out}", file=sys.stderr)
