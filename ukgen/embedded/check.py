@@ -133,12 +133,10 @@ def embed_check(spec_path: str | None, precision: str = "float", files: dict[str
 #: for a spec with ``actuators`` the same bound is checked on ``u`` (docs/wheeled.md "Embedded")
 FLOAT_TAU_BOUND = 1e-3
 #: the double image against the host NumPy module (a separate emitter, double precision, other
-#: evaluation order) at the same inputs: relative error of tau (and u) at states where both agree
-#: on the status and it has no zeroing bit
+#: evaluation order) at the same inputs: relative error of tau (and u) at states where both report
+#: the same status and it is 0 or SATURATED (rank loss, ill-conditioning and UNREALISABLE promise
+#: no accuracy; the zeroing bits leave nothing to compare)
 NUMPY_DOUBLE_BOUND = 1e-9
-#: status bits after which the outputs are zero (MASS_NOT_PD, NONFINITE_INPUT, OUTSIDE_DOMAIN,
-#: NONFINITE_OUTPUT): nothing to compare
-ZEROING_BITS = 4 | 8 | 16 | 32
 #: warning bits of a spec with actuators that leave tau and u exact (SATURATED: u scaled by one
 #: factor, tau untouched): states with only these are compared like status 0
 SATURATED = 64
@@ -219,9 +217,9 @@ def _compare_with_host(rep: EmbedReport, res, files: dict[str, str], states: Seq
                     if err_u > FLOAT_TAU_BOUND:
                         rep.errors.append(f"state {i}: float u with status {s_t} is {err_u:.2e} (relative) from "
                                           f"the double result, more than {FLOAT_TAU_BOUND:g}")
-            if npmod is not None and s_t & ZEROING_BITS == 0:
+            if npmod is not None and s_t & ~SATURATED == 0:
                 u_n, tau_n, s_n = _outputs(npmod, t, q, qd, a)
-                if s_n != s_t or (rep.precision == "float" and not comparable):
+                if s_n != s_t:
                     continue  # float rank loss / ill-conditioning, or a status at a boundary: not comparable
                 np_compared += 1
                 err = _rel(res.tau[i], tau_n)
@@ -407,7 +405,8 @@ def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
                  f"{FLOAT_TAU_BOUND:g})")
     if rep.numpy_error_worst is not None:
         bound = FLOAT_TAU_BOUND if rep.precision == "float" else NUMPY_DOUBLE_BOUND
-        L.append(f"Host NumPy module (double) at the same inputs, {rep.numpy_states} states with the same status: "
+        ok_bits = "0 or SATURATED" if rep.inputs else "0"
+        L.append(f"Host NumPy module (double) at the same inputs, {rep.numpy_states} states (status {ok_bits} on both): "
                  f"worst relative tau error {rep.numpy_error_worst:.2e}"
                  + (f", u {rep.numpy_u_error_worst:.2e}" if rep.numpy_u_error_worst is not None else "")
                  + f" (bound {bound:g})")
