@@ -44,7 +44,8 @@ import numpy as np
 
 from ukgen.embedded.analysis import CallGraph, StackResult, SymbolRow, Totals, _union_length, size_report, stack_analysis
 from ukgen.embedded.opcount import OpCount, count_ops, generator_op_count
-from ukgen.embedded.build import _DOUBLE_HELPER, CFLAGS, Image, build_image, generate_files, require_tools, run_image
+from ukgen.embedded.build import (_DOUBLE_HELPER, CFLAGS, Image, actuator_inputs, build_image, generate_files,
+                                   require_tools, run_image)
 from ukgen.embedded.support.testprog import ENTRY_POINTS, parse_output
 from ukgen.core.errors import ToolchainError, UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
@@ -185,7 +186,6 @@ def _compare_with_host(rep: EmbedReport, res, files: dict[str, str], states: Seq
             (Path(tmp) / "np").mkdir()
             (Path(tmp) / "np" / numpy_file).write_text(numpy_text, encoding="utf-8")
             npmod = load_numpy_module(Path(tmp) / "np" / numpy_file)
-        rep.inputs = host.NU
         alpha = host.default_alpha()
         agree, worst, worst_u = True, 0.0, 0.0
         np_worst, np_worst_u, np_compared = 0.0, 0.0, 0
@@ -308,7 +308,7 @@ def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> tuple[Embed
                                        else "disassembly (bl / tail-call b targets)"),
         ops=ops, generator_ops=generator_op_count(image.source), double_helpers=helpers,
         double_helper_callers=callers, double_helper_flash=helper_flash, qemu_states=qemu_states,
-        qemu_status=qemu_status, errors=errors,
+        qemu_status=qemu_status, errors=errors, inputs=actuator_inputs(image.header, name),
         status_names={int(v): k for k, v in re.findall(rf"#define {name.upper()}_STATUS_(\w+)\s+(\d+)", image.header)}), res
 
 
