@@ -72,6 +72,10 @@ def _run(args: argparse.Namespace) -> int:
     res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
                           integrator=args.integrator, drop=args.drop, progress=None, plant=plant,
                           tau_limit=args.tau_limit)
+    inner = res.summary.setdefault("wall_time_phases_s", {})
+    # loading, the precheck, the derivation and the code generation (System does them before the run)
+    res.summary["wall_time_phases_s"] = {
+        "load_derive_generate": round(time.perf_counter() - started - sum(inner.values()), 3), **inner}
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:

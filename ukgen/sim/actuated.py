@@ -47,10 +47,10 @@ class NaturalPlant(Plant):
         nn = d.model.n_natural
         self.n_natural = nn
         self.m = d.B.shape[1] if d.B is not None else self.n
-        self._B = sp.lambdify(args, d.B.subs(subs), "numpy", cse=True) if d.B is not None else None
-        self._An = sp.lambdify(args, d.A[:nn, :].subs(subs), "numpy", cse=True) if nn else None
-        self._bn = sp.lambdify(args, d.b[:nn, :].subs(subs), "numpy", cse=True) if nn else None
-        self._cn = sp.lambdify(args, d.c[:nn, :].subs(subs), "numpy", cse=True) if nn else None
+        self._B = sp.lambdify(args, d.B.xreplace(subs), "numpy", cse=True) if d.B is not None else None
+        self._An = sp.lambdify(args, d.A[:nn, :].xreplace(subs), "numpy", cse=True) if nn else None
+        self._bn = sp.lambdify(args, d.b[:nn, :].xreplace(subs), "numpy", cse=True) if nn else None
+        self._cn = sp.lambdify(args, d.c[:nn, :].xreplace(subs), "numpy", cse=True) if nn else None
         # formation robots: indices of x_i, y_i (and th_i of a unicycle), and the controlled point
         # (a unicycle's reference point) for distances and plots
         spec = d.model.spec
@@ -66,7 +66,7 @@ class NaturalPlant(Plant):
             pts = spec.actuators.points if spec.actuators is not None else {}
             exprs = [d.lower(pts[c]) if c in pts else d.q[names.index(c)]
                      for xs, ys in robot_coordinates(spec) for c in (xs, ys)]
-            self._points = sp.lambdify(d.q, sp.Matrix(exprs).subs(subs), "numpy")
+            self._points = sp.lambdify(d.q, sp.Matrix(exprs).xreplace(subs), "numpy")
         self._LinvT = None  # L^-T of a constant true M, factored once
         if self._Minv is not None:
             self._LinvT = np.linalg.inv(np.linalg.cholesky(self.mass(0.0, np.zeros(self.n), np.zeros(self.n)))).T
@@ -152,7 +152,7 @@ def limit_values(d: Derivation) -> list[float] | None:
     if d.limits is None:
         return None
     subs = {d.params[k]: v for k, v in d.model.parameters.items()}
-    return [float(sp.sympify(e).subs(subs)) for e in d.limits]
+    return [float(sp.sympify(e).xreplace(subs)) for e in d.limits]
 
 
 def finish(res: Any, plant: NaturalPlant, ctrl: ActuatedController, u_names: list[str],

@@ -18,8 +18,8 @@ class Plant:
         values = {k: r.nominal for k, r in d.model.spec.random.items()}
         values.update(random_values or {})
         subs.update({d.random[k]: v for k, v in values.items()})
-        Mt = (d.M + d.dM).subs(subs)
-        Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).subs(subs)
+        Mt = (d.M + d.dM).xreplace(subs)
+        Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).xreplace(subs)
         args = [d.t, *d.q, *d.qd]
         self._M = sp.lambdify(args, Mt, "numpy", cse=True)
         self._F = sp.lambdify(args, Ft, "numpy", cse=True)

@@ -52,6 +52,15 @@ class Residual:
     e: np.ndarray | None  # (N,) the error function e itself (None for velocity rows)
 
 
+def cached(d: Derivation, key, make):
+    """``make()`` once per derivation and key (the run without constraints reuses the main run's
+    lambdified functions: a 64-robot formation has 128 rows, each lambdified in about 0.1 s)."""
+    store = d.__dict__.setdefault("_ukgen_sim_cache", {})
+    if key not in store:
+        store[key] = make()
+    return store[key]
+
+
 def _subs(d: Derivation) -> dict[sp.Symbol, float]:
     return {d.params[k]: v for k, v in d.model.parameters.items()}
 
@@ -85,19 +94,22 @@ def constraint_residuals(d: Derivation, t: np.ndarray, Q: np.ndarray, QD: np.nda
     out: dict[str, Residual] = {}
     for row, cm in enumerate(d.model.constraints):
         if cm.is_raw:
-            beta = (d.A[row, :] * sp.Matrix(d.qd))[0, 0] - d.c[row]
-            fn = sp.lambdify([d.t, *d.q, *d.qd], beta.subs(subs), "numpy")
+            def raw(row=row):
+                beta = (d.A[row, :] * sp.Matrix(d.qd))[0, 0] - d.c[row]
+                return sp.lambdify([d.t, *d.q, *d.qd], beta.xreplace(subs), "numpy")
+            fn = cached(d, ("residual", row), raw)
             out[cm.name] = Residual(cm.name, cm.kind, cm.name in active, _QUANTITY["velocity"], None, None,
                                     _column(fn, t, *Q.T, *QD.T), None)
             continue
-        fn = sp.lambdify([d.t, *d.q], d.lower(cm.error_function()).subs(subs), "numpy")
+        fn, gain, target = cached(d, ("residual", row), lambda cm=cm: (
+            sp.lambdify([d.t, *d.q], d.lower(cm.error_function()).xreplace(subs), "numpy"),
+            float(d.lower(cm.gain).xreplace(subs)), float(d.lower(cm.target).xreplace(subs))))
         e = _column(fn, t, *Q.T)
-        gain = float(d.lower(cm.gain).subs(subs))
         if gain == 0.0:
             rest = float(e[0]) if len(e) else 0.0
             quantity = _QUANTITY_GAIN0.format(e=_E_TEXT[cm.kind])
         else:
-            rest = float(d.lower(cm.target).subs(subs))
+            rest = target
             quantity = _QUANTITY[cm.kind]
         with np.errstate(all="ignore"):
             values = e - rest

@@ -178,6 +178,10 @@ def summarize(res: SimulationResult) -> dict[str, Any]:
 
 #: beyond this many bands, distance.png shows their envelope in one panel (64 panels are unreadable)
 MAX_BAND_PANELS = 8
+#: beyond this many series (rows, coordinates, robots) a plot shows their envelope and FEW_LINES of them,
+#: without a legend entry per series (a 128-entry legend collapses the axes)
+MAX_LINES = 12
+FEW_LINES = 6
 
 
 def _band_envelope(res: SimulationResult, t: np.ndarray, tag: str, out: Path) -> Path:
@@ -199,24 +203,55 @@ def _band_envelope(res: SimulationResult, t: np.ndarray, tag: str, out: Path) ->
     return _save(fig, out / "distance.png")
 
 
-def write_csv(res: SimulationResult, path: str | Path) -> None:
+#: rows of trajectory.csv formatted and written at a time (the table is never held as one text or array)
+CSV_CHUNK_ROWS = 2000
+
+
+def csv_columns(res: SimulationResult) -> tuple[list[str], list[np.ndarray]]:
+    """trajectory.csv's column names and the arrays (samples first) they come from, in order."""
     cols = ["t"] + res.coordinates + [f"{c}_dot" for c in res.coordinates] + [f"tau_{c}" for c in res.coordinates]
     cols += [f"beta_{c}" for c in res.constraints] + [f"alpha_hat_{i}" for i in range(res.alpha_hat.shape[1])]
     cols += ["status", "cond_AAT"]
-    parts = [res.t[:, None], res.q, res.qd, res.tau, res.beta, res.alpha_hat, res.status[:, None].astype(float),
-             res.cond_AAT[:, None]]
+    parts = [res.t[:, None], res.q, res.qd, res.tau, res.beta, res.alpha_hat, res.status[:, None], res.cond_AAT[:, None]]
     if res.distances is not None:
         cols += [f"dist_{p}" for p in res.pair_names]
         parts.append(res.distances)
     if getattr(res, "u", None) is not None:  # issue 17: the inputs and the natural rows' residual
         cols += [f"u_{nm}" for nm in res.u_names] + ["plant_constraint_residual"]
         parts += [res.u, res.plant_residual]
-    data = np.hstack([np.asarray(p, dtype=float).reshape(len(res.t), -1) for p in parts])
+    return cols, [np.asarray(p).reshape(len(res.t), -1) for p in parts]
+
+
+def write_csv(res: SimulationResult, path: str | Path, chunk_rows: int = CSV_CHUNK_ROWS) -> None:
+    """trajectory.csv: a header line, then one line per sample, every value ``%.12g`` except the integer
+    status; written in chunks of ``chunk_rows`` samples (memory: one chunk of text at a time)."""
+    cols, parts = csv_columns(res)
+    st = cols.index("status")
+    widths = [p.shape[1] for p in parts]
+    before = sum(widths[:parts_index(cols, widths, st)])
+    n_before, n_after = before, sum(widths) - before - 1
+    line = ",".join(["%.12g"] * n_before + ["%d"] + ["%.12g"] * n_after) + "\n"
+    status_part = parts_index(cols, widths, st)
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(cols) + "\n")
-        st = cols.index("status")
-        for row in data:
-            fh.write(",".join(str(int(v)) if j == st else f"{v:.12g}" for j, v in enumerate(row)) + "\n")
+        for a in range(0, len(res.t), chunk_rows):
+            block = np.hstack([np.asarray(p[a:a + chunk_rows], dtype=float) if k != status_part else
+                               np.zeros((len(p[a:a + chunk_rows]), 1)) for k, p in enumerate(parts)])
+            status = np.asarray(parts[status_part][a:a + chunk_rows]).ravel()
+            rows = block.tolist()
+            for r, s_ in zip(rows, status.tolist()):
+                r[before] = int(s_)
+            fh.write("".join(line % tuple(r) for r in rows))
+
+
+def parts_index(cols: list[str], widths: list[int], col: int) -> int:
+    """The index of the part that holds column ``col``."""
+    edge = 0
+    for k, w in enumerate(widths):
+        edge += w
+        if col < edge:
+            return k
+    raise IndexError(col)
 
 
 def write_outputs(res: SimulationResult, out_dir: str | Path, compare: SimulationResult | None = None,
@@ -228,8 +263,10 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
+    lap = time.perf_counter()
     write_csv(res, files["trajectory"])
     summary = dict(res.summary)
+    phases = dict(summary.get("wall_time_phases_s", {}))
     if compare is not None:
         cs = compare.summary
         summary["without_constraints"] = {
@@ -238,8 +275,14 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
         }
         write_csv(compare, out / "trajectory_without_constraints.csv")
         files["trajectory_without_constraints"] = out / "trajectory_without_constraints.csv"
+        phases["run_without_constraints"] = round(sum(compare.summary.get("wall_time_phases_s", {}).values()), 3)
+    phases["csv"] = round(time.perf_counter() - lap, 3)
     if plots:
+        lap = time.perf_counter()
         files.update(plot_all(res, out, compare))
+        phases["plots"] = round(time.perf_counter() - lap, 3)
+    if phases:  # where the command's time went (the whole command: wall_time_total_s)
+        summary["wall_time_phases_s"] = phases
     if started is not None:
         total = round(time.perf_counter() - started, 3)
         summary["wall_time_total_s"] = res.summary["wall_time_total_s"] = total
@@ -355,15 +398,31 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
     cut_note = (f" (shown until the controller left its domain at t = {t[cut - 1]:.4g} s)" if cut < len(t) else "")
     if res.beta.shape[1]:
         fig, ax = _figure(2, 1, (8, 6.5))
-        for i, c in enumerate(res.constraints):
-            ax[0, 0].plot(t, res.beta[:, i], label=f"beta[{i}] {c}")
+        many = len(res.constraints) > MAX_LINES
+        with np.errstate(all="ignore"):
+            absb = np.abs(res.beta)
+            shown = (np.argsort(-np.nan_to_num(np.nanmax(absb, axis=0) if len(t) else np.zeros(absb.shape[1]),
+                                               nan=np.inf))[:FEW_LINES] if many else range(len(res.constraints)))
+        if many:  # the envelope over every row and the rows with the largest |beta|
+            ax[0, 0].fill_between(t, np.nanmin(res.beta, axis=1), np.nanmax(res.beta, axis=1), color="0.8",
+                                  label=f"min..max over {len(res.constraints)} rows")
+        for i in shown:
+            c = res.constraints[i]
+            ax[0, 0].plot(t, res.beta[:, i], lw=0.9 if many else 1.5,
+                          label=f"beta[{i}] {c}" + (" (largest |beta|)" if many and i == shown[0] else ""))
         ax[0, 0].set_ylabel("beta")
         ax[0, 0].legend(fontsize=8)
         ax[0, 0].set_title(f"constraint-following error beta: {tag}", fontsize=9)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             ax[1, 0].semilogy(t, np.maximum(res.beta_norm, 1e-16), color="k", label="||beta||")
-            for i, c in enumerate(res.constraints):
-                ax[1, 0].semilogy(t, np.maximum(np.abs(res.beta[:, i]), 1e-16), lw=0.6, alpha=0.7, label=f"|beta[{i}]|")
+            if many:
+                ax[1, 0].semilogy(t, np.maximum(np.nanmax(absb, axis=1), 1e-16), lw=0.8,
+                                  label=f"max |beta_i| over {len(res.constraints)} rows")
+                ax[1, 0].semilogy(t, np.maximum(np.nanmedian(absb, axis=1), 1e-16), lw=0.8, label="median |beta_i|")
+            else:
+                for i, c in enumerate(res.constraints):
+                    ax[1, 0].semilogy(t, np.maximum(np.abs(res.beta[:, i]), 1e-16), lw=0.6, alpha=0.7,
+                                      label=f"|beta[{i}]|")
         ax[1, 0].axvline(res.summary.get("transient_end", 0), color="gray", ls=":", label="end of transient")
         big = np.nanmax(np.abs(res.beta)) if np.isfinite(res.beta).any() else 0.0
         if big > 100 * max(np.nanmax(np.abs(res.beta[0])), 1e-12):
@@ -427,19 +486,25 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
         fig, ax = _figure(1, 1, (7, 6))
         a = ax[0, 0]
         d = res.dim
+        many = len(res.robots) > MAX_LINES  # no legend entry per robot: the legend would swallow the axes
         for i, rn in enumerate(res.robots):
-            line, = a.plot(res.q[:cut, i * d], res.q[:cut, i * d + 1], label=f"{rn} with constraints")
-            a.plot(res.q[0, i * d], res.q[0, i * d + 1], "o", color=line.get_color(), ms=7)
+            line, = a.plot(res.q[:cut, i * d], res.q[:cut, i * d + 1], lw=0.8 if many else 1.5,
+                           label=(f"{len(res.robots)} robots with constraints" if i == 0 else None) if many
+                           else f"{rn} with constraints")
+            a.plot(res.q[0, i * d], res.q[0, i * d + 1], "o", color=line.get_color(), ms=3 if many else 7)
             a.plot(res.q[cut - 1, i * d], res.q[cut - 1, i * d + 1], "s" if cut == len(t) else "*",
-                   color=line.get_color(), ms=5 if cut == len(t) else 11)
+                   color=line.get_color(), ms=(3 if many else 5) if cut == len(t) else 11)
             if compare is not None and len(compare.t):
-                a.plot(compare.q[:, i * d], compare.q[:, i * d + 1], ls="--", color=line.get_color(), alpha=0.6,
-                       label=f"{rn} without constraints")
+                a.plot(compare.q[:, i * d], compare.q[:, i * d + 1], ls="--", color="0.6" if many else line.get_color(),
+                       alpha=0.6, lw=0.6 if many else 1.5,
+                       label=("without constraints (tau = 0)" if i == 0 else None) if many
+                       else f"{rn} without constraints")
         for arr in res.arrivals:
             c = res.targets_final[arr.name]
             a.add_patch(mpatches.Circle((c[0], c[1]), arr.radius, fill=False, color="k", ls="-" if arr.active else ":"))
             a.plot(c[0], c[1], "kx")
-            a.annotate(arr.name, (c[0], c[1]), textcoords="offset points", xytext=(6, 6), fontsize=8)
+            if len(res.arrivals) <= MAX_LINES:
+                a.annotate(arr.name, (c[0], c[1]), textcoords="offset points", xytext=(6, 6), fontsize=8)
         a.set_aspect("equal", adjustable="datalim")
         a.set_xlabel("x")
         a.set_ylabel("y")
@@ -450,22 +515,43 @@ def plot_all(res: SimulationResult, out: Path, compare: SimulationResult | None 
     if res.residuals:
         fig, ax = _figure(1, 1, (8, 3.8))
         with np.errstate(divide="ignore", invalid="ignore"):
-            for name, r in res.residuals.items():
-                v = np.abs(r.values[:cut])  # exact zeros (e - e(0) at t = 0) are left out of the log axis
-                ax[0, 0].semilogy(t[:cut], np.where(v > 0, v, np.nan), label=f"{name}: {r.quantity}")
+            if len(res.residuals) > MAX_LINES:  # the envelope of each kind's errors
+                kinds: dict[str, list[np.ndarray]] = {}
+                for r in res.residuals.values():
+                    kinds.setdefault(r.kind, []).append(np.abs(r.values[:cut]))
+                for kind, vals in kinds.items():
+                    V = np.where(np.array(vals) > 0, np.array(vals), np.nan)
+                    hi = np.nanmax(V, axis=0) if np.isfinite(V).any() else np.full(cut, np.nan)
+                    lo = np.nanmin(V, axis=0) if np.isfinite(V).any() else np.full(cut, np.nan)
+                    line, = ax[0, 0].semilogy(t[:cut], hi, lw=1.0, label=f"{kind} ({len(vals)} rows): max |error|")
+                    ax[0, 0].fill_between(t[:cut], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+            else:
+                for name, r in res.residuals.items():
+                    v = np.abs(r.values[:cut])  # exact zeros (e - e(0) at t = 0) are left out of the log axis
+                    ax[0, 0].semilogy(t[:cut], np.where(v > 0, v, np.nan), label=f"{name}: {r.quantity}")
         ax[0, 0].set_xlabel("t [s]")
         ax[0, 0].set_ylabel("|error from rest value| (log)")
         ax[0, 0].set_title(f"constraint errors from their rest values: {tag}", fontsize=9)
         ax[0, 0].legend(fontsize=7)
         files["plot_errors"] = _save(fig, out / "errors.png")
     fig, ax = _figure(2, 1, (8, 6))
-    for j, c in enumerate(res.coordinates):
-        ax[0, 0].plot(t[:cut], res.q[:cut, j], label=c)
-        ax[1, 0].plot(t[:cut], res.tau[:cut, j], label=f"tau_{c}")
+    n = len(res.coordinates)
+    many = n > MAX_LINES
+    shown = np.unique(np.linspace(0, n - 1, FEW_LINES).astype(int)) if many else range(n)
+    for j in shown:
+        ax[0, 0].plot(t[:cut], res.q[:cut, j], lw=0.9 if many else 1.5, label=res.coordinates[j])
+    if many:  # tau: the envelope over every component and the largest |tau_j|
+        with np.errstate(invalid="ignore"):
+            ax[1, 0].fill_between(t[:cut], np.nanmin(res.tau[:cut], axis=1), np.nanmax(res.tau[:cut], axis=1),
+                                  color="0.75", label=f"min..max over {res.tau.shape[1]} components")
+            ax[1, 0].plot(t[:cut], np.nanmax(np.abs(res.tau[:cut]), axis=1), lw=0.8, label="max |tau_j|")
+    else:
+        for j, c in enumerate(res.coordinates):
+            ax[1, 0].plot(t[:cut], res.tau[:cut, j], label=f"tau_{c}")
     if cut < len(t):
         ax[0, 0].axvline(t[cut - 1], color="k", ls=":", lw=0.8)
         ax[1, 0].set_yscale("symlog", linthresh=10.0)
-    ax[0, 0].set_ylabel("q")
+    ax[0, 0].set_ylabel("q" + (f" ({len(shown)} of {n} coordinates)" if many else ""))
     ax[0, 0].legend(fontsize=8, ncol=4)
     ax[1, 0].set_ylabel("tau")
     ax[1, 0].set_xlabel("t [s]")

@@ -77,7 +77,7 @@ from ukgen.sim.report import summarize
 from ukgen.sim.result import (DEFAULT_ARRIVAL_TOL, DEFAULT_COND_LIMIT, ERROR_BITS, STATUS_EVENTS,
                               Arrival, Band, EventLog, SimulationResult)
 from ukgen.symbolic.model import build_model
-from ukgen.sim.quantities import (band_geometry, cond_aat, constraint_residuals, pair_distances, pair_extremes,
+from ukgen.sim.quantities import (band_geometry, cached, cond_aat, constraint_residuals, pair_distances, pair_extremes,
                                   reported_pairs)
 from ukgen.spec.loader import Spec, parse_spec
 
@@ -176,19 +176,23 @@ def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], li
     arrivals: list[Arrival] = []
 
     def value(field_) -> float:
-        return float(d.lower(field_.expr).subs(subs))
+        return float(d.lower(field_.expr).xreplace(subs))
 
     for cs in spec.constraints:
         if cs.kind == "band":
-            expr = d.lower(cs.fields["d"].expr).subs(subs)
-            robots, is_distance = band_geometry(d, expr)
-            bands.append(Band(cs.name, value(cs.fields["lower"]), value(cs.fields["upper"]),
-                              sp.lambdify(args, expr, "numpy"), cs.name in active, sp.sstr(expr), robots,
-                              is_distance))
+            def band(cs=cs):
+                expr = d.lower(cs.fields["d"].expr).xreplace(subs)
+                robots, is_distance = band_geometry(d, expr)
+                return (value(cs.fields["lower"]), value(cs.fields["upper"]), sp.lambdify(args, expr, "numpy"),
+                        sp.sstr(expr), robots, is_distance)
+            lo, hi, fn, text, robots, is_distance = cached(d, ("band", cs.name), band)
+            bands.append(Band(cs.name, lo, hi, fn, cs.name in active, text, robots, is_distance))
         elif cs.kind == "arrival":
-            target = sp.Matrix([d.lower(f.expr).subs(subs) for f in cs.fields["target"]])
-            arrivals.append(Arrival(cs.name, int(cs.fields["robot"]), value(cs.fields["radius"]),
-                                    sp.lambdify([d.t], target, "numpy"), cs.name in active))
+            def arrival(cs=cs):
+                target = sp.Matrix([d.lower(f.expr).xreplace(subs) for f in cs.fields["target"]])
+                return int(cs.fields["robot"]), value(cs.fields["radius"]), sp.lambdify([d.t], target, "numpy")
+            robot, radius, fn = cached(d, ("arrival", cs.name), arrival)
+            arrivals.append(Arrival(cs.name, robot, radius, fn, cs.name in active))
     return bands, arrivals
 
 
@@ -230,6 +234,8 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     steps = horizon_steps(T, h)
     drop = list(dict.fromkeys(drop))
     all_names = [c.name for c in spec.constraints]
+    phases: dict[str, float] = {}
+    lap = time.perf_counter()
     if ctrl is None:
         if drop:
             reduced = drop_constraints(text, drop, str(spec_path))
@@ -244,7 +250,10 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         raise UkgenError(f"controller sizes (NQ={ctrl.NQ}, NC={ctrl.NC}) do not match the spec "
                          f"({spec.n} coordinates, {len(active)} active constraints)")
     builtin = plant is None
-    plant = (NaturalPlant(d) if is_actuated(d) else Plant(d)) if builtin else plant
+    phases["generate_controller"] = time.perf_counter() - lap
+    lap = time.perf_counter()
+    plant = cached(d, "plant", lambda: NaturalPlant(d) if is_actuated(d) else Plant(d)) if builtin else plant
+    phases["plant_setup"] = time.perf_counter() - lap
     n = spec.n
     q0 = np.array(sim.q0, dtype=float)
     qd0 = np.array(sim.qd0 if sim.qd0 is not None else [0.0] * n, dtype=float)
@@ -261,6 +270,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         else:
             rec, stop = run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
     runtime = time.perf_counter() - t0
+    phases["integration"] = runtime
 
     t = np.array([r[0] for r in rec])
     Y = np.array([r[1] for r in rec]).reshape(len(rec), 2 * n + nalpha)
@@ -326,6 +336,8 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
                    limit_values(d)) if isinstance(ctrl, ActuatedController) else {}
     res.summary = summarize(res)
     res.summary.update(extra)
+    phases["post_processing"] = time.perf_counter() - t0 - runtime
+    res.summary["wall_time_phases_s"] = {k: round(v, 3) for k, v in phases.items()}
     if not builtin:
         res.summary.update(plant.summary())  # 'plant', 'mujoco' (or the plant's own key), 'sampling'
     return res

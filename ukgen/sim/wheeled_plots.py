@@ -9,6 +9,8 @@ import numpy as np
 
 #: triangles drawn along each unicycle's path
 TRIANGLES = 12
+#: beyond this many robots / inputs: no legend entry per robot, the inputs as an envelope
+MAX_LINES = 12
 
 
 def plot_wheeled(res: Any, out: Path, figure, save) -> dict[str, Path]:
@@ -22,13 +24,16 @@ def plot_wheeled(res: Any, out: Path, figure, save) -> dict[str, Path]:
         a = ax[0, 0]
         span = float(np.ptp(res.q[:, [i for ix, iy, _ in res.robot_index for i in (ix, iy)]]) or 1.0)
         size = 0.03 * span
+        many = len(res.robots) > MAX_LINES
         for r, (name, (ix, iy, ith)) in enumerate(zip(res.robots, res.robot_index)):
-            line, = a.plot(res.q[:, ix], res.q[:, iy], lw=1.2, label=f"{name}" + (" (axle centre)" if ith is not None else ""))
+            label = f"{name}" + (" (axle centre)" if ith is not None else "")
+            line, = a.plot(res.q[:, ix], res.q[:, iy], lw=0.8 if many else 1.2,
+                           label=(f"{len(res.robots)} robots" if r == 0 else None) if many else label)
             color = line.get_color()
             if ith is not None:
                 if getattr(res, "points", None) is not None:
                     a.plot(res.points[:, r, 0], res.points[:, r, 1], ls="--", lw=0.8, color=color, alpha=0.7,
-                           label=f"{name} reference point")
+                           label=("reference points" if r == 0 else None) if many else f"{name} reference point")
                 for k in np.linspace(0, len(t) - 1, TRIANGLES).astype(int):
                     x, y, th = res.q[k, ix], res.q[k, iy], res.q[k, ith]
                     c, s = np.cos(th), np.sin(th)
@@ -49,11 +54,18 @@ def plot_wheeled(res: Any, out: Path, figure, save) -> dict[str, Path]:
     fig, ax = figure(1, 1, (8, 4))
     a = ax[0, 0]
     limits = getattr(res, "u_limits", None)
-    for j, nm in enumerate(res.u_names):
-        line, = a.plot(t, U[:, j], lw=0.9, label=nm)
-        if limits is not None:
+    if len(res.u_names) > MAX_LINES:  # the envelope over every input and the limits
+        a.fill_between(t, np.nanmin(U, axis=1), np.nanmax(U, axis=1), color="0.7",
+                       label=f"min..max over {len(res.u_names)} inputs")
+        for lim in sorted(set(float(x) for x in limits)) if limits is not None else []:
             for sgn in (1, -1):
-                a.axhline(sgn * limits[j], color=line.get_color(), ls=":", lw=0.8)
+                a.axhline(sgn * lim, color="r", ls=":", lw=0.8)
+    else:
+        for j, nm in enumerate(res.u_names):
+            line, = a.plot(t, U[:, j], lw=0.9, label=nm)
+            if limits is not None:
+                for sgn in (1, -1):
+                    a.axhline(sgn * limits[j], color=line.get_color(), ls=":", lw=0.8)
     sat = (np.asarray(res.status) & 64) != 0
     if sat.any():
         a.fill_between(t, 0, 1, where=sat, transform=a.get_xaxis_transform(), color="0.85", zorder=0,
