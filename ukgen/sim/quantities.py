@@ -61,6 +61,19 @@ def cached(d: Derivation, key, make):
     return store[key]
 
 
+def nominal(d: Derivation, e) -> sp.Expr:
+    """A spec expression lowered to SymPy with the parameters at their nominal values (the same as
+    lowering and substituting them, without a walk over the expression per substitution)."""
+    from ukgen.spec.expr import lower
+    from ukgen.symbolic.derivation import SympyBackend
+
+    def table():
+        values = {k: sp.Float(v) for k, v in d.model.parameters.items() if k in d.params}
+        return SympyBackend({**d.symbols, **values})
+
+    return lower(e, cached(d, "nominal_backend", table))
+
+
 def _subs(d: Derivation) -> dict[sp.Symbol, float]:
     return {d.params[k]: v for k, v in d.model.parameters.items()}
 
@@ -102,8 +115,8 @@ def constraint_residuals(d: Derivation, t: np.ndarray, Q: np.ndarray, QD: np.nda
                                     _column(fn, t, *Q.T, *QD.T), None)
             continue
         fn, gain, target = cached(d, ("residual", row), lambda cm=cm: (
-            sp.lambdify([d.t, *d.q], d.lower(cm.error_function()).xreplace(subs), "numpy"),
-            float(d.lower(cm.gain).xreplace(subs)), float(d.lower(cm.target).xreplace(subs))))
+            sp.lambdify([d.t, *d.q], nominal(d, cm.error_function()), "numpy"),
+            float(nominal(d, cm.gain)), float(nominal(d, cm.target))))
         e = _column(fn, t, *Q.T)
         if gain == 0.0:
             rest = float(e[0]) if len(e) else 0.0
@@ -120,7 +133,7 @@ def constraint_residuals(d: Derivation, t: np.ndarray, Q: np.ndarray, QD: np.nda
 #: robots up to which every pair gets a distance column (beyond: band pairs only)
 ALL_PAIRS_ROBOTS = 8
 #: at most this many A entries (samples x k x n) are factorised for cond(A A^T) (beyond: a decimated grid)
-COND_BUDGET = 20_000_000
+COND_BUDGET = 4_000_000
 _CHUNK_BYTES = 64 * 2 ** 20
 
 

@@ -77,7 +77,7 @@ from ukgen.sim.report import summarize
 from ukgen.sim.result import (DEFAULT_ARRIVAL_TOL, DEFAULT_COND_LIMIT, ERROR_BITS, STATUS_EVENTS,
                               Arrival, Band, EventLog, SimulationResult)
 from ukgen.symbolic.model import build_model
-from ukgen.sim.quantities import (band_geometry, cached, cond_aat, constraint_residuals, pair_distances, pair_extremes,
+from ukgen.sim.quantities import (band_geometry, cached, cond_aat, nominal, constraint_residuals, pair_distances, pair_extremes,
                                   reported_pairs)
 from ukgen.spec.loader import Spec, parse_spec
 
@@ -170,18 +170,17 @@ def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = 
 # ---------------------------------------------------------------------------
 def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], list[Arrival]]:
     spec = d.model.spec
-    subs = {d.params[k]: v for k, v in d.model.parameters.items()}
     args = [d.t, *d.q]
     bands: list[Band] = []
     arrivals: list[Arrival] = []
 
     def value(field_) -> float:
-        return float(d.lower(field_.expr).xreplace(subs))
+        return float(nominal(d, field_.expr))
 
     for cs in spec.constraints:
         if cs.kind == "band":
             def band(cs=cs):
-                expr = d.lower(cs.fields["d"].expr).xreplace(subs)
+                expr = nominal(d, cs.fields["d"].expr)
                 robots, is_distance = band_geometry(d, expr)
                 return (value(cs.fields["lower"]), value(cs.fields["upper"]), sp.lambdify(args, expr, "numpy"),
                         sp.sstr(expr), robots, is_distance)
@@ -189,7 +188,7 @@ def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], li
             bands.append(Band(cs.name, lo, hi, fn, cs.name in active, text, robots, is_distance))
         elif cs.kind == "arrival":
             def arrival(cs=cs):
-                target = sp.Matrix([d.lower(f.expr).xreplace(subs) for f in cs.fields["target"]])
+                target = sp.Matrix([nominal(d, f.expr) for f in cs.fields["target"]])
                 return int(cs.fields["robot"]), value(cs.fields["radius"]), sp.lambdify([d.t], target, "numpy")
             robot, radius, fn = cached(d, ("arrival", cs.name), arrival)
             arrivals.append(Arrival(cs.name, robot, radius, fn, cs.name in active))
