@@ -19,7 +19,6 @@ from conftest import ROOT
 from numerics_specs import (TOLS, arm3_spec, build_spec, cartpole_spec, crash_spec, decision, inv3_spec,
                             tau_bound, two_rows_spec, write_spec)
 from ukgen.symbolic.casadi_check import relative_error, valid_states
-from ukgen.spec.scaffold import scaffold_formation
 
 #: derandomized (reproducible in CI), no shrinking (a failure reports the first failing example)
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
@@ -52,8 +51,8 @@ def _spec_text(key: str) -> tuple[str, bool]:
         assert text.count(h) == 1
         text = text.replace(h, f"h: {s!r}*(l1*cos(q1) + l2*cos(q1 + q2) - (xc + rc*cos(w*t))),")
         return text.replace("name: two_link_arm_circle", f"name: {tag}"), True
-    if kind in ("r3", "r4"):
-        return scaffold_formation(int(kind[1]), "ring", 2, kind), True
+    if kind in ("r3", "r4"):  # the pre-issue-19 scaffold: arrival rows, which vanish at their centres
+        return (ROOT / "tests" / "specs" / f"ring{kind[1]}_arrivals.yaml").read_text(encoding="utf-8"), True
     raise KeyError(key)
 
 
