@@ -46,19 +46,86 @@ void coupled_carts_default_alpha(coupled_carts_real alpha_hat[COUPLED_CARTS_NALP
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_real S[], const coupled_carts_real sc[], coupled_carts_real mu, int rel, coupled_carts_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int COUPLED_CARTS_index;
+typedef struct {
+    const COUPLED_CARTS_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    COUPLED_CARTS_index nnz;
+} coupled_carts_pattern;
+
+/* L of S2: k = 2, 0 strictly lower entries (0 of them fill-in) */
+static const COUPLED_CARTS_index coupled_carts_pattern0_colptr[3] = {
+    0, 0, 0
+};
+static const COUPLED_CARTS_index coupled_carts_pattern0_rowidx[1] = {
+    0
+};
+static const COUPLED_CARTS_index coupled_carts_pattern0_rowptr[3] = {
+    0, 0, 0
+};
+static const COUPLED_CARTS_index coupled_carts_pattern0_rowpos[1] = {
+    0
+};
+static const COUPLED_CARTS_index coupled_carts_pattern0_rowcol[1] = {
+    0
+};
+static const coupled_carts_pattern coupled_carts_pattern0 = {
+    coupled_carts_pattern0_colptr, coupled_carts_pattern0_rowidx, coupled_carts_pattern0_rowptr,
+    coupled_carts_pattern0_rowpos, coupled_carts_pattern0_rowcol, 0
+};
+
+/* L of S1: k = 2, 1 strictly lower entries (0 of them fill-in) */
+static const COUPLED_CARTS_index coupled_carts_pattern1_colptr[3] = {
+    0, 1, 1
+};
+static const COUPLED_CARTS_index coupled_carts_pattern1_rowidx[1] = {
+    1
+};
+static const COUPLED_CARTS_index coupled_carts_pattern1_rowptr[3] = {
+    0, 0, 1
+};
+static const COUPLED_CARTS_index coupled_carts_pattern1_rowpos[1] = {
+    0
+};
+static const COUPLED_CARTS_index coupled_carts_pattern1_rowcol[1] = {
+    0
+};
+static const coupled_carts_pattern coupled_carts_pattern1 = {
+    coupled_carts_pattern1_colptr, coupled_carts_pattern1_rowidx, coupled_carts_pattern1_rowptr,
+    coupled_carts_pattern1_rowpos, coupled_carts_pattern1_rowcol, 1
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_pattern *f, const coupled_carts_real Sv[], const coupled_carts_real Sd[], coupled_carts_real mu, int rel,
+    coupled_carts_real Lx[], coupled_carts_real D[], coupled_carts_real w[])
 {
     coupled_carts_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const coupled_carts_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const coupled_carts_real sjj = Sd[j] + mu;
         coupled_carts_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        COUPLED_CARTS_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const COUPLED_CARTS_index pj = f->rowpos[r];
+            const COUPLED_CARTS_index m = f->rowcol[r];
+            const coupled_carts_real ljm = Lx[pj];
+            const coupled_carts_real u = ljm * D[m];
+            COUPLED_CARTS_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const coupled_carts_real piv = rel ? d / sjj : d;
@@ -69,59 +136,93 @@ static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_real 
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            coupled_carts_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupled_carts_real den[], coupled_carts_real *mu, int flag, coupled_carts_real L[], coupled_carts_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void coupled_carts_ksubst(int n, const coupled_carts_pattern *f, const coupled_carts_real Lx[], const coupled_carts_real D[], coupled_carts_real dx[])
 {
-    coupled_carts_real sc[COUPLED_CARTS_NC];
-    coupled_carts_real rh[COUPLED_CARTS_NC];
-    coupled_carts_real dx[COUPLED_CARTS_NC];
+    int j;
+    COUPLED_CARTS_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        coupled_carts_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int coupled_carts_ksolve(int n, const coupled_carts_pattern *f, coupled_carts_real work[], coupled_carts_real *mu, int flag)
+{
+    coupled_carts_real *const Sv = work;
+    coupled_carts_real *const Sd = Sv + f->nnz;
+    const coupled_carts_real *const den = Sd + n;
+    coupled_carts_real *const x = Sd + 2 * n;
+    coupled_carts_real *const Lx = Sd + 3 * n;
+    coupled_carts_real *const D = Lx + f->nnz;
+    coupled_carts_real *const sc = D + n;
+    coupled_carts_real *const w = D + 2 * n;
+    coupled_carts_real *const rh = D + 3 * n;
+    coupled_carts_real *const dx = D + 4 * n;
     coupled_carts_real scale = 0;
     coupled_carts_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    COUPLED_CARTS_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, 0, 0, L);
+        const coupled_carts_real rho = coupled_carts_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < COUPLED_CARTS_RANK_TOL) ? COUPLED_CARTS_DAMPING * (1 - rho / COUPLED_CARTS_RANK_TOL) : 0;
         if (!(rho > COUPLED_CARTS_COND_TOL)) {
             status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)coupled_carts_kfactor(n, S, sc, used, 0, L);
+            (void)coupled_carts_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const coupled_carts_real rho = coupled_carts_kfactor(n, S, sc, *mu * scale, 1, L);
+        const coupled_carts_real rho = coupled_carts_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (COUPLED_CARTS_DAMPING * scale > used) ? COUPLED_CARTS_DAMPING * scale : used;
-            (void)coupled_carts_kfactor(n, S, sc, used, 1, L);
+            (void)coupled_carts_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > COUPLED_CARTS_COND_TOL)) {
             status |= COUPLED_CARTS_STATUS_ILL_CONDITIONED;
@@ -135,32 +236,21 @@ static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupl
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                coupled_carts_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            coupled_carts_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            coupled_carts_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        coupled_carts_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -170,7 +260,6 @@ static int coupled_carts_ksolve(int n, const coupled_carts_real S[], const coupl
     }
     return status;
 }
-
 static int coupled_carts_finite(const coupled_carts_real v[], int n)
 {
     int i;
@@ -248,12 +337,19 @@ static void coupled_carts_zero(coupled_carts_real tau[], coupled_carts_real beta
     }
 }
 
-int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
-    const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[])
+/* The body of coupled_carts_control and coupled_carts_control_ws: work holds COUPLED_CARTS_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int coupled_carts_run(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
+    const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[], coupled_carts_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -328,18 +424,20 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             y_1 = f2_y1;
             mu = 0;
         } else {
-            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
-            coupled_carts_real L2[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-            coupled_carts_real db[COUPLED_CARTS_NC];
-            coupled_carts_real rb[COUPLED_CARTS_NC];
-            Sb[0] = S2_0_0;
-            Sb[3] = S2_1_1;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            coupled_carts_real *const Sv = work;
+            coupled_carts_real *const Sd = work + 0;
+            coupled_carts_real *const db = Sd + COUPLED_CARTS_NC;
+            coupled_carts_real *const rb = Sd + 2 * COUPLED_CARTS_NC;
+            (void)Sv;
+            Sd[0] = S2_0_0;
+            Sd[1] = S2_1_1;
             db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
             db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
-            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, &coupled_carts_pattern0, work, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AAT);
             y_0 = rb[0];
             y_1 = rb[1];
         }
@@ -368,18 +466,23 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
             x_0 = f1_y0;
             x_1 = f1_y1;
         } else {
-            coupled_carts_real Sb[COUPLED_CARTS_NC * COUPLED_CARTS_NC] = {0};
-            coupled_carts_real L1[COUPLED_CARTS_NC * COUPLED_CARTS_NC];
-            coupled_carts_real db[COUPLED_CARTS_NC];
-            coupled_carts_real rb[COUPLED_CARTS_NC];
-            Sb[0] = S1_0_0;
-            Sb[2] = S1_1_0;
-            Sb[3] = S1_1_1;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            coupled_carts_real *const Sv = work;
+            coupled_carts_real *const Sd = work + 1;
+            coupled_carts_real *const db = Sd + COUPLED_CARTS_NC;
+            coupled_carts_real *const rb = Sd + 2 * COUPLED_CARTS_NC;
+            COUPLED_CARTS_index iw;
+            for (iw = 0; iw < 1; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_1_0;
+            Sd[0] = S1_0_0;
+            Sd[1] = S1_1_1;
             db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
             db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             rb[0] = x_0;
             rb[1] = x_1;
-            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, Sb, db, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= coupled_carts_ksolve(COUPLED_CARTS_NC, &coupled_carts_pattern1, work, &mu, COUPLED_CARTS_STATUS_RANK_LOSS_AMA);
             x_0 = rb[0];
             x_1 = rb[1];
         }
@@ -423,8 +526,21 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     return status;
 }
 
-int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
-    coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[])
+int coupled_carts_control_ws(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
+    const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[], coupled_carts_real work[])
+{
+    return coupled_carts_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[], const coupled_carts_real alpha_hat[],
+    const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[])
+{
+    coupled_carts_real work[COUPLED_CARTS_WORK_SIZE];  /* 144 bytes on the stack: see coupled_carts_control_ws */
+    return coupled_carts_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+static int coupled_carts_step_run(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
+    coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real work[])
 {
     coupled_carts_real alpha_hat_dot[COUPLED_CARTS_NALPHA];
     coupled_carts_real next[COUPLED_CARTS_NALPHA];
@@ -433,7 +549,7 @@ int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const couple
         coupled_carts_zero(tau, beta, alpha_hat_dot);
         return COUPLED_CARTS_STATUS_NONFINITE_INPUT;
     }
-    status = coupled_carts_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
+    status = coupled_carts_control_ws(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
     if (status & COUPLED_CARTS_ERRORS) {
         return status;
     }
@@ -448,4 +564,17 @@ int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const couple
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int coupled_carts_step_ws(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
+    coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real work[])
+{
+    return coupled_carts_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
+}
+
+int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
+    coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[])
+{
+    coupled_carts_real work[COUPLED_CARTS_WORK_SIZE];  /* 144 bytes on the stack: see coupled_carts_step_ws */
+    return coupled_carts_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
 }

@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "coupled_carts".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (COUPLED_CARTS_WORK_SIZE).
  * Coordinates q = [x, s]
  * Constraints (rows of A q' = c): follow, settle
  */
@@ -40,6 +41,13 @@ typedef double coupled_carts_real;
 #define COUPLED_CARTS_RANK_TOL 5e-7
 #define COUPLED_CARTS_DAMPING 2e-6
 #define COUPLED_CARTS_COND_TOL 1e-6
+/* Workspace of coupled_carts_control_ws and coupled_carts_step_ws, in coupled_carts_real elements: 18
+ * (144 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 2; S2: 0 entries of L, S1: 1 entries of L). coupled_carts_control and coupled_carts_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of coupled_carts_real, contents need not be kept between calls, one buffer per thread). */
+#define COUPLED_CARTS_WORK_SIZE 18
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   follow: 0.001
  *   settle: 0.001
@@ -82,11 +90,21 @@ int coupled_carts_control(coupled_carts_real t, const coupled_carts_real q[], co
     const coupled_carts_real alpha_hat[], const coupled_carts_params *p,
     coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[]);
 
+/* coupled_carts_control with the caller's workspace work[COUPLED_CARTS_WORK_SIZE] instead of the stack. */
+int coupled_carts_control_ws(coupled_carts_real t, const coupled_carts_real q[], const coupled_carts_real qd[],
+    const coupled_carts_real alpha_hat[], const coupled_carts_params *p,
+    coupled_carts_real tau[], coupled_carts_real beta[], coupled_carts_real alpha_hat_dot[], coupled_carts_real work[]);
+
 /* coupled_carts_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int coupled_carts_step(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
     coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[]);
+
+/* coupled_carts_step with the caller's workspace work[COUPLED_CARTS_WORK_SIZE] instead of the stack. */
+int coupled_carts_step_ws(coupled_carts_real t, coupled_carts_real dt, const coupled_carts_real q[], const coupled_carts_real qd[],
+    coupled_carts_real alpha_hat[], const coupled_carts_params *p, coupled_carts_real tau[], coupled_carts_real beta[],
+    coupled_carts_real work[]);
 
 #ifdef __cplusplus
 }

@@ -38,19 +38,65 @@ void diffdrive_mixed_default_alpha(diffdrive_mixed_real alpha_hat[DIFFDRIVE_MIXE
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static diffdrive_mixed_real diffdrive_mixed_kfactor(int n, const diffdrive_mixed_real S[], const diffdrive_mixed_real sc[], diffdrive_mixed_real mu, int rel, diffdrive_mixed_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int DIFFDRIVE_MIXED_index;
+typedef struct {
+    const DIFFDRIVE_MIXED_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    DIFFDRIVE_MIXED_index nnz;
+} diffdrive_mixed_pattern;
+
+/* L of S2 and S1: k = 8, 13 strictly lower entries (0 of them fill-in) */
+static const DIFFDRIVE_MIXED_index diffdrive_mixed_pattern0_colptr[9] = {
+    0, 1, 3, 5, 7, 10, 12, 13, 13
+};
+static const DIFFDRIVE_MIXED_index diffdrive_mixed_pattern0_rowidx[13] = {
+    5, 3, 7, 3, 6, 6, 7, 5, 6, 7, 6, 7, 7
+};
+static const DIFFDRIVE_MIXED_index diffdrive_mixed_pattern0_rowptr[9] = {
+    0, 0, 0, 0, 2, 2, 4, 8, 13
+};
+static const DIFFDRIVE_MIXED_index diffdrive_mixed_pattern0_rowpos[13] = {
+    1, 3, 0, 7, 4, 5, 8, 10, 2, 6, 9, 11, 12
+};
+static const DIFFDRIVE_MIXED_index diffdrive_mixed_pattern0_rowcol[13] = {
+    1, 2, 0, 4, 2, 3, 4, 5, 1, 3, 4, 5, 6
+};
+static const diffdrive_mixed_pattern diffdrive_mixed_pattern0 = {
+    diffdrive_mixed_pattern0_colptr, diffdrive_mixed_pattern0_rowidx, diffdrive_mixed_pattern0_rowptr,
+    diffdrive_mixed_pattern0_rowpos, diffdrive_mixed_pattern0_rowcol, 13
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static diffdrive_mixed_real diffdrive_mixed_kfactor(int n, const diffdrive_mixed_pattern *f, const diffdrive_mixed_real Sv[], const diffdrive_mixed_real Sd[], diffdrive_mixed_real mu, int rel,
+    diffdrive_mixed_real Lx[], diffdrive_mixed_real D[], diffdrive_mixed_real w[])
 {
     diffdrive_mixed_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const diffdrive_mixed_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const diffdrive_mixed_real sjj = Sd[j] + mu;
         diffdrive_mixed_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        DIFFDRIVE_MIXED_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const DIFFDRIVE_MIXED_index pj = f->rowpos[r];
+            const DIFFDRIVE_MIXED_index m = f->rowcol[r];
+            const diffdrive_mixed_real ljm = Lx[pj];
+            const diffdrive_mixed_real u = ljm * D[m];
+            DIFFDRIVE_MIXED_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const diffdrive_mixed_real piv = rel ? d / sjj : d;
@@ -61,59 +107,93 @@ static diffdrive_mixed_real diffdrive_mixed_kfactor(int n, const diffdrive_mixed
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            diffdrive_mixed_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int diffdrive_mixed_ksolve(int n, const diffdrive_mixed_real S[], const diffdrive_mixed_real den[], diffdrive_mixed_real *mu, int flag, diffdrive_mixed_real L[], diffdrive_mixed_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void diffdrive_mixed_ksubst(int n, const diffdrive_mixed_pattern *f, const diffdrive_mixed_real Lx[], const diffdrive_mixed_real D[], diffdrive_mixed_real dx[])
 {
-    diffdrive_mixed_real sc[DIFFDRIVE_MIXED_NC];
-    diffdrive_mixed_real rh[DIFFDRIVE_MIXED_NC];
-    diffdrive_mixed_real dx[DIFFDRIVE_MIXED_NC];
+    int j;
+    DIFFDRIVE_MIXED_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        diffdrive_mixed_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int diffdrive_mixed_ksolve(int n, const diffdrive_mixed_pattern *f, diffdrive_mixed_real work[], diffdrive_mixed_real *mu, int flag)
+{
+    diffdrive_mixed_real *const Sv = work;
+    diffdrive_mixed_real *const Sd = Sv + f->nnz;
+    const diffdrive_mixed_real *const den = Sd + n;
+    diffdrive_mixed_real *const x = Sd + 2 * n;
+    diffdrive_mixed_real *const Lx = Sd + 3 * n;
+    diffdrive_mixed_real *const D = Lx + f->nnz;
+    diffdrive_mixed_real *const sc = D + n;
+    diffdrive_mixed_real *const w = D + 2 * n;
+    diffdrive_mixed_real *const rh = D + 3 * n;
+    diffdrive_mixed_real *const dx = D + 4 * n;
     diffdrive_mixed_real scale = 0;
     diffdrive_mixed_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    DIFFDRIVE_MIXED_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const diffdrive_mixed_real rho = diffdrive_mixed_kfactor(n, S, sc, 0, 0, L);
+        const diffdrive_mixed_real rho = diffdrive_mixed_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < DIFFDRIVE_MIXED_RANK_TOL) ? DIFFDRIVE_MIXED_DAMPING * (1 - rho / DIFFDRIVE_MIXED_RANK_TOL) : 0;
         if (!(rho > DIFFDRIVE_MIXED_COND_TOL)) {
             status |= DIFFDRIVE_MIXED_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)diffdrive_mixed_kfactor(n, S, sc, used, 0, L);
+            (void)diffdrive_mixed_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const diffdrive_mixed_real rho = diffdrive_mixed_kfactor(n, S, sc, *mu * scale, 1, L);
+        const diffdrive_mixed_real rho = diffdrive_mixed_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (DIFFDRIVE_MIXED_DAMPING * scale > used) ? DIFFDRIVE_MIXED_DAMPING * scale : used;
-            (void)diffdrive_mixed_kfactor(n, S, sc, used, 1, L);
+            (void)diffdrive_mixed_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > DIFFDRIVE_MIXED_COND_TOL)) {
             status |= DIFFDRIVE_MIXED_STATUS_ILL_CONDITIONED;
@@ -127,32 +207,21 @@ static int diffdrive_mixed_ksolve(int n, const diffdrive_mixed_real S[], const d
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                diffdrive_mixed_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            diffdrive_mixed_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            diffdrive_mixed_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        diffdrive_mixed_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -162,7 +231,6 @@ static int diffdrive_mixed_ksolve(int n, const diffdrive_mixed_real S[], const d
     }
     return status;
 }
-
 static int diffdrive_mixed_finite(const diffdrive_mixed_real v[], int n)
 {
     int i;
@@ -177,11 +245,10 @@ static int diffdrive_mixed_finite(const diffdrive_mixed_real v[], int n)
 /* Least squares, minimum norm: z = K^+ r for K (NQ x NK, row-major, overwritten) by a one-sided
  * Jacobi SVD (Hestenes): columns of K are rotated until orthogonal (their norms are the singular
  * values, V accumulates the rotations); singular values at or below ALLOC_TOL times the largest
- * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. */
-static int diffdrive_mixed_allocate(diffdrive_mixed_real K[], const diffdrive_mixed_real r[], diffdrive_mixed_real z[])
+ * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. K0 (NQ x NK) and
+ * V (NK x NK): scratch in the workspace. */
+static int diffdrive_mixed_allocate(diffdrive_mixed_real K[], const diffdrive_mixed_real r[], diffdrive_mixed_real z[], diffdrive_mixed_real K0[], diffdrive_mixed_real V[])
 {
-    diffdrive_mixed_real K0[DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK];
-    diffdrive_mixed_real V[DIFFDRIVE_MIXED_NK * DIFFDRIVE_MIXED_NK];
     diffdrive_mixed_real smax = 0, res2 = 0, r2 = 0;
     int i, j, l, sweep;
     for (i = 0; i < DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK; ++i) {
@@ -403,12 +470,19 @@ static void diffdrive_mixed_zero(diffdrive_mixed_real u[], diffdrive_mixed_real 
     }
 }
 
-int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[], const diffdrive_mixed_real alpha_hat[],
-    const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[])
+/* The body of diffdrive_mixed_control and diffdrive_mixed_control_ws: work holds DIFFDRIVE_MIXED_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int diffdrive_mixed_run(diffdrive_mixed_real t, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[], const diffdrive_mixed_real alpha_hat[],
+    const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[], diffdrive_mixed_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -537,9 +611,6 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
     if (DIFFDRIVE_MIXED_UNLIKELY(!(guard_0 > 0))) {
         status |= DIFFDRIVE_MIXED_STATUS_OUTSIDE_DOMAIN;
     }
-    if (DIFFDRIVE_MIXED_UNLIKELY(!(mass_0_0 > 0) || !(mass_2_2 > 0) || !(mass_6_6 > 0))) {
-        status |= DIFFDRIVE_MIXED_STATUS_MASS_NOT_PD;
-    }
     if (DIFFDRIVE_MIXED_UNLIKELY(status)) {
         diffdrive_mixed_zero(u, tau, beta, alpha_hat_dot);
         return status;
@@ -656,31 +727,36 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
             y_7 = f2_y7;
             mu = 0;
         } else {
-            diffdrive_mixed_real Sb[DIFFDRIVE_MIXED_NC * DIFFDRIVE_MIXED_NC] = {0};
-            diffdrive_mixed_real L2[DIFFDRIVE_MIXED_NC * DIFFDRIVE_MIXED_NC];
-            diffdrive_mixed_real db[DIFFDRIVE_MIXED_NC];
-            diffdrive_mixed_real rb[DIFFDRIVE_MIXED_NC];
-            Sb[0] = S2_3_3;
-            Sb[9] = S2_1_1;
-            Sb[18] = S2_2_2;
-            Sb[25] = S2_6_1;
-            Sb[26] = S2_6_2;
-            Sb[27] = S2_6_6;
-            Sb[36] = S2_0_0;
-            Sb[40] = S2_5_3;
-            Sb[44] = S2_5_0;
-            Sb[45] = S2_5_5;
-            Sb[50] = S2_4_2;
-            Sb[51] = S2_6_4;
-            Sb[52] = S2_4_0;
-            Sb[53] = S2_5_4;
-            Sb[54] = S2_4_4;
-            Sb[57] = S2_7_1;
-            Sb[59] = S2_7_6;
-            Sb[60] = S2_7_0;
-            Sb[61] = S2_7_5;
-            Sb[62] = S2_7_4;
-            Sb[63] = S2_7_7;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            diffdrive_mixed_real *const Sv = work;
+            diffdrive_mixed_real *const Sd = work + 13;
+            diffdrive_mixed_real *const db = Sd + DIFFDRIVE_MIXED_NC;
+            diffdrive_mixed_real *const rb = Sd + 2 * DIFFDRIVE_MIXED_NC;
+            DIFFDRIVE_MIXED_index iw;
+            for (iw = 0; iw < 13; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_5_3;
+            Sv[1] = S2_6_1;
+            Sv[2] = S2_7_1;
+            Sv[3] = S2_6_2;
+            Sv[4] = S2_4_2;
+            Sv[5] = S2_6_4;
+            Sv[6] = S2_7_6;
+            Sv[7] = S2_5_0;
+            Sv[8] = S2_4_0;
+            Sv[9] = S2_7_0;
+            Sv[10] = S2_5_4;
+            Sv[11] = S2_7_5;
+            Sv[12] = S2_7_4;
+            Sd[0] = S2_3_3;
+            Sd[1] = S2_1_1;
+            Sd[2] = S2_2_2;
+            Sd[3] = S2_6_6;
+            Sd[4] = S2_0_0;
+            Sd[5] = S2_5_5;
+            Sd[6] = S2_4_4;
+            Sd[7] = S2_7_7;
             db[0] = (S2_3_3 > 1e-06) ? S2_3_3 : 1e-06;
             db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             db[2] = (S2_2_2 > 1e-06) ? S2_2_2 : 1e-06;
@@ -698,7 +774,7 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
             rb[6] = y_4;
             rb[7] = y_7;
             mu = -1;
-            status |= diffdrive_mixed_ksolve(DIFFDRIVE_MIXED_NC, Sb, db, &mu, DIFFDRIVE_MIXED_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= diffdrive_mixed_ksolve(DIFFDRIVE_MIXED_NC, &diffdrive_mixed_pattern0, work, &mu, DIFFDRIVE_MIXED_STATUS_RANK_LOSS_AAT);
             y_3 = rb[0];
             y_1 = rb[1];
             y_2 = rb[2];
@@ -793,31 +869,36 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
             x_4 = f1_y6;
             x_7 = f1_y7;
         } else {
-            diffdrive_mixed_real Sb[DIFFDRIVE_MIXED_NC * DIFFDRIVE_MIXED_NC] = {0};
-            diffdrive_mixed_real L1[DIFFDRIVE_MIXED_NC * DIFFDRIVE_MIXED_NC];
-            diffdrive_mixed_real db[DIFFDRIVE_MIXED_NC];
-            diffdrive_mixed_real rb[DIFFDRIVE_MIXED_NC];
-            Sb[0] = S1_3_3;
-            Sb[9] = S1_1_1;
-            Sb[18] = S1_2_2;
-            Sb[25] = S1_6_1;
-            Sb[26] = S1_6_2;
-            Sb[27] = S1_6_6;
-            Sb[36] = S1_0_0;
-            Sb[40] = S1_5_3;
-            Sb[44] = S1_5_0;
-            Sb[45] = S1_5_5;
-            Sb[50] = S1_4_2;
-            Sb[51] = S1_6_4;
-            Sb[52] = S1_4_0;
-            Sb[53] = S1_5_4;
-            Sb[54] = S1_4_4;
-            Sb[57] = S1_7_1;
-            Sb[59] = S1_7_6;
-            Sb[60] = S1_7_0;
-            Sb[61] = S1_7_5;
-            Sb[62] = S1_7_4;
-            Sb[63] = S1_7_7;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            diffdrive_mixed_real *const Sv = work;
+            diffdrive_mixed_real *const Sd = work + 13;
+            diffdrive_mixed_real *const db = Sd + DIFFDRIVE_MIXED_NC;
+            diffdrive_mixed_real *const rb = Sd + 2 * DIFFDRIVE_MIXED_NC;
+            DIFFDRIVE_MIXED_index iw;
+            for (iw = 0; iw < 13; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_5_3;
+            Sv[1] = S1_6_1;
+            Sv[2] = S1_7_1;
+            Sv[3] = S1_6_2;
+            Sv[4] = S1_4_2;
+            Sv[5] = S1_6_4;
+            Sv[6] = S1_7_6;
+            Sv[7] = S1_5_0;
+            Sv[8] = S1_4_0;
+            Sv[9] = S1_7_0;
+            Sv[10] = S1_5_4;
+            Sv[11] = S1_7_5;
+            Sv[12] = S1_7_4;
+            Sd[0] = S1_3_3;
+            Sd[1] = S1_1_1;
+            Sd[2] = S1_2_2;
+            Sd[3] = S1_6_6;
+            Sd[4] = S1_0_0;
+            Sd[5] = S1_5_5;
+            Sd[6] = S1_4_4;
+            Sd[7] = S1_7_7;
             db[0] = (S2_3_3 > 1e-06) ? S2_3_3 : 1e-06;
             db[1] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             db[2] = (S2_2_2 > 1e-06) ? S2_2_2 : 1e-06;
@@ -834,7 +915,7 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
             rb[5] = x_5;
             rb[6] = x_4;
             rb[7] = x_7;
-            status |= diffdrive_mixed_ksolve(DIFFDRIVE_MIXED_NC, Sb, db, &mu, DIFFDRIVE_MIXED_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= diffdrive_mixed_ksolve(DIFFDRIVE_MIXED_NC, &diffdrive_mixed_pattern0, work, &mu, DIFFDRIVE_MIXED_STATUS_RANK_LOSS_AMA);
             x_3 = rb[0];
             x_1 = rb[1];
             x_2 = rb[2];
@@ -891,9 +972,13 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
         diffdrive_mixed_real u_4;
         diffdrive_mixed_real u_5;
         {
-            diffdrive_mixed_real Kb[DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK] = {0};
-            diffdrive_mixed_real rb[DIFFDRIVE_MIXED_NQ];
-            diffdrive_mixed_real zb[DIFFDRIVE_MIXED_NK];
+            diffdrive_mixed_real *const Kb = work;
+            diffdrive_mixed_real *const rb = Kb + DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK;
+            diffdrive_mixed_real *const zb = rb + DIFFDRIVE_MIXED_NQ;
+            int iw;
+            for (iw = 0; iw < DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK; ++iw) {
+                Kb[iw] = 0;
+            }
             Kb[0] = K_0_0;
             Kb[1] = K_0_1;
             Kb[6] = K_0_6;
@@ -920,7 +1005,7 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
             rb[5] = tau_5;
             rb[6] = tau_6;
             rb[7] = tau_7;
-            status |= diffdrive_mixed_allocate(Kb, rb, zb);
+            status |= diffdrive_mixed_allocate(Kb, rb, zb, zb + DIFFDRIVE_MIXED_NK, zb + DIFFDRIVE_MIXED_NK + DIFFDRIVE_MIXED_NQ * DIFFDRIVE_MIXED_NK);
             u_0 = zb[0];
             u_1 = zb[1];
             u_2 = zb[2];
@@ -1020,8 +1105,21 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
     return status;
 }
 
-int diffdrive_mixed_step(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
-    diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[])
+int diffdrive_mixed_control_ws(diffdrive_mixed_real t, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[], const diffdrive_mixed_real alpha_hat[],
+    const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[], diffdrive_mixed_real work[])
+{
+    return diffdrive_mixed_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[], const diffdrive_mixed_real alpha_hat[],
+    const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[])
+{
+    diffdrive_mixed_real work[DIFFDRIVE_MIXED_WORK_SIZE];  /* 1664 bytes on the stack: see diffdrive_mixed_control_ws */
+    return diffdrive_mixed_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+static int diffdrive_mixed_step_run(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
+    diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real work[])
 {
     diffdrive_mixed_real alpha_hat_dot[DIFFDRIVE_MIXED_NALPHA];
     diffdrive_mixed_real next[DIFFDRIVE_MIXED_NALPHA];
@@ -1030,7 +1128,7 @@ int diffdrive_mixed_step(diffdrive_mixed_real t, diffdrive_mixed_real dt, const 
         diffdrive_mixed_zero(u, tau, beta, alpha_hat_dot);
         return DIFFDRIVE_MIXED_STATUS_NONFINITE_INPUT;
     }
-    status = diffdrive_mixed_control(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot);
+    status = diffdrive_mixed_control_ws(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
     if (status & DIFFDRIVE_MIXED_ERRORS) {
         return status;
     }
@@ -1045,4 +1143,17 @@ int diffdrive_mixed_step(diffdrive_mixed_real t, diffdrive_mixed_real dt, const 
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int diffdrive_mixed_step_ws(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
+    diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real work[])
+{
+    return diffdrive_mixed_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
+}
+
+int diffdrive_mixed_step(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
+    diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[])
+{
+    diffdrive_mixed_real work[DIFFDRIVE_MIXED_WORK_SIZE];  /* 1664 bytes on the stack: see diffdrive_mixed_step_ws */
+    return diffdrive_mixed_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
 }

@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "diffdrive_mixed".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (DIFFDRIVE_MIXED_WORK_SIZE).
  * Coordinates q = [x1, y1, th1, x2, y2, th2, x3, y3]
  * Constraints (rows of A q' = c): left_no_slip, right_no_slip, lead_x, lead_y, left_x, left_y, right_x, spacing
  */
@@ -52,6 +53,14 @@ typedef double diffdrive_mixed_real;
 #define DIFFDRIVE_MIXED_ALLOC_TOL 1e-10
 #define DIFFDRIVE_MIXED_REALISE_TOL 1e-8
 #define DIFFDRIVE_MIXED_JACOBI_EPS 1e-15
+/* Workspace of diffdrive_mixed_control_ws and diffdrive_mixed_step_ws, in diffdrive_mixed_real elements: 208
+ * (1664 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 8; S2: 13 entries of L, S1: 13 entries of L), the allocation's
+ * K, its copy and V. diffdrive_mixed_control and diffdrive_mixed_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of diffdrive_mixed_real, contents need not be kept between calls, one buffer per thread). */
+#define DIFFDRIVE_MIXED_WORK_SIZE 208
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   left_no_slip: 0.001
  *   right_no_slip: 0.001
@@ -95,11 +104,21 @@ int diffdrive_mixed_control(diffdrive_mixed_real t, const diffdrive_mixed_real q
     const diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p,
     diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[]);
 
+/* diffdrive_mixed_control with the caller's workspace work[DIFFDRIVE_MIXED_WORK_SIZE] instead of the stack. */
+int diffdrive_mixed_control_ws(diffdrive_mixed_real t, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
+    const diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p,
+    diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[], diffdrive_mixed_real alpha_hat_dot[], diffdrive_mixed_real work[]);
+
 /* diffdrive_mixed_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int diffdrive_mixed_step(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
     diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[]);
+
+/* diffdrive_mixed_step with the caller's workspace work[DIFFDRIVE_MIXED_WORK_SIZE] instead of the stack. */
+int diffdrive_mixed_step_ws(diffdrive_mixed_real t, diffdrive_mixed_real dt, const diffdrive_mixed_real q[], const diffdrive_mixed_real qd[],
+    diffdrive_mixed_real alpha_hat[], const diffdrive_mixed_params *p, diffdrive_mixed_real u[], diffdrive_mixed_real tau[], diffdrive_mixed_real beta[],
+    diffdrive_mixed_real work[]);
 
 #ifdef __cplusplus
 }

@@ -52,19 +52,65 @@ void formation_random_default_alpha(formation_random_real alpha_hat[FORMATION_RA
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static formation_random_real formation_random_kfactor(int n, const formation_random_real S[], const formation_random_real sc[], formation_random_real mu, int rel, formation_random_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int FORMATION_RANDOM_index;
+typedef struct {
+    const FORMATION_RANDOM_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    FORMATION_RANDOM_index nnz;
+} formation_random_pattern;
+
+/* L of S2 and S1: k = 3, 2 strictly lower entries (0 of them fill-in) */
+static const FORMATION_RANDOM_index formation_random_pattern0_colptr[4] = {
+    0, 1, 2, 2
+};
+static const FORMATION_RANDOM_index formation_random_pattern0_rowidx[2] = {
+    2, 2
+};
+static const FORMATION_RANDOM_index formation_random_pattern0_rowptr[4] = {
+    0, 0, 0, 2
+};
+static const FORMATION_RANDOM_index formation_random_pattern0_rowpos[2] = {
+    0, 1
+};
+static const FORMATION_RANDOM_index formation_random_pattern0_rowcol[2] = {
+    0, 1
+};
+static const formation_random_pattern formation_random_pattern0 = {
+    formation_random_pattern0_colptr, formation_random_pattern0_rowidx, formation_random_pattern0_rowptr,
+    formation_random_pattern0_rowpos, formation_random_pattern0_rowcol, 2
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static formation_random_real formation_random_kfactor(int n, const formation_random_pattern *f, const formation_random_real Sv[], const formation_random_real Sd[], formation_random_real mu, int rel,
+    formation_random_real Lx[], formation_random_real D[], formation_random_real w[])
 {
     formation_random_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const formation_random_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const formation_random_real sjj = Sd[j] + mu;
         formation_random_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        FORMATION_RANDOM_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const FORMATION_RANDOM_index pj = f->rowpos[r];
+            const FORMATION_RANDOM_index m = f->rowcol[r];
+            const formation_random_real ljm = Lx[pj];
+            const formation_random_real u = ljm * D[m];
+            FORMATION_RANDOM_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const formation_random_real piv = rel ? d / sjj : d;
@@ -75,59 +121,93 @@ static formation_random_real formation_random_kfactor(int n, const formation_ran
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            formation_random_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int formation_random_ksolve(int n, const formation_random_real S[], const formation_random_real den[], formation_random_real *mu, int flag, formation_random_real L[], formation_random_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void formation_random_ksubst(int n, const formation_random_pattern *f, const formation_random_real Lx[], const formation_random_real D[], formation_random_real dx[])
 {
-    formation_random_real sc[FORMATION_RANDOM_NC];
-    formation_random_real rh[FORMATION_RANDOM_NC];
-    formation_random_real dx[FORMATION_RANDOM_NC];
+    int j;
+    FORMATION_RANDOM_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        formation_random_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int formation_random_ksolve(int n, const formation_random_pattern *f, formation_random_real work[], formation_random_real *mu, int flag)
+{
+    formation_random_real *const Sv = work;
+    formation_random_real *const Sd = Sv + f->nnz;
+    const formation_random_real *const den = Sd + n;
+    formation_random_real *const x = Sd + 2 * n;
+    formation_random_real *const Lx = Sd + 3 * n;
+    formation_random_real *const D = Lx + f->nnz;
+    formation_random_real *const sc = D + n;
+    formation_random_real *const w = D + 2 * n;
+    formation_random_real *const rh = D + 3 * n;
+    formation_random_real *const dx = D + 4 * n;
     formation_random_real scale = 0;
     formation_random_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    FORMATION_RANDOM_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const formation_random_real rho = formation_random_kfactor(n, S, sc, 0, 0, L);
+        const formation_random_real rho = formation_random_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < FORMATION_RANDOM_RANK_TOL) ? FORMATION_RANDOM_DAMPING * (1 - rho / FORMATION_RANDOM_RANK_TOL) : 0;
         if (!(rho > FORMATION_RANDOM_COND_TOL)) {
             status |= FORMATION_RANDOM_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)formation_random_kfactor(n, S, sc, used, 0, L);
+            (void)formation_random_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const formation_random_real rho = formation_random_kfactor(n, S, sc, *mu * scale, 1, L);
+        const formation_random_real rho = formation_random_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (FORMATION_RANDOM_DAMPING * scale > used) ? FORMATION_RANDOM_DAMPING * scale : used;
-            (void)formation_random_kfactor(n, S, sc, used, 1, L);
+            (void)formation_random_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > FORMATION_RANDOM_COND_TOL)) {
             status |= FORMATION_RANDOM_STATUS_ILL_CONDITIONED;
@@ -141,32 +221,21 @@ static int formation_random_ksolve(int n, const formation_random_real S[], const
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                formation_random_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            formation_random_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            formation_random_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        formation_random_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -176,7 +245,6 @@ static int formation_random_ksolve(int n, const formation_random_real S[], const
     }
     return status;
 }
-
 static int formation_random_finite(const formation_random_real v[], int n)
 {
     int i;
@@ -294,12 +362,19 @@ static void formation_random_zero(formation_random_real tau[], formation_random_
     }
 }
 
-int formation_random_control(formation_random_real t, const formation_random_real q[], const formation_random_real qd[], const formation_random_real alpha_hat[],
-    const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[])
+/* The body of formation_random_control and formation_random_control_ws: work holds FORMATION_RANDOM_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int formation_random_run(formation_random_real t, const formation_random_real q[], const formation_random_real qd[], const formation_random_real alpha_hat[],
+    const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[], formation_random_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -411,15 +486,20 @@ int formation_random_control(formation_random_real t, const formation_random_rea
             y_0 = f2_y2;
             mu = 0;
         } else {
-            formation_random_real Sb[FORMATION_RANDOM_NC * FORMATION_RANDOM_NC] = {0};
-            formation_random_real L2[FORMATION_RANDOM_NC * FORMATION_RANDOM_NC];
-            formation_random_real db[FORMATION_RANDOM_NC];
-            formation_random_real rb[FORMATION_RANDOM_NC];
-            Sb[0] = S2_1_1;
-            Sb[4] = S2_2_2;
-            Sb[6] = S2_1_0;
-            Sb[7] = S2_2_0;
-            Sb[8] = S2_0_0;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            formation_random_real *const Sv = work;
+            formation_random_real *const Sd = work + 2;
+            formation_random_real *const db = Sd + FORMATION_RANDOM_NC;
+            formation_random_real *const rb = Sd + 2 * FORMATION_RANDOM_NC;
+            FORMATION_RANDOM_index iw;
+            for (iw = 0; iw < 2; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_1_0;
+            Sv[1] = S2_2_0;
+            Sd[0] = S2_1_1;
+            Sd[1] = S2_2_2;
+            Sd[2] = S2_0_0;
             db[0] = (S2_1_1 > 6.393313747240001e-05) ? S2_1_1 : 6.393313747240001e-05;
             db[1] = (S2_2_2 > 3.636487990890001e-05) ? S2_2_2 : 3.636487990890001e-05;
             db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
@@ -427,7 +507,7 @@ int formation_random_control(formation_random_real t, const formation_random_rea
             rb[1] = y_2;
             rb[2] = y_0;
             mu = -1;
-            status |= formation_random_ksolve(FORMATION_RANDOM_NC, Sb, db, &mu, FORMATION_RANDOM_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= formation_random_ksolve(FORMATION_RANDOM_NC, &formation_random_pattern0, work, &mu, FORMATION_RANDOM_STATUS_RANK_LOSS_AAT);
             y_1 = rb[0];
             y_2 = rb[1];
             y_0 = rb[2];
@@ -460,22 +540,27 @@ int formation_random_control(formation_random_real t, const formation_random_rea
             x_2 = f1_y1;
             x_0 = f1_y2;
         } else {
-            formation_random_real Sb[FORMATION_RANDOM_NC * FORMATION_RANDOM_NC] = {0};
-            formation_random_real L1[FORMATION_RANDOM_NC * FORMATION_RANDOM_NC];
-            formation_random_real db[FORMATION_RANDOM_NC];
-            formation_random_real rb[FORMATION_RANDOM_NC];
-            Sb[0] = S1_1_1;
-            Sb[4] = S1_2_2;
-            Sb[6] = S1_1_0;
-            Sb[7] = S1_2_0;
-            Sb[8] = S1_0_0;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            formation_random_real *const Sv = work;
+            formation_random_real *const Sd = work + 2;
+            formation_random_real *const db = Sd + FORMATION_RANDOM_NC;
+            formation_random_real *const rb = Sd + 2 * FORMATION_RANDOM_NC;
+            FORMATION_RANDOM_index iw;
+            for (iw = 0; iw < 2; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_1_0;
+            Sv[1] = S1_2_0;
+            Sd[0] = S1_1_1;
+            Sd[1] = S1_2_2;
+            Sd[2] = S1_0_0;
             db[0] = (S2_1_1 > 6.393313747240001e-05) ? S2_1_1 : 6.393313747240001e-05;
             db[1] = (S2_2_2 > 3.636487990890001e-05) ? S2_2_2 : 3.636487990890001e-05;
             db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;
-            status |= formation_random_ksolve(FORMATION_RANDOM_NC, Sb, db, &mu, FORMATION_RANDOM_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= formation_random_ksolve(FORMATION_RANDOM_NC, &formation_random_pattern0, work, &mu, FORMATION_RANDOM_STATUS_RANK_LOSS_AMA);
             x_1 = rb[0];
             x_2 = rb[1];
             x_0 = rb[2];
@@ -526,8 +611,21 @@ int formation_random_control(formation_random_real t, const formation_random_rea
     return status;
 }
 
-int formation_random_step(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
-    formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[])
+int formation_random_control_ws(formation_random_real t, const formation_random_real q[], const formation_random_real qd[], const formation_random_real alpha_hat[],
+    const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[], formation_random_real work[])
+{
+    return formation_random_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+int formation_random_control(formation_random_real t, const formation_random_real q[], const formation_random_real qd[], const formation_random_real alpha_hat[],
+    const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[])
+{
+    formation_random_real work[FORMATION_RANDOM_WORK_SIZE];  /* 224 bytes on the stack: see formation_random_control_ws */
+    return formation_random_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+static int formation_random_step_run(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
+    formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real work[])
 {
     formation_random_real alpha_hat_dot[FORMATION_RANDOM_NALPHA];
     formation_random_real next[FORMATION_RANDOM_NALPHA];
@@ -536,7 +634,7 @@ int formation_random_step(formation_random_real t, formation_random_real dt, con
         formation_random_zero(tau, beta, alpha_hat_dot);
         return FORMATION_RANDOM_STATUS_NONFINITE_INPUT;
     }
-    status = formation_random_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
+    status = formation_random_control_ws(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
     if (status & FORMATION_RANDOM_ERRORS) {
         return status;
     }
@@ -551,4 +649,17 @@ int formation_random_step(formation_random_real t, formation_random_real dt, con
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int formation_random_step_ws(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
+    formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[], formation_random_real work[])
+{
+    return formation_random_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
+}
+
+int formation_random_step(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
+    formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[])
+{
+    formation_random_real work[FORMATION_RANDOM_WORK_SIZE];  /* 224 bytes on the stack: see formation_random_step_ws */
+    return formation_random_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
 }

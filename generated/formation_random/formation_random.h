@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "formation_random".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (FORMATION_RANDOM_WORK_SIZE).
  * Coordinates q = [x1, y1, x2, y2]
  * Constraints (rows of A q' = c): spacing, arrive_r1, arrive_r2
  */
@@ -40,6 +41,13 @@ typedef double formation_random_real;
 #define FORMATION_RANDOM_RANK_TOL 5e-7
 #define FORMATION_RANDOM_DAMPING 2e-6
 #define FORMATION_RANDOM_COND_TOL 1e-6
+/* Workspace of formation_random_control_ws and formation_random_step_ws, in formation_random_real elements: 28
+ * (224 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 3; S2: 2 entries of L, S1: 2 entries of L). formation_random_control and formation_random_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of formation_random_real, contents need not be kept between calls, one buffer per thread). */
+#define FORMATION_RANDOM_WORK_SIZE 28
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   spacing: 0.00071193
  *   arrive_r1: 0.00799582
@@ -89,11 +97,21 @@ int formation_random_control(formation_random_real t, const formation_random_rea
     const formation_random_real alpha_hat[], const formation_random_params *p,
     formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[]);
 
+/* formation_random_control with the caller's workspace work[FORMATION_RANDOM_WORK_SIZE] instead of the stack. */
+int formation_random_control_ws(formation_random_real t, const formation_random_real q[], const formation_random_real qd[],
+    const formation_random_real alpha_hat[], const formation_random_params *p,
+    formation_random_real tau[], formation_random_real beta[], formation_random_real alpha_hat_dot[], formation_random_real work[]);
+
 /* formation_random_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int formation_random_step(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
     formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[]);
+
+/* formation_random_step with the caller's workspace work[FORMATION_RANDOM_WORK_SIZE] instead of the stack. */
+int formation_random_step_ws(formation_random_real t, formation_random_real dt, const formation_random_real q[], const formation_random_real qd[],
+    formation_random_real alpha_hat[], const formation_random_params *p, formation_random_real tau[], formation_random_real beta[],
+    formation_random_real work[]);
 
 #ifdef __cplusplus
 }

@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "formation_well_posed".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (FORMATION_WELL_POSED_WORK_SIZE).
  * Coordinates q = [x1, y1, x2, y2]
  * Constraints (rows of A q' = c): spacing, arrive_r1, arrive_r2
  */
@@ -40,6 +41,13 @@ typedef double formation_well_posed_real;
 #define FORMATION_WELL_POSED_RANK_TOL 5e-7
 #define FORMATION_WELL_POSED_DAMPING 2e-6
 #define FORMATION_WELL_POSED_COND_TOL 1e-6
+/* Workspace of formation_well_posed_control_ws and formation_well_posed_step_ws, in formation_well_posed_real elements: 28
+ * (224 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 3; S2: 2 entries of L, S1: 2 entries of L). formation_well_posed_control and formation_well_posed_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of formation_well_posed_real, contents need not be kept between calls, one buffer per thread). */
+#define FORMATION_WELL_POSED_WORK_SIZE 28
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   spacing: 0.00071193
  *   arrive_r1: 0.00799582
@@ -89,11 +97,21 @@ int formation_well_posed_control(formation_well_posed_real t, const formation_we
     const formation_well_posed_real alpha_hat[], const formation_well_posed_params *p,
     formation_well_posed_real tau[], formation_well_posed_real beta[], formation_well_posed_real alpha_hat_dot[]);
 
+/* formation_well_posed_control with the caller's workspace work[FORMATION_WELL_POSED_WORK_SIZE] instead of the stack. */
+int formation_well_posed_control_ws(formation_well_posed_real t, const formation_well_posed_real q[], const formation_well_posed_real qd[],
+    const formation_well_posed_real alpha_hat[], const formation_well_posed_params *p,
+    formation_well_posed_real tau[], formation_well_posed_real beta[], formation_well_posed_real alpha_hat_dot[], formation_well_posed_real work[]);
+
 /* formation_well_posed_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int formation_well_posed_step(formation_well_posed_real t, formation_well_posed_real dt, const formation_well_posed_real q[], const formation_well_posed_real qd[],
     formation_well_posed_real alpha_hat[], const formation_well_posed_params *p, formation_well_posed_real tau[], formation_well_posed_real beta[]);
+
+/* formation_well_posed_step with the caller's workspace work[FORMATION_WELL_POSED_WORK_SIZE] instead of the stack. */
+int formation_well_posed_step_ws(formation_well_posed_real t, formation_well_posed_real dt, const formation_well_posed_real q[], const formation_well_posed_real qd[],
+    formation_well_posed_real alpha_hat[], const formation_well_posed_params *p, formation_well_posed_real tau[], formation_well_posed_real beta[],
+    formation_well_posed_real work[]);
 
 #ifdef __cplusplus
 }

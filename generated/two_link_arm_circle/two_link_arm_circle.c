@@ -46,19 +46,65 @@ void two_link_arm_circle_default_alpha(two_link_arm_circle_real alpha_hat[TWO_LI
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_link_arm_circle_real S[], const two_link_arm_circle_real sc[], two_link_arm_circle_real mu, int rel, two_link_arm_circle_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int TWO_LINK_ARM_CIRCLE_index;
+typedef struct {
+    const TWO_LINK_ARM_CIRCLE_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    TWO_LINK_ARM_CIRCLE_index nnz;
+} two_link_arm_circle_pattern;
+
+/* L of S2 and S1: k = 2, 1 strictly lower entries (0 of them fill-in) */
+static const TWO_LINK_ARM_CIRCLE_index two_link_arm_circle_pattern0_colptr[3] = {
+    0, 1, 1
+};
+static const TWO_LINK_ARM_CIRCLE_index two_link_arm_circle_pattern0_rowidx[1] = {
+    1
+};
+static const TWO_LINK_ARM_CIRCLE_index two_link_arm_circle_pattern0_rowptr[3] = {
+    0, 0, 1
+};
+static const TWO_LINK_ARM_CIRCLE_index two_link_arm_circle_pattern0_rowpos[1] = {
+    0
+};
+static const TWO_LINK_ARM_CIRCLE_index two_link_arm_circle_pattern0_rowcol[1] = {
+    0
+};
+static const two_link_arm_circle_pattern two_link_arm_circle_pattern0 = {
+    two_link_arm_circle_pattern0_colptr, two_link_arm_circle_pattern0_rowidx, two_link_arm_circle_pattern0_rowptr,
+    two_link_arm_circle_pattern0_rowpos, two_link_arm_circle_pattern0_rowcol, 1
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_link_arm_circle_pattern *f, const two_link_arm_circle_real Sv[], const two_link_arm_circle_real Sd[], two_link_arm_circle_real mu, int rel,
+    two_link_arm_circle_real Lx[], two_link_arm_circle_real D[], two_link_arm_circle_real w[])
 {
     two_link_arm_circle_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const two_link_arm_circle_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const two_link_arm_circle_real sjj = Sd[j] + mu;
         two_link_arm_circle_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        TWO_LINK_ARM_CIRCLE_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const TWO_LINK_ARM_CIRCLE_index pj = f->rowpos[r];
+            const TWO_LINK_ARM_CIRCLE_index m = f->rowcol[r];
+            const two_link_arm_circle_real ljm = Lx[pj];
+            const two_link_arm_circle_real u = ljm * D[m];
+            TWO_LINK_ARM_CIRCLE_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const two_link_arm_circle_real piv = rel ? d / sjj : d;
@@ -69,59 +115,93 @@ static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_lin
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            two_link_arm_circle_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[], const two_link_arm_circle_real den[], two_link_arm_circle_real *mu, int flag, two_link_arm_circle_real L[], two_link_arm_circle_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void two_link_arm_circle_ksubst(int n, const two_link_arm_circle_pattern *f, const two_link_arm_circle_real Lx[], const two_link_arm_circle_real D[], two_link_arm_circle_real dx[])
 {
-    two_link_arm_circle_real sc[TWO_LINK_ARM_CIRCLE_NC];
-    two_link_arm_circle_real rh[TWO_LINK_ARM_CIRCLE_NC];
-    two_link_arm_circle_real dx[TWO_LINK_ARM_CIRCLE_NC];
+    int j;
+    TWO_LINK_ARM_CIRCLE_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        two_link_arm_circle_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_pattern *f, two_link_arm_circle_real work[], two_link_arm_circle_real *mu, int flag)
+{
+    two_link_arm_circle_real *const Sv = work;
+    two_link_arm_circle_real *const Sd = Sv + f->nnz;
+    const two_link_arm_circle_real *const den = Sd + n;
+    two_link_arm_circle_real *const x = Sd + 2 * n;
+    two_link_arm_circle_real *const Lx = Sd + 3 * n;
+    two_link_arm_circle_real *const D = Lx + f->nnz;
+    two_link_arm_circle_real *const sc = D + n;
+    two_link_arm_circle_real *const w = D + 2 * n;
+    two_link_arm_circle_real *const rh = D + 3 * n;
+    two_link_arm_circle_real *const dx = D + 4 * n;
     two_link_arm_circle_real scale = 0;
     two_link_arm_circle_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    TWO_LINK_ARM_CIRCLE_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, 0, 0, L);
+        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < TWO_LINK_ARM_CIRCLE_RANK_TOL) ? TWO_LINK_ARM_CIRCLE_DAMPING * (1 - rho / TWO_LINK_ARM_CIRCLE_RANK_TOL) : 0;
         if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
             status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)two_link_arm_circle_kfactor(n, S, sc, used, 0, L);
+            (void)two_link_arm_circle_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, S, sc, *mu * scale, 1, L);
+        const two_link_arm_circle_real rho = two_link_arm_circle_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (TWO_LINK_ARM_CIRCLE_DAMPING * scale > used) ? TWO_LINK_ARM_CIRCLE_DAMPING * scale : used;
-            (void)two_link_arm_circle_kfactor(n, S, sc, used, 1, L);
+            (void)two_link_arm_circle_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > TWO_LINK_ARM_CIRCLE_COND_TOL)) {
             status |= TWO_LINK_ARM_CIRCLE_STATUS_ILL_CONDITIONED;
@@ -135,32 +215,21 @@ static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[],
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                two_link_arm_circle_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            two_link_arm_circle_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            two_link_arm_circle_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        two_link_arm_circle_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -170,7 +239,6 @@ static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_real S[],
     }
     return status;
 }
-
 static int two_link_arm_circle_finite(const two_link_arm_circle_real v[], int n)
 {
     int i;
@@ -264,12 +332,19 @@ static void two_link_arm_circle_zero(two_link_arm_circle_real tau[], two_link_ar
     }
 }
 
-int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
-    const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[])
+/* The body of two_link_arm_circle_control and two_link_arm_circle_control_ws: work holds TWO_LINK_ARM_CIRCLE_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int two_link_arm_circle_run(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
+    const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[], two_link_arm_circle_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -376,19 +451,24 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             y_1 = f2_y1;
             mu = 0;
         } else {
-            two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
-            two_link_arm_circle_real L2[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
-            two_link_arm_circle_real db[TWO_LINK_ARM_CIRCLE_NC];
-            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
-            Sb[0] = S2_0_0;
-            Sb[2] = S2_1_0;
-            Sb[3] = S2_1_1;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            two_link_arm_circle_real *const Sv = work;
+            two_link_arm_circle_real *const Sd = work + 1;
+            two_link_arm_circle_real *const db = Sd + TWO_LINK_ARM_CIRCLE_NC;
+            two_link_arm_circle_real *const rb = Sd + 2 * TWO_LINK_ARM_CIRCLE_NC;
+            TWO_LINK_ARM_CIRCLE_index iw;
+            for (iw = 0; iw < 1; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_1_0;
+            Sd[0] = S2_0_0;
+            Sd[1] = S2_1_1;
             db[0] = (S2_0_0 > 8.45303715216e-07) ? S2_0_0 : 8.45303715216e-07;
             db[1] = (S2_1_1 > 1.7767290435999997e-06) ? S2_1_1 : 1.7767290435999997e-06;
             rb[0] = y_0;
             rb[1] = y_1;
             mu = -1;
-            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, &two_link_arm_circle_pattern0, work, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AAT);
             y_0 = rb[0];
             y_1 = rb[1];
         }
@@ -417,18 +497,23 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
             x_0 = f1_y0;
             x_1 = f1_y1;
         } else {
-            two_link_arm_circle_real Sb[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC] = {0};
-            two_link_arm_circle_real L1[TWO_LINK_ARM_CIRCLE_NC * TWO_LINK_ARM_CIRCLE_NC];
-            two_link_arm_circle_real db[TWO_LINK_ARM_CIRCLE_NC];
-            two_link_arm_circle_real rb[TWO_LINK_ARM_CIRCLE_NC];
-            Sb[0] = S1_0_0;
-            Sb[2] = S1_1_0;
-            Sb[3] = S1_1_1;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            two_link_arm_circle_real *const Sv = work;
+            two_link_arm_circle_real *const Sd = work + 1;
+            two_link_arm_circle_real *const db = Sd + TWO_LINK_ARM_CIRCLE_NC;
+            two_link_arm_circle_real *const rb = Sd + 2 * TWO_LINK_ARM_CIRCLE_NC;
+            TWO_LINK_ARM_CIRCLE_index iw;
+            for (iw = 0; iw < 1; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_1_0;
+            Sd[0] = S1_0_0;
+            Sd[1] = S1_1_1;
             db[0] = (S2_0_0 > 8.45303715216e-07) ? S2_0_0 : 8.45303715216e-07;
             db[1] = (S2_1_1 > 1.7767290435999997e-06) ? S2_1_1 : 1.7767290435999997e-06;
             rb[0] = x_0;
             rb[1] = x_1;
-            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, Sb, db, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= two_link_arm_circle_ksolve(TWO_LINK_ARM_CIRCLE_NC, &two_link_arm_circle_pattern0, work, &mu, TWO_LINK_ARM_CIRCLE_STATUS_RANK_LOSS_AMA);
             x_0 = rb[0];
             x_1 = rb[1];
         }
@@ -470,8 +555,21 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     return status;
 }
 
-int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
-    two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[])
+int two_link_arm_circle_control_ws(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
+    const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[], two_link_arm_circle_real work[])
+{
+    return two_link_arm_circle_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[], const two_link_arm_circle_real alpha_hat[],
+    const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[])
+{
+    two_link_arm_circle_real work[TWO_LINK_ARM_CIRCLE_WORK_SIZE];  /* 144 bytes on the stack: see two_link_arm_circle_control_ws */
+    return two_link_arm_circle_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+static int two_link_arm_circle_step_run(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
+    two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real work[])
 {
     two_link_arm_circle_real alpha_hat_dot[TWO_LINK_ARM_CIRCLE_NALPHA];
     two_link_arm_circle_real next[TWO_LINK_ARM_CIRCLE_NALPHA];
@@ -480,7 +578,7 @@ int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_rea
         two_link_arm_circle_zero(tau, beta, alpha_hat_dot);
         return TWO_LINK_ARM_CIRCLE_STATUS_NONFINITE_INPUT;
     }
-    status = two_link_arm_circle_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
+    status = two_link_arm_circle_control_ws(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
     if (status & TWO_LINK_ARM_CIRCLE_ERRORS) {
         return status;
     }
@@ -495,4 +593,17 @@ int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_rea
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int two_link_arm_circle_step_ws(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
+    two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real work[])
+{
+    return two_link_arm_circle_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
+}
+
+int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
+    two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[])
+{
+    two_link_arm_circle_real work[TWO_LINK_ARM_CIRCLE_WORK_SIZE];  /* 144 bytes on the stack: see two_link_arm_circle_step_ws */
+    return two_link_arm_circle_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
 }

@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "two_link_arm_circle".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (TWO_LINK_ARM_CIRCLE_WORK_SIZE).
  * Coordinates q = [q1, q2]
  * Constraints (rows of A q' = c): ee_x, ee_y
  */
@@ -40,6 +41,13 @@ typedef double two_link_arm_circle_real;
 #define TWO_LINK_ARM_CIRCLE_RANK_TOL 5e-7
 #define TWO_LINK_ARM_CIRCLE_DAMPING 2e-6
 #define TWO_LINK_ARM_CIRCLE_COND_TOL 1e-6
+/* Workspace of two_link_arm_circle_control_ws and two_link_arm_circle_step_ws, in two_link_arm_circle_real elements: 18
+ * (144 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 2; S2: 1 entries of L, S1: 1 entries of L). two_link_arm_circle_control and two_link_arm_circle_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of two_link_arm_circle_real, contents need not be kept between calls, one buffer per thread). */
+#define TWO_LINK_ARM_CIRCLE_WORK_SIZE 18
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   ee_x: 0.000919404
  *   ee_y: 0.00133294
@@ -83,11 +91,21 @@ int two_link_arm_circle_control(two_link_arm_circle_real t, const two_link_arm_c
     const two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p,
     two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[]);
 
+/* two_link_arm_circle_control with the caller's workspace work[TWO_LINK_ARM_CIRCLE_WORK_SIZE] instead of the stack. */
+int two_link_arm_circle_control_ws(two_link_arm_circle_real t, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
+    const two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p,
+    two_link_arm_circle_real tau[], two_link_arm_circle_real beta[], two_link_arm_circle_real alpha_hat_dot[], two_link_arm_circle_real work[]);
+
 /* two_link_arm_circle_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int two_link_arm_circle_step(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
     two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[]);
+
+/* two_link_arm_circle_step with the caller's workspace work[TWO_LINK_ARM_CIRCLE_WORK_SIZE] instead of the stack. */
+int two_link_arm_circle_step_ws(two_link_arm_circle_real t, two_link_arm_circle_real dt, const two_link_arm_circle_real q[], const two_link_arm_circle_real qd[],
+    two_link_arm_circle_real alpha_hat[], const two_link_arm_circle_params *p, two_link_arm_circle_real tau[], two_link_arm_circle_real beta[],
+    two_link_arm_circle_real work[]);
 
 #ifdef __cplusplus
 }

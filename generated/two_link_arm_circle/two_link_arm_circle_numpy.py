@@ -132,64 +132,121 @@ def _solve(L, x):
     return y
 
 
-def _kfactor(S, sc, mu, rel):
-    """Cholesky factor of the equilibrated sc_i S_ij sc_j + mu [i == j], as the C's: (L, rho) with
-    rho the smallest pivot (relative to its diagonal when rel), 0 if one is not positive."""
-    n, _, B = S.shape
-    Se = S * sc[:, None, :] * sc[None, :, :]
-    L = numpy.zeros_like(S)
+class _Pattern:
+    """The fixed structure of L in P S P^T = L D L^T (fill included), as the C's index tables:
+    colptr/rowidx the strictly lower entries by column, rowptr/rowpos/rowcol the same by row."""
+
+    def __init__(self, colptr, rowidx, rowptr, rowpos, rowcol):
+        self.n = len(colptr) - 1
+        self.colptr = colptr
+        self.rowidx = numpy.array(rowidx, dtype=numpy.intp)
+        self.colidx = numpy.repeat(numpy.arange(self.n), numpy.diff(numpy.array(colptr, dtype=numpy.intp)))
+        self.cols = [self.rowidx[colptr[j]:colptr[j + 1]] for j in range(self.n)]
+        # per row j: (position of L[j, m], m, the positions below it in column m, their rows)
+        self.rows = [[(rowpos[r], rowcol[r], rowpos[r] + 1, colptr[rowcol[r] + 1],
+                       self.rowidx[rowpos[r] + 1:colptr[rowcol[r] + 1]]) for r in range(rowptr[j], rowptr[j + 1])]
+                     for j in range(self.n)]
+
+
+PATTERN0 = _Pattern(
+    (0, 1, 1),
+    (1,),
+    (0, 0, 1),
+    (0,),
+    (0,),
+)
+
+
+def _kfactor(f, Sv, Sd, mu, rel):
+    """L D L^T of the equilibrated Se + mu I in the fixed pattern, as the C's (left-looking, the
+    dense row w): (Lx, D, rho) with rho the smallest pivot (relative to its diagonal when rel), 0 if
+    one is not positive."""
+    n, B = Sd.shape
+    Lx = numpy.zeros_like(Sv)
+    D = numpy.zeros((n, B))
+    w = numpy.zeros((n, B))
     rho = numpy.ones(B)
     for j in range(n):
-        sjj = Se[j, j] + mu
-        d = sjj - numpy.sum(L[j, :j] * L[j, :j], axis=0)
+        sjj = Sd[j] + mu
+        d = sjj
+        a, b = f.colptr[j], f.colptr[j + 1]
+        rows = f.cols[j]
+        if b > a:
+            w[rows] = Sv[a:b]
+        for pj, m, lo, hi, below in f.rows[j]:
+            ljm = Lx[pj]
+            u = ljm * D[m]
+            d = d - ljm * u
+            if hi > lo:
+                w[below] -= Lx[lo:hi] * u
         piv = d / sjj if rel else d
         rho = numpy.where(piv >= rho, rho, piv)
-        d = numpy.sqrt(numpy.where(d > 0, d, numpy.where(mu > 0, mu, 1.0)))
-        L[j, j] = d
-        if j + 1 < n:
-            L[j + 1:, j] = (Se[j + 1:, j] - numpy.einsum("ilb,lb->ib", L[j + 1:, :j], L[j, :j])) / d
-    return L, numpy.where(rho > 0, rho, 0.0)
+        d = numpy.where(d > 0, d, numpy.where(mu > 0, mu, 1.0))
+        D[j] = d
+        if b > a:
+            Lx[a:b] = w[rows] / d
+    return Lx, D, numpy.where(rho > 0, rho, 0.0)
 
 
-def _ksolve(S, den, mu, rhs):
-    """The looped routine of the C (NAME_ksolve): S (n, n, B) lower triangle in the elimination order,
-    den (n, B) the squared equilibration scales, rhs (n, B). mu None: the A A^T solve, which decides
-    the regularisation; else the A Mb^-1 A^T solve with that mu. Returns (x, mu, regularised, ill)."""
+def _ksubst(f, Lx, D, dx):
+    """(L D L^T)^-1 dx for dx of shape (n, B)."""
+    dx = numpy.array(dx, dtype=float)
+    for j in range(f.n):
+        a, b = f.colptr[j], f.colptr[j + 1]
+        if b > a:
+            dx[f.cols[j]] -= Lx[a:b] * dx[j]
+    dx /= D
+    for j in range(f.n - 1, -1, -1):
+        a, b = f.colptr[j], f.colptr[j + 1]
+        if b > a:
+            dx[j] = dx[j] - numpy.sum(Lx[a:b] * dx[f.cols[j]], axis=0)
+    return dx
+
+
+def _ksolve(f, Sv, Sd, den, mu, rhs):
+    """The looped routine of the C (NAME_ksolve): Sv (nnz, B) the strictly lower entries of S in the
+    elimination order at the pattern's positions (zero at fill-ins), Sd (n, B) its diagonal, den
+    (n, B) the squared equilibration scales, rhs (n, B). mu None: the A A^T solve, which decides the
+    regularisation; else the A Mb^-1 A^T solve with that mu. Returns (x, mu, regularised, ill)."""
     sc = 1.0 / numpy.sqrt(den)
-    de = numpy.array([S[i, i] for i in range(S.shape[0])]) * sc * sc
-    scale = numpy.max(numpy.where(de > 0, de, 0.0), axis=0)
+    Sd = Sd * sc * sc
+    Sv = Sv * sc[f.rowidx] * sc[f.colidx]
+    scale = numpy.max(numpy.where(Sd > 0, Sd, 0.0), axis=0)
     scale = numpy.where(scale > 0, scale, 1.0)
     if mu is None:
-        L, rho = _kfactor(S, sc, 0.0, False)
+        Lx, D, rho = _kfactor(f, Sv, Sd, 0.0, False)
         mu = numpy.where(rho < RANK_TOL, DAMPING * (1 - rho / RANK_TOL), 0.0)
         used = mu
         reg = used > 0
         if reg.any():
-            L = numpy.where(reg, _kfactor(S, sc, used, False)[0], L)
+            Lr, Dr, _ = _kfactor(f, Sv, Sd, used, False)
+            Lx, D = numpy.where(reg, Lr, Lx), numpy.where(reg, Dr, D)
     else:
         used = mu * scale
-        L, rho = _kfactor(S, sc, used, True)
+        Lx, D, rho = _kfactor(f, Sv, Sd, used, True)
         bad = ~(rho > 0)  # the factorisation failed although A A^T's did not
         if bad.any():
             used = numpy.where(bad, numpy.maximum(used, DAMPING * scale), used)
-            L = numpy.where(bad, _kfactor(S, sc, used, True)[0], L)
+            Lr, Dr, _ = _kfactor(f, Sv, Sd, used, True)
+            Lx, D = numpy.where(bad, Lr, Lx), numpy.where(bad, Dr, D)
         reg = used > 0
     rh = rhs * sc
-    x = _solve(L, rh)
+    x = _ksubst(f, Lx, D, rh)
     if reg.any():  # iterated Tikhonov: two refinements where regularised
-        n = S.shape[0]
-        Se = numpy.array([[S[max(i, l), min(i, l)] for l in range(n)] for i in range(n)]) * sc[:, None, :] * sc[None, :, :]
         for _ in range(2):
-            x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
+            r = rh - Sd * x
+            numpy.subtract.at(r, f.rowidx, Sv * x[f.colidx])
+            numpy.subtract.at(r, f.colidx, Sv * x[f.rowidx])
+            x = numpy.where(reg, x + _ksubst(f, Lx, D, r), x)
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
-def _on_columns(ok, S, den, mu, rhs):
+def _on_columns(ok, f, Sv, Sd, den, mu, rhs):
     """_ksolve on the batch columns where the straight-line test failed (usually few), as full-size
     results: (x, mu, regularised, ill), zeros where ok."""
     idx = numpy.flatnonzero(~ok)
     B = ok.shape[0]
-    x, m, reg, ill = _ksolve(S[:, :, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
+    x, m, reg, ill = _ksolve(f, Sv[:, idx], Sd[:, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
     X = numpy.zeros((rhs.shape[0], B))
     X[:, idx] = x
     M = numpy.zeros(B)
@@ -440,13 +497,42 @@ def _control_floats(t, q, qd, alpha_hat, params):
     return numpy.array(tau), numpy.array(beta), numpy.array(alpha_hat_dot), 0
 
 
+def _one_column(t, q, qd, alpha_hat, params):
+    """A batch of one state (shape (NQ, 1)) through _control_floats, returned as a batch; None
+    where the batched code must decide (as for a single state)."""
+    if numpy.shape(t) not in ((), (1,)) or numpy.ndim(alpha_hat) not in (1, 2):
+        return None
+    if numpy.ndim(alpha_hat) == 2:
+        if numpy.shape(alpha_hat)[1:] != (1,):
+            return None
+        alpha_hat = numpy.asarray(alpha_hat)[:, 0]
+    t = numpy.asarray(t).reshape(-1)[0] if numpy.ndim(t) else t
+    out = _control_floats(t, numpy.asarray(q)[:, 0], numpy.asarray(qd)[:, 0], alpha_hat, params)
+    if out is None:
+        return None
+    return tuple(x[:, None] for x in out[:-1]) + (numpy.zeros(1, dtype=numpy.int64),)
+
+
+#: largest batch evaluated at once (larger ones in chunks of this many columns: about
+#: 13 MiB of intermediates each)
+_CHUNK = 16384
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(tau, beta, alpha_hat_dot, status) as in the C function two_link_arm_circle_control."""
     if numpy.ndim(q) == 1:
         out = _control_floats(t, q, qd, alpha_hat, params)
         if out is not None:
             return out
+    elif numpy.shape(q) == (NQ, 1) and numpy.shape(qd) == (NQ, 1):
+        out = _one_column(t, q, qd, alpha_hat, params)
+        if out is not None:
+            return out
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
+    if B > _CHUNK:  # bounded memory: every intermediate is a (B,) array
+        parts = [control(t[a:a + _CHUNK], q[:, a:a + _CHUNK], qd[:, a:a + _CHUNK], alpha_hat[:, a:a + _CHUNK], params)
+                 for a in range(0, B, _CHUNK)]
+        return tuple(numpy.concatenate([part[i] for part in parts], axis=-1) for i in range(len(parts[0])))
     p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
     p_m1 = p["m1"]
     p_m2 = p["m2"]
@@ -552,7 +638,7 @@ def control(t, q, qd, alpha_hat, params=None):
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S2_0_0), (1, 0, S2_1_0), (1, 1, S2_1_1), ], B), _stack([numpy.where(S2_0_0 > 8.45303715216e-07, S2_0_0, 8.45303715216e-07), numpy.where(S2_1_1 > 1.7767290435999997e-06, S2_1_1, 1.7767290435999997e-06), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, PATTERN0, _stack([S2_1_0], B), _stack([S2_0_0, S2_1_1], B), _stack([numpy.where(S2_0_0 > 8.45303715216e-07, S2_0_0, 8.45303715216e-07), numpy.where(S2_1_1 > 1.7767290435999997e-06, S2_1_1, 1.7767290435999997e-06), ], B), None, rhs)
             y_0 = numpy.where(ok, y_0, routine[0])
             y_1 = numpy.where(ok, y_1, routine[1])
             mu = numpy.where(ok, 0.0, mu_r)
@@ -572,7 +658,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.greater(f1_d1, COND_TOL*S1_1_1), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S1_0_0), (1, 0, S1_1_0), (1, 1, S1_1_1), ], B), _stack([numpy.where(S2_0_0 > 8.45303715216e-07, S2_0_0, 8.45303715216e-07), numpy.where(S2_1_1 > 1.7767290435999997e-06, S2_1_1, 1.7767290435999997e-06), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, PATTERN0, _stack([S1_1_0], B), _stack([S1_0_0, S1_1_1], B), _stack([numpy.where(S2_0_0 > 8.45303715216e-07, S2_0_0, 8.45303715216e-07), numpy.where(S2_1_1 > 1.7767290435999997e-06, S2_1_1, 1.7767290435999997e-06), ], B), mu, rhs)
             x_0 = numpy.where(ok, x_0, routine[0])
             x_1 = numpy.where(ok, x_1, routine[1])
             reg1, ill1 = ~ok & reg_r, ~ok & ill_r

@@ -38,19 +38,65 @@ void unicycle_circle_default_alpha(unicycle_circle_real alpha_hat[UNICYCLE_CIRCL
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static unicycle_circle_real unicycle_circle_kfactor(int n, const unicycle_circle_real S[], const unicycle_circle_real sc[], unicycle_circle_real mu, int rel, unicycle_circle_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int UNICYCLE_CIRCLE_index;
+typedef struct {
+    const UNICYCLE_CIRCLE_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    UNICYCLE_CIRCLE_index nnz;
+} unicycle_circle_pattern;
+
+/* L of S2 and S1: k = 3, 3 strictly lower entries (0 of them fill-in) */
+static const UNICYCLE_CIRCLE_index unicycle_circle_pattern0_colptr[4] = {
+    0, 2, 3, 3
+};
+static const UNICYCLE_CIRCLE_index unicycle_circle_pattern0_rowidx[3] = {
+    1, 2, 2
+};
+static const UNICYCLE_CIRCLE_index unicycle_circle_pattern0_rowptr[4] = {
+    0, 0, 1, 3
+};
+static const UNICYCLE_CIRCLE_index unicycle_circle_pattern0_rowpos[3] = {
+    0, 1, 2
+};
+static const UNICYCLE_CIRCLE_index unicycle_circle_pattern0_rowcol[3] = {
+    0, 0, 1
+};
+static const unicycle_circle_pattern unicycle_circle_pattern0 = {
+    unicycle_circle_pattern0_colptr, unicycle_circle_pattern0_rowidx, unicycle_circle_pattern0_rowptr,
+    unicycle_circle_pattern0_rowpos, unicycle_circle_pattern0_rowcol, 3
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static unicycle_circle_real unicycle_circle_kfactor(int n, const unicycle_circle_pattern *f, const unicycle_circle_real Sv[], const unicycle_circle_real Sd[], unicycle_circle_real mu, int rel,
+    unicycle_circle_real Lx[], unicycle_circle_real D[], unicycle_circle_real w[])
 {
     unicycle_circle_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const unicycle_circle_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const unicycle_circle_real sjj = Sd[j] + mu;
         unicycle_circle_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        UNICYCLE_CIRCLE_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const UNICYCLE_CIRCLE_index pj = f->rowpos[r];
+            const UNICYCLE_CIRCLE_index m = f->rowcol[r];
+            const unicycle_circle_real ljm = Lx[pj];
+            const unicycle_circle_real u = ljm * D[m];
+            UNICYCLE_CIRCLE_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const unicycle_circle_real piv = rel ? d / sjj : d;
@@ -61,59 +107,93 @@ static unicycle_circle_real unicycle_circle_kfactor(int n, const unicycle_circle
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            unicycle_circle_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int unicycle_circle_ksolve(int n, const unicycle_circle_real S[], const unicycle_circle_real den[], unicycle_circle_real *mu, int flag, unicycle_circle_real L[], unicycle_circle_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void unicycle_circle_ksubst(int n, const unicycle_circle_pattern *f, const unicycle_circle_real Lx[], const unicycle_circle_real D[], unicycle_circle_real dx[])
 {
-    unicycle_circle_real sc[UNICYCLE_CIRCLE_NC];
-    unicycle_circle_real rh[UNICYCLE_CIRCLE_NC];
-    unicycle_circle_real dx[UNICYCLE_CIRCLE_NC];
+    int j;
+    UNICYCLE_CIRCLE_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        unicycle_circle_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int unicycle_circle_ksolve(int n, const unicycle_circle_pattern *f, unicycle_circle_real work[], unicycle_circle_real *mu, int flag)
+{
+    unicycle_circle_real *const Sv = work;
+    unicycle_circle_real *const Sd = Sv + f->nnz;
+    const unicycle_circle_real *const den = Sd + n;
+    unicycle_circle_real *const x = Sd + 2 * n;
+    unicycle_circle_real *const Lx = Sd + 3 * n;
+    unicycle_circle_real *const D = Lx + f->nnz;
+    unicycle_circle_real *const sc = D + n;
+    unicycle_circle_real *const w = D + 2 * n;
+    unicycle_circle_real *const rh = D + 3 * n;
+    unicycle_circle_real *const dx = D + 4 * n;
     unicycle_circle_real scale = 0;
     unicycle_circle_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    UNICYCLE_CIRCLE_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const unicycle_circle_real rho = unicycle_circle_kfactor(n, S, sc, 0, 0, L);
+        const unicycle_circle_real rho = unicycle_circle_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < UNICYCLE_CIRCLE_RANK_TOL) ? UNICYCLE_CIRCLE_DAMPING * (1 - rho / UNICYCLE_CIRCLE_RANK_TOL) : 0;
         if (!(rho > UNICYCLE_CIRCLE_COND_TOL)) {
             status |= UNICYCLE_CIRCLE_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)unicycle_circle_kfactor(n, S, sc, used, 0, L);
+            (void)unicycle_circle_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const unicycle_circle_real rho = unicycle_circle_kfactor(n, S, sc, *mu * scale, 1, L);
+        const unicycle_circle_real rho = unicycle_circle_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (UNICYCLE_CIRCLE_DAMPING * scale > used) ? UNICYCLE_CIRCLE_DAMPING * scale : used;
-            (void)unicycle_circle_kfactor(n, S, sc, used, 1, L);
+            (void)unicycle_circle_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > UNICYCLE_CIRCLE_COND_TOL)) {
             status |= UNICYCLE_CIRCLE_STATUS_ILL_CONDITIONED;
@@ -127,32 +207,21 @@ static int unicycle_circle_ksolve(int n, const unicycle_circle_real S[], const u
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                unicycle_circle_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            unicycle_circle_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            unicycle_circle_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        unicycle_circle_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -162,7 +231,6 @@ static int unicycle_circle_ksolve(int n, const unicycle_circle_real S[], const u
     }
     return status;
 }
-
 static int unicycle_circle_finite(const unicycle_circle_real v[], int n)
 {
     int i;
@@ -177,11 +245,10 @@ static int unicycle_circle_finite(const unicycle_circle_real v[], int n)
 /* Least squares, minimum norm: z = K^+ r for K (NQ x NK, row-major, overwritten) by a one-sided
  * Jacobi SVD (Hestenes): columns of K are rotated until orthogonal (their norms are the singular
  * values, V accumulates the rotations); singular values at or below ALLOC_TOL times the largest
- * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. */
-static int unicycle_circle_allocate(unicycle_circle_real K[], const unicycle_circle_real r[], unicycle_circle_real z[])
+ * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. K0 (NQ x NK) and
+ * V (NK x NK): scratch in the workspace. */
+static int unicycle_circle_allocate(unicycle_circle_real K[], const unicycle_circle_real r[], unicycle_circle_real z[], unicycle_circle_real K0[], unicycle_circle_real V[])
 {
-    unicycle_circle_real K0[UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK];
-    unicycle_circle_real V[UNICYCLE_CIRCLE_NK * UNICYCLE_CIRCLE_NK];
     unicycle_circle_real smax = 0, res2 = 0, r2 = 0;
     int i, j, l, sweep;
     for (i = 0; i < UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK; ++i) {
@@ -338,12 +405,19 @@ static void unicycle_circle_zero(unicycle_circle_real u[], unicycle_circle_real 
     }
 }
 
-int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q[], const unicycle_circle_real qd[], const unicycle_circle_real alpha_hat[],
-    const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[])
+/* The body of unicycle_circle_control and unicycle_circle_control_ws: work holds UNICYCLE_CIRCLE_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int unicycle_circle_run(unicycle_circle_real t, const unicycle_circle_real q[], const unicycle_circle_real qd[], const unicycle_circle_real alpha_hat[],
+    const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[], unicycle_circle_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -397,9 +471,6 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
     const unicycle_circle_real K_1_2 = w2;
     const unicycle_circle_real K_2_0 = 12.0/5.0;
     const unicycle_circle_real K_2_1 = -12.0/5.0;
-    if (UNICYCLE_CIRCLE_UNLIKELY(!(mass_0_0 > 0) || !(mass_2_2 > 0))) {
-        status |= UNICYCLE_CIRCLE_STATUS_MASS_NOT_PD;
-    }
     if (UNICYCLE_CIRCLE_UNLIKELY(status)) {
         unicycle_circle_zero(u, tau, beta, alpha_hat_dot);
         return status;
@@ -445,16 +516,21 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
             y_2 = f2_y2;
             mu = 0;
         } else {
-            unicycle_circle_real Sb[UNICYCLE_CIRCLE_NC * UNICYCLE_CIRCLE_NC] = {0};
-            unicycle_circle_real L2[UNICYCLE_CIRCLE_NC * UNICYCLE_CIRCLE_NC];
-            unicycle_circle_real db[UNICYCLE_CIRCLE_NC];
-            unicycle_circle_real rb[UNICYCLE_CIRCLE_NC];
-            Sb[0] = S2_0_0;
-            Sb[3] = S2_1_0;
-            Sb[4] = S2_1_1;
-            Sb[6] = S2_2_0;
-            Sb[7] = S2_2_1;
-            Sb[8] = S2_2_2;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            unicycle_circle_real *const Sv = work;
+            unicycle_circle_real *const Sd = work + 3;
+            unicycle_circle_real *const db = Sd + UNICYCLE_CIRCLE_NC;
+            unicycle_circle_real *const rb = Sd + 2 * UNICYCLE_CIRCLE_NC;
+            UNICYCLE_CIRCLE_index iw;
+            for (iw = 0; iw < 3; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_1_0;
+            Sv[1] = S2_2_0;
+            Sv[2] = S2_2_1;
+            Sd[0] = S2_0_0;
+            Sd[1] = S2_1_1;
+            Sd[2] = S2_2_2;
             db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
             db[1] = (S2_1_1 > 1.0046453823999998e-06) ? S2_1_1 : 1.0046453823999998e-06;
             db[2] = (S2_2_2 > 1.0178590321e-06) ? S2_2_2 : 1.0178590321e-06;
@@ -462,7 +538,7 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
             rb[1] = y_1;
             rb[2] = y_2;
             mu = -1;
-            status |= unicycle_circle_ksolve(UNICYCLE_CIRCLE_NC, Sb, db, &mu, UNICYCLE_CIRCLE_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= unicycle_circle_ksolve(UNICYCLE_CIRCLE_NC, &unicycle_circle_pattern0, work, &mu, UNICYCLE_CIRCLE_STATUS_RANK_LOSS_AAT);
             y_0 = rb[0];
             y_1 = rb[1];
             y_2 = rb[2];
@@ -498,23 +574,28 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
             x_1 = f1_y1;
             x_2 = f1_y2;
         } else {
-            unicycle_circle_real Sb[UNICYCLE_CIRCLE_NC * UNICYCLE_CIRCLE_NC] = {0};
-            unicycle_circle_real L1[UNICYCLE_CIRCLE_NC * UNICYCLE_CIRCLE_NC];
-            unicycle_circle_real db[UNICYCLE_CIRCLE_NC];
-            unicycle_circle_real rb[UNICYCLE_CIRCLE_NC];
-            Sb[0] = S1_0_0;
-            Sb[3] = S1_1_0;
-            Sb[4] = S1_1_1;
-            Sb[6] = S1_2_0;
-            Sb[7] = S1_2_1;
-            Sb[8] = S1_2_2;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            unicycle_circle_real *const Sv = work;
+            unicycle_circle_real *const Sd = work + 3;
+            unicycle_circle_real *const db = Sd + UNICYCLE_CIRCLE_NC;
+            unicycle_circle_real *const rb = Sd + 2 * UNICYCLE_CIRCLE_NC;
+            UNICYCLE_CIRCLE_index iw;
+            for (iw = 0; iw < 3; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_1_0;
+            Sv[1] = S1_2_0;
+            Sv[2] = S1_2_1;
+            Sd[0] = S1_0_0;
+            Sd[1] = S1_1_1;
+            Sd[2] = S1_2_2;
             db[0] = (S2_0_0 > 1e-06) ? S2_0_0 : 1e-06;
             db[1] = (S2_1_1 > 1.0046453823999998e-06) ? S2_1_1 : 1.0046453823999998e-06;
             db[2] = (S2_2_2 > 1.0178590321e-06) ? S2_2_2 : 1.0178590321e-06;
             rb[0] = x_0;
             rb[1] = x_1;
             rb[2] = x_2;
-            status |= unicycle_circle_ksolve(UNICYCLE_CIRCLE_NC, Sb, db, &mu, UNICYCLE_CIRCLE_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= unicycle_circle_ksolve(UNICYCLE_CIRCLE_NC, &unicycle_circle_pattern0, work, &mu, UNICYCLE_CIRCLE_STATUS_RANK_LOSS_AMA);
             x_0 = rb[0];
             x_1 = rb[1];
             x_2 = rb[2];
@@ -546,9 +627,13 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
         unicycle_circle_real u_0;
         unicycle_circle_real u_1;
         {
-            unicycle_circle_real Kb[UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK] = {0};
-            unicycle_circle_real rb[UNICYCLE_CIRCLE_NQ];
-            unicycle_circle_real zb[UNICYCLE_CIRCLE_NK];
+            unicycle_circle_real *const Kb = work;
+            unicycle_circle_real *const rb = Kb + UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK;
+            unicycle_circle_real *const zb = rb + UNICYCLE_CIRCLE_NQ;
+            int iw;
+            for (iw = 0; iw < UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK; ++iw) {
+                Kb[iw] = 0;
+            }
             Kb[0] = K_0_0;
             Kb[1] = K_0_1;
             Kb[2] = K_0_2;
@@ -560,7 +645,7 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
             rb[0] = tau_0;
             rb[1] = tau_1;
             rb[2] = tau_2;
-            status |= unicycle_circle_allocate(Kb, rb, zb);
+            status |= unicycle_circle_allocate(Kb, rb, zb, zb + UNICYCLE_CIRCLE_NK, zb + UNICYCLE_CIRCLE_NK + UNICYCLE_CIRCLE_NQ * UNICYCLE_CIRCLE_NK);
             u_0 = zb[0];
             u_1 = zb[1];
         }
@@ -610,8 +695,21 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
     return status;
 }
 
-int unicycle_circle_step(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
-    unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[])
+int unicycle_circle_control_ws(unicycle_circle_real t, const unicycle_circle_real q[], const unicycle_circle_real qd[], const unicycle_circle_real alpha_hat[],
+    const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[], unicycle_circle_real work[])
+{
+    return unicycle_circle_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q[], const unicycle_circle_real qd[], const unicycle_circle_real alpha_hat[],
+    const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[])
+{
+    unicycle_circle_real work[UNICYCLE_CIRCLE_WORK_SIZE];  /* 264 bytes on the stack: see unicycle_circle_control_ws */
+    return unicycle_circle_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+static int unicycle_circle_step_run(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
+    unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real work[])
 {
     unicycle_circle_real alpha_hat_dot[UNICYCLE_CIRCLE_NALPHA];
     unicycle_circle_real next[UNICYCLE_CIRCLE_NALPHA];
@@ -620,7 +718,7 @@ int unicycle_circle_step(unicycle_circle_real t, unicycle_circle_real dt, const 
         unicycle_circle_zero(u, tau, beta, alpha_hat_dot);
         return UNICYCLE_CIRCLE_STATUS_NONFINITE_INPUT;
     }
-    status = unicycle_circle_control(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot);
+    status = unicycle_circle_control_ws(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
     if (status & UNICYCLE_CIRCLE_ERRORS) {
         return status;
     }
@@ -635,4 +733,17 @@ int unicycle_circle_step(unicycle_circle_real t, unicycle_circle_real dt, const 
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int unicycle_circle_step_ws(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
+    unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real work[])
+{
+    return unicycle_circle_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
+}
+
+int unicycle_circle_step(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
+    unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[])
+{
+    unicycle_circle_real work[UNICYCLE_CIRCLE_WORK_SIZE];  /* 264 bytes on the stack: see unicycle_circle_step_ws */
+    return unicycle_circle_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
 }

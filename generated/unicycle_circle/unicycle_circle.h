@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "unicycle_circle".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (UNICYCLE_CIRCLE_WORK_SIZE).
  * Coordinates q = [x1, y1, th1]
  * Constraints (rows of A q' = c): r1_no_slip, track_x, track_y
  */
@@ -52,6 +53,14 @@ typedef double unicycle_circle_real;
 #define UNICYCLE_CIRCLE_ALLOC_TOL 1e-10
 #define UNICYCLE_CIRCLE_REALISE_TOL 1e-8
 #define UNICYCLE_CIRCLE_JACOBI_EPS 1e-15
+/* Workspace of unicycle_circle_control_ws and unicycle_circle_step_ws, in unicycle_circle_real elements: 33
+ * (264 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 3; S2: 3 entries of L, S1: 3 entries of L), the allocation's
+ * K, its copy and V. unicycle_circle_control and unicycle_circle_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of unicycle_circle_real, contents need not be kept between calls, one buffer per thread). */
+#define UNICYCLE_CIRCLE_WORK_SIZE 33
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   r1_no_slip: 0.001
  *   track_x: 0.00100232
@@ -91,11 +100,21 @@ int unicycle_circle_control(unicycle_circle_real t, const unicycle_circle_real q
     const unicycle_circle_real alpha_hat[], const unicycle_circle_params *p,
     unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[]);
 
+/* unicycle_circle_control with the caller's workspace work[UNICYCLE_CIRCLE_WORK_SIZE] instead of the stack. */
+int unicycle_circle_control_ws(unicycle_circle_real t, const unicycle_circle_real q[], const unicycle_circle_real qd[],
+    const unicycle_circle_real alpha_hat[], const unicycle_circle_params *p,
+    unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[], unicycle_circle_real alpha_hat_dot[], unicycle_circle_real work[]);
+
 /* unicycle_circle_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int unicycle_circle_step(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
     unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[]);
+
+/* unicycle_circle_step with the caller's workspace work[UNICYCLE_CIRCLE_WORK_SIZE] instead of the stack. */
+int unicycle_circle_step_ws(unicycle_circle_real t, unicycle_circle_real dt, const unicycle_circle_real q[], const unicycle_circle_real qd[],
+    unicycle_circle_real alpha_hat[], const unicycle_circle_params *p, unicycle_circle_real u[], unicycle_circle_real tau[], unicycle_circle_real beta[],
+    unicycle_circle_real work[]);
 
 #ifdef __cplusplus
 }

@@ -38,19 +38,68 @@ void unicycle_triangle_default_alpha(unicycle_triangle_real alpha_hat[UNICYCLE_T
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static unicycle_triangle_real unicycle_triangle_kfactor(int n, const unicycle_triangle_real S[], const unicycle_triangle_real sc[], unicycle_triangle_real mu, int rel, unicycle_triangle_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int UNICYCLE_TRIANGLE_index;
+typedef struct {
+    const UNICYCLE_TRIANGLE_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    UNICYCLE_TRIANGLE_index nnz;
+} unicycle_triangle_pattern;
+
+/* L of S2 and S1: k = 9, 24 strictly lower entries (0 of them fill-in) */
+static const UNICYCLE_TRIANGLE_index unicycle_triangle_pattern0_colptr[10] = {
+    0, 3, 6, 9, 14, 18, 21, 23, 24, 24
+};
+static const UNICYCLE_TRIANGLE_index unicycle_triangle_pattern0_rowidx[24] = {
+    2, 6, 8, 2, 7, 8, 6, 7, 8, 4, 5, 6, 7, 8, 5, 6,
+    7, 8, 6, 7, 8, 7, 8, 8
+};
+static const UNICYCLE_TRIANGLE_index unicycle_triangle_pattern0_rowptr[10] = {
+    0, 0, 0, 2, 2, 3, 5, 10, 16, 24
+};
+static const UNICYCLE_TRIANGLE_index unicycle_triangle_pattern0_rowpos[24] = {
+    0, 3, 9, 10, 14, 1, 6, 11, 15, 18, 4, 7, 12, 16, 19, 21,
+    2, 5, 8, 13, 17, 20, 22, 23
+};
+static const UNICYCLE_TRIANGLE_index unicycle_triangle_pattern0_rowcol[24] = {
+    0, 1, 3, 3, 4, 0, 2, 3, 4, 5, 1, 2, 3, 4, 5, 6,
+    0, 1, 2, 3, 4, 5, 6, 7
+};
+static const unicycle_triangle_pattern unicycle_triangle_pattern0 = {
+    unicycle_triangle_pattern0_colptr, unicycle_triangle_pattern0_rowidx, unicycle_triangle_pattern0_rowptr,
+    unicycle_triangle_pattern0_rowpos, unicycle_triangle_pattern0_rowcol, 24
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static unicycle_triangle_real unicycle_triangle_kfactor(int n, const unicycle_triangle_pattern *f, const unicycle_triangle_real Sv[], const unicycle_triangle_real Sd[], unicycle_triangle_real mu, int rel,
+    unicycle_triangle_real Lx[], unicycle_triangle_real D[], unicycle_triangle_real w[])
 {
     unicycle_triangle_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const unicycle_triangle_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const unicycle_triangle_real sjj = Sd[j] + mu;
         unicycle_triangle_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        UNICYCLE_TRIANGLE_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const UNICYCLE_TRIANGLE_index pj = f->rowpos[r];
+            const UNICYCLE_TRIANGLE_index m = f->rowcol[r];
+            const unicycle_triangle_real ljm = Lx[pj];
+            const unicycle_triangle_real u = ljm * D[m];
+            UNICYCLE_TRIANGLE_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const unicycle_triangle_real piv = rel ? d / sjj : d;
@@ -61,59 +110,93 @@ static unicycle_triangle_real unicycle_triangle_kfactor(int n, const unicycle_tr
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            unicycle_triangle_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int unicycle_triangle_ksolve(int n, const unicycle_triangle_real S[], const unicycle_triangle_real den[], unicycle_triangle_real *mu, int flag, unicycle_triangle_real L[], unicycle_triangle_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void unicycle_triangle_ksubst(int n, const unicycle_triangle_pattern *f, const unicycle_triangle_real Lx[], const unicycle_triangle_real D[], unicycle_triangle_real dx[])
 {
-    unicycle_triangle_real sc[UNICYCLE_TRIANGLE_NC];
-    unicycle_triangle_real rh[UNICYCLE_TRIANGLE_NC];
-    unicycle_triangle_real dx[UNICYCLE_TRIANGLE_NC];
+    int j;
+    UNICYCLE_TRIANGLE_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        unicycle_triangle_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int unicycle_triangle_ksolve(int n, const unicycle_triangle_pattern *f, unicycle_triangle_real work[], unicycle_triangle_real *mu, int flag)
+{
+    unicycle_triangle_real *const Sv = work;
+    unicycle_triangle_real *const Sd = Sv + f->nnz;
+    const unicycle_triangle_real *const den = Sd + n;
+    unicycle_triangle_real *const x = Sd + 2 * n;
+    unicycle_triangle_real *const Lx = Sd + 3 * n;
+    unicycle_triangle_real *const D = Lx + f->nnz;
+    unicycle_triangle_real *const sc = D + n;
+    unicycle_triangle_real *const w = D + 2 * n;
+    unicycle_triangle_real *const rh = D + 3 * n;
+    unicycle_triangle_real *const dx = D + 4 * n;
     unicycle_triangle_real scale = 0;
     unicycle_triangle_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    UNICYCLE_TRIANGLE_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const unicycle_triangle_real rho = unicycle_triangle_kfactor(n, S, sc, 0, 0, L);
+        const unicycle_triangle_real rho = unicycle_triangle_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < UNICYCLE_TRIANGLE_RANK_TOL) ? UNICYCLE_TRIANGLE_DAMPING * (1 - rho / UNICYCLE_TRIANGLE_RANK_TOL) : 0;
         if (!(rho > UNICYCLE_TRIANGLE_COND_TOL)) {
             status |= UNICYCLE_TRIANGLE_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)unicycle_triangle_kfactor(n, S, sc, used, 0, L);
+            (void)unicycle_triangle_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const unicycle_triangle_real rho = unicycle_triangle_kfactor(n, S, sc, *mu * scale, 1, L);
+        const unicycle_triangle_real rho = unicycle_triangle_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (UNICYCLE_TRIANGLE_DAMPING * scale > used) ? UNICYCLE_TRIANGLE_DAMPING * scale : used;
-            (void)unicycle_triangle_kfactor(n, S, sc, used, 1, L);
+            (void)unicycle_triangle_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > UNICYCLE_TRIANGLE_COND_TOL)) {
             status |= UNICYCLE_TRIANGLE_STATUS_ILL_CONDITIONED;
@@ -127,32 +210,21 @@ static int unicycle_triangle_ksolve(int n, const unicycle_triangle_real S[], con
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                unicycle_triangle_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            unicycle_triangle_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            unicycle_triangle_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        unicycle_triangle_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -162,7 +234,6 @@ static int unicycle_triangle_ksolve(int n, const unicycle_triangle_real S[], con
     }
     return status;
 }
-
 static int unicycle_triangle_finite(const unicycle_triangle_real v[], int n)
 {
     int i;
@@ -177,11 +248,10 @@ static int unicycle_triangle_finite(const unicycle_triangle_real v[], int n)
 /* Least squares, minimum norm: z = K^+ r for K (NQ x NK, row-major, overwritten) by a one-sided
  * Jacobi SVD (Hestenes): columns of K are rotated until orthogonal (their norms are the singular
  * values, V accumulates the rotations); singular values at or below ALLOC_TOL times the largest
- * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. */
-static int unicycle_triangle_allocate(unicycle_triangle_real K[], const unicycle_triangle_real r[], unicycle_triangle_real z[])
+ * count as zero. Returns STATUS_UNREALISABLE if ||K z - r|| > REALISE_TOL ||r||. K0 (NQ x NK) and
+ * V (NK x NK): scratch in the workspace. */
+static int unicycle_triangle_allocate(unicycle_triangle_real K[], const unicycle_triangle_real r[], unicycle_triangle_real z[], unicycle_triangle_real K0[], unicycle_triangle_real V[])
 {
-    unicycle_triangle_real K0[UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK];
-    unicycle_triangle_real V[UNICYCLE_TRIANGLE_NK * UNICYCLE_TRIANGLE_NK];
     unicycle_triangle_real smax = 0, res2 = 0, r2 = 0;
     int i, j, l, sweep;
     for (i = 0; i < UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK; ++i) {
@@ -521,12 +591,19 @@ static void unicycle_triangle_zero(unicycle_triangle_real u[], unicycle_triangle
     }
 }
 
-int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_real q[], const unicycle_triangle_real qd[], const unicycle_triangle_real alpha_hat[],
-    const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[])
+/* The body of unicycle_triangle_control and unicycle_triangle_control_ws: work holds UNICYCLE_TRIANGLE_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int unicycle_triangle_run(unicycle_triangle_real t, const unicycle_triangle_real q[], const unicycle_triangle_real qd[], const unicycle_triangle_real alpha_hat[],
+    const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[], unicycle_triangle_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -775,9 +852,6 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
     if (UNICYCLE_TRIANGLE_UNLIKELY(!(guard_0 > 0) || !(guard_1 > 0) || !(guard_2 > 0))) {
         status |= UNICYCLE_TRIANGLE_STATUS_OUTSIDE_DOMAIN;
     }
-    if (UNICYCLE_TRIANGLE_UNLIKELY(!(mass_0_0 > 0) || !(mass_2_2 > 0))) {
-        status |= UNICYCLE_TRIANGLE_STATUS_MASS_NOT_PD;
-    }
     if (UNICYCLE_TRIANGLE_UNLIKELY(status)) {
         unicycle_triangle_zero(u, tau, beta, alpha_hat_dot);
         return status;
@@ -947,43 +1021,48 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
             y_8 = f2_y8;
             mu = 0;
         } else {
-            unicycle_triangle_real Sb[UNICYCLE_TRIANGLE_NC * UNICYCLE_TRIANGLE_NC] = {0};
-            unicycle_triangle_real L2[UNICYCLE_TRIANGLE_NC * UNICYCLE_TRIANGLE_NC];
-            unicycle_triangle_real db[UNICYCLE_TRIANGLE_NC];
-            unicycle_triangle_real rb[UNICYCLE_TRIANGLE_NC];
-            Sb[0] = S2_1_1;
-            Sb[10] = S2_2_2;
-            Sb[18] = S2_7_1;
-            Sb[19] = S2_7_2;
-            Sb[20] = S2_7_7;
-            Sb[30] = S2_0_0;
-            Sb[39] = S2_3_0;
-            Sb[40] = S2_3_3;
-            Sb[48] = S2_4_0;
-            Sb[49] = S2_4_3;
-            Sb[50] = S2_4_4;
-            Sb[54] = S2_5_1;
-            Sb[56] = S2_7_5;
-            Sb[57] = S2_5_0;
-            Sb[58] = S2_5_3;
-            Sb[59] = S2_5_4;
-            Sb[60] = S2_5_5;
-            Sb[64] = S2_6_2;
-            Sb[65] = S2_7_6;
-            Sb[66] = S2_6_0;
-            Sb[67] = S2_6_3;
-            Sb[68] = S2_6_4;
-            Sb[69] = S2_6_5;
-            Sb[70] = S2_6_6;
-            Sb[72] = S2_8_1;
-            Sb[73] = S2_8_2;
-            Sb[74] = S2_8_7;
-            Sb[75] = S2_8_0;
-            Sb[76] = S2_8_3;
-            Sb[77] = S2_8_4;
-            Sb[78] = S2_8_5;
-            Sb[79] = S2_8_6;
-            Sb[80] = S2_8_8;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            unicycle_triangle_real *const Sv = work;
+            unicycle_triangle_real *const Sd = work + 24;
+            unicycle_triangle_real *const db = Sd + UNICYCLE_TRIANGLE_NC;
+            unicycle_triangle_real *const rb = Sd + 2 * UNICYCLE_TRIANGLE_NC;
+            UNICYCLE_TRIANGLE_index iw;
+            for (iw = 0; iw < 24; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_7_1;
+            Sv[1] = S2_5_1;
+            Sv[2] = S2_8_1;
+            Sv[3] = S2_7_2;
+            Sv[4] = S2_6_2;
+            Sv[5] = S2_8_2;
+            Sv[6] = S2_7_5;
+            Sv[7] = S2_7_6;
+            Sv[8] = S2_8_7;
+            Sv[9] = S2_3_0;
+            Sv[10] = S2_4_0;
+            Sv[11] = S2_5_0;
+            Sv[12] = S2_6_0;
+            Sv[13] = S2_8_0;
+            Sv[14] = S2_4_3;
+            Sv[15] = S2_5_3;
+            Sv[16] = S2_6_3;
+            Sv[17] = S2_8_3;
+            Sv[18] = S2_5_4;
+            Sv[19] = S2_6_4;
+            Sv[20] = S2_8_4;
+            Sv[21] = S2_6_5;
+            Sv[22] = S2_8_5;
+            Sv[23] = S2_8_6;
+            Sd[0] = S2_1_1;
+            Sd[1] = S2_2_2;
+            Sd[2] = S2_7_7;
+            Sd[3] = S2_0_0;
+            Sd[4] = S2_3_3;
+            Sd[5] = S2_4_4;
+            Sd[6] = S2_5_5;
+            Sd[7] = S2_6_6;
+            Sd[8] = S2_8_8;
             db[0] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             db[1] = (S2_2_2 > 1e-06) ? S2_2_2 : 1e-06;
             db[2] = (S2_7_7 > 6.0335079424000004e-06) ? S2_7_7 : 6.0335079424000004e-06;
@@ -1003,7 +1082,7 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
             rb[7] = y_6;
             rb[8] = y_8;
             mu = -1;
-            status |= unicycle_triangle_ksolve(UNICYCLE_TRIANGLE_NC, Sb, db, &mu, UNICYCLE_TRIANGLE_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= unicycle_triangle_ksolve(UNICYCLE_TRIANGLE_NC, &unicycle_triangle_pattern0, work, &mu, UNICYCLE_TRIANGLE_STATUS_RANK_LOSS_AAT);
             y_1 = rb[0];
             y_2 = rb[1];
             y_7 = rb[2];
@@ -1135,43 +1214,48 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
             x_6 = f1_y7;
             x_8 = f1_y8;
         } else {
-            unicycle_triangle_real Sb[UNICYCLE_TRIANGLE_NC * UNICYCLE_TRIANGLE_NC] = {0};
-            unicycle_triangle_real L1[UNICYCLE_TRIANGLE_NC * UNICYCLE_TRIANGLE_NC];
-            unicycle_triangle_real db[UNICYCLE_TRIANGLE_NC];
-            unicycle_triangle_real rb[UNICYCLE_TRIANGLE_NC];
-            Sb[0] = S1_1_1;
-            Sb[10] = S1_2_2;
-            Sb[18] = S1_7_1;
-            Sb[19] = S1_7_2;
-            Sb[20] = S1_7_7;
-            Sb[30] = S1_0_0;
-            Sb[39] = S1_3_0;
-            Sb[40] = S1_3_3;
-            Sb[48] = S1_4_0;
-            Sb[49] = S1_4_3;
-            Sb[50] = S1_4_4;
-            Sb[54] = S1_5_1;
-            Sb[56] = S1_7_5;
-            Sb[57] = S1_5_0;
-            Sb[58] = S1_5_3;
-            Sb[59] = S1_5_4;
-            Sb[60] = S1_5_5;
-            Sb[64] = S1_6_2;
-            Sb[65] = S1_7_6;
-            Sb[66] = S1_6_0;
-            Sb[67] = S1_6_3;
-            Sb[68] = S1_6_4;
-            Sb[69] = S1_6_5;
-            Sb[70] = S1_6_6;
-            Sb[72] = S1_8_1;
-            Sb[73] = S1_8_2;
-            Sb[74] = S1_8_7;
-            Sb[75] = S1_8_0;
-            Sb[76] = S1_8_3;
-            Sb[77] = S1_8_4;
-            Sb[78] = S1_8_5;
-            Sb[79] = S1_8_6;
-            Sb[80] = S1_8_8;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            unicycle_triangle_real *const Sv = work;
+            unicycle_triangle_real *const Sd = work + 24;
+            unicycle_triangle_real *const db = Sd + UNICYCLE_TRIANGLE_NC;
+            unicycle_triangle_real *const rb = Sd + 2 * UNICYCLE_TRIANGLE_NC;
+            UNICYCLE_TRIANGLE_index iw;
+            for (iw = 0; iw < 24; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_7_1;
+            Sv[1] = S1_5_1;
+            Sv[2] = S1_8_1;
+            Sv[3] = S1_7_2;
+            Sv[4] = S1_6_2;
+            Sv[5] = S1_8_2;
+            Sv[6] = S1_7_5;
+            Sv[7] = S1_7_6;
+            Sv[8] = S1_8_7;
+            Sv[9] = S1_3_0;
+            Sv[10] = S1_4_0;
+            Sv[11] = S1_5_0;
+            Sv[12] = S1_6_0;
+            Sv[13] = S1_8_0;
+            Sv[14] = S1_4_3;
+            Sv[15] = S1_5_3;
+            Sv[16] = S1_6_3;
+            Sv[17] = S1_8_3;
+            Sv[18] = S1_5_4;
+            Sv[19] = S1_6_4;
+            Sv[20] = S1_8_4;
+            Sv[21] = S1_6_5;
+            Sv[22] = S1_8_5;
+            Sv[23] = S1_8_6;
+            Sd[0] = S1_1_1;
+            Sd[1] = S1_2_2;
+            Sd[2] = S1_7_7;
+            Sd[3] = S1_0_0;
+            Sd[4] = S1_3_3;
+            Sd[5] = S1_4_4;
+            Sd[6] = S1_5_5;
+            Sd[7] = S1_6_6;
+            Sd[8] = S1_8_8;
             db[0] = (S2_1_1 > 1e-06) ? S2_1_1 : 1e-06;
             db[1] = (S2_2_2 > 1e-06) ? S2_2_2 : 1e-06;
             db[2] = (S2_7_7 > 6.0335079424000004e-06) ? S2_7_7 : 6.0335079424000004e-06;
@@ -1190,7 +1274,7 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
             rb[6] = x_5;
             rb[7] = x_6;
             rb[8] = x_8;
-            status |= unicycle_triangle_ksolve(UNICYCLE_TRIANGLE_NC, Sb, db, &mu, UNICYCLE_TRIANGLE_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= unicycle_triangle_ksolve(UNICYCLE_TRIANGLE_NC, &unicycle_triangle_pattern0, work, &mu, UNICYCLE_TRIANGLE_STATUS_RANK_LOSS_AMA);
             x_1 = rb[0];
             x_2 = rb[1];
             x_7 = rb[2];
@@ -1248,9 +1332,13 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
         unicycle_triangle_real u_4;
         unicycle_triangle_real u_5;
         {
-            unicycle_triangle_real Kb[UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK] = {0};
-            unicycle_triangle_real rb[UNICYCLE_TRIANGLE_NQ];
-            unicycle_triangle_real zb[UNICYCLE_TRIANGLE_NK];
+            unicycle_triangle_real *const Kb = work;
+            unicycle_triangle_real *const rb = Kb + UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK;
+            unicycle_triangle_real *const zb = rb + UNICYCLE_TRIANGLE_NQ;
+            int iw;
+            for (iw = 0; iw < UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK; ++iw) {
+                Kb[iw] = 0;
+            }
             Kb[0] = K_0_0;
             Kb[1] = K_0_1;
             Kb[6] = K_0_6;
@@ -1284,7 +1372,7 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
             rb[6] = tau_6;
             rb[7] = tau_7;
             rb[8] = tau_8;
-            status |= unicycle_triangle_allocate(Kb, rb, zb);
+            status |= unicycle_triangle_allocate(Kb, rb, zb, zb + UNICYCLE_TRIANGLE_NK, zb + UNICYCLE_TRIANGLE_NK + UNICYCLE_TRIANGLE_NQ * UNICYCLE_TRIANGLE_NK);
             u_0 = zb[0];
             u_1 = zb[1];
             u_2 = zb[2];
@@ -1386,8 +1474,21 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
     return status;
 }
 
-int unicycle_triangle_step(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
-    unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[])
+int unicycle_triangle_control_ws(unicycle_triangle_real t, const unicycle_triangle_real q[], const unicycle_triangle_real qd[], const unicycle_triangle_real alpha_hat[],
+    const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[], unicycle_triangle_real work[])
+{
+    return unicycle_triangle_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_real q[], const unicycle_triangle_real qd[], const unicycle_triangle_real alpha_hat[],
+    const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[])
+{
+    unicycle_triangle_real work[UNICYCLE_TRIANGLE_WORK_SIZE];  /* 2088 bytes on the stack: see unicycle_triangle_control_ws */
+    return unicycle_triangle_run(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
+}
+
+static int unicycle_triangle_step_run(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
+    unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real work[])
 {
     unicycle_triangle_real alpha_hat_dot[UNICYCLE_TRIANGLE_NALPHA];
     unicycle_triangle_real next[UNICYCLE_TRIANGLE_NALPHA];
@@ -1396,7 +1497,7 @@ int unicycle_triangle_step(unicycle_triangle_real t, unicycle_triangle_real dt, 
         unicycle_triangle_zero(u, tau, beta, alpha_hat_dot);
         return UNICYCLE_TRIANGLE_STATUS_NONFINITE_INPUT;
     }
-    status = unicycle_triangle_control(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot);
+    status = unicycle_triangle_control_ws(t, q, qd, alpha_hat, p, u, tau, beta, alpha_hat_dot, work);
     if (status & UNICYCLE_TRIANGLE_ERRORS) {
         return status;
     }
@@ -1411,4 +1512,17 @@ int unicycle_triangle_step(unicycle_triangle_real t, unicycle_triangle_real dt, 
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int unicycle_triangle_step_ws(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
+    unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real work[])
+{
+    return unicycle_triangle_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
+}
+
+int unicycle_triangle_step(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
+    unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[])
+{
+    unicycle_triangle_real work[UNICYCLE_TRIANGLE_WORK_SIZE];  /* 2088 bytes on the stack: see unicycle_triangle_step_ws */
+    return unicycle_triangle_step_run(t, dt, q, qd, alpha_hat, p, u, tau, beta, work);
 }

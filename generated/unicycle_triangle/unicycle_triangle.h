@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "unicycle_triangle".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (UNICYCLE_TRIANGLE_WORK_SIZE).
  * Coordinates q = [x1, y1, th1, x2, y2, th2, x3, y3, th3]
  * Constraints (rows of A q' = c): r1_no_slip, r2_no_slip, r3_no_slip, lead_x, lead_y, side_12, side_13, side_23, behind
  */
@@ -52,6 +53,14 @@ typedef double unicycle_triangle_real;
 #define UNICYCLE_TRIANGLE_ALLOC_TOL 1e-10
 #define UNICYCLE_TRIANGLE_REALISE_TOL 1e-8
 #define UNICYCLE_TRIANGLE_JACOBI_EPS 1e-15
+/* Workspace of unicycle_triangle_control_ws and unicycle_triangle_step_ws, in unicycle_triangle_real elements: 261
+ * (2088 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 9; S2: 24 entries of L, S1: 24 entries of L), the allocation's
+ * K, its copy and V. unicycle_triangle_control and unicycle_triangle_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of unicycle_triangle_real, contents need not be kept between calls, one buffer per thread). */
+#define UNICYCLE_TRIANGLE_WORK_SIZE 261
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   r1_no_slip: 0.001
  *   r2_no_slip: 0.001
@@ -96,11 +105,21 @@ int unicycle_triangle_control(unicycle_triangle_real t, const unicycle_triangle_
     const unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p,
     unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[]);
 
+/* unicycle_triangle_control with the caller's workspace work[UNICYCLE_TRIANGLE_WORK_SIZE] instead of the stack. */
+int unicycle_triangle_control_ws(unicycle_triangle_real t, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
+    const unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p,
+    unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[], unicycle_triangle_real alpha_hat_dot[], unicycle_triangle_real work[]);
+
 /* unicycle_triangle_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int unicycle_triangle_step(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
     unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[]);
+
+/* unicycle_triangle_step with the caller's workspace work[UNICYCLE_TRIANGLE_WORK_SIZE] instead of the stack. */
+int unicycle_triangle_step_ws(unicycle_triangle_real t, unicycle_triangle_real dt, const unicycle_triangle_real q[], const unicycle_triangle_real qd[],
+    unicycle_triangle_real alpha_hat[], const unicycle_triangle_params *p, unicycle_triangle_real u[], unicycle_triangle_real tau[], unicycle_triangle_real beta[],
+    unicycle_triangle_real work[]);
 
 #ifdef __cplusplus
 }

@@ -134,64 +134,124 @@ def _solve(L, x):
     return y
 
 
-def _kfactor(S, sc, mu, rel):
-    """Cholesky factor of the equilibrated sc_i S_ij sc_j + mu [i == j], as the C's: (L, rho) with
-    rho the smallest pivot (relative to its diagonal when rel), 0 if one is not positive."""
-    n, _, B = S.shape
-    Se = S * sc[:, None, :] * sc[None, :, :]
-    L = numpy.zeros_like(S)
+class _Pattern:
+    """The fixed structure of L in P S P^T = L D L^T (fill included), as the C's index tables:
+    colptr/rowidx the strictly lower entries by column, rowptr/rowpos/rowcol the same by row."""
+
+    def __init__(self, colptr, rowidx, rowptr, rowpos, rowcol):
+        self.n = len(colptr) - 1
+        self.colptr = colptr
+        self.rowidx = numpy.array(rowidx, dtype=numpy.intp)
+        self.colidx = numpy.repeat(numpy.arange(self.n), numpy.diff(numpy.array(colptr, dtype=numpy.intp)))
+        self.cols = [self.rowidx[colptr[j]:colptr[j + 1]] for j in range(self.n)]
+        # per row j: (position of L[j, m], m, the positions below it in column m, their rows)
+        self.rows = [[(rowpos[r], rowcol[r], rowpos[r] + 1, colptr[rowcol[r] + 1],
+                       self.rowidx[rowpos[r] + 1:colptr[rowcol[r] + 1]]) for r in range(rowptr[j], rowptr[j + 1])]
+                     for j in range(self.n)]
+
+
+PATTERN0 = _Pattern(
+    (0, 3, 6, 9, 14, 18, 21, 23, 24, 24),
+    (2, 6, 8, 2, 7, 8, 6, 7, 8, 4, 5, 6, 7, 8, 5, 6,
+    7, 8, 6, 7, 8, 7, 8, 8),
+    (0, 0, 0, 2, 2, 3, 5, 10, 16, 24),
+    (0, 3, 9, 10, 14, 1, 6, 11, 15, 18, 4, 7, 12, 16, 19, 21,
+    2, 5, 8, 13, 17, 20, 22, 23),
+    (0, 1, 3, 3, 4, 0, 2, 3, 4, 5, 1, 2, 3, 4, 5, 6,
+    0, 1, 2, 3, 4, 5, 6, 7),
+)
+
+
+def _kfactor(f, Sv, Sd, mu, rel):
+    """L D L^T of the equilibrated Se + mu I in the fixed pattern, as the C's (left-looking, the
+    dense row w): (Lx, D, rho) with rho the smallest pivot (relative to its diagonal when rel), 0 if
+    one is not positive."""
+    n, B = Sd.shape
+    Lx = numpy.zeros_like(Sv)
+    D = numpy.zeros((n, B))
+    w = numpy.zeros((n, B))
     rho = numpy.ones(B)
     for j in range(n):
-        sjj = Se[j, j] + mu
-        d = sjj - numpy.sum(L[j, :j] * L[j, :j], axis=0)
+        sjj = Sd[j] + mu
+        d = sjj
+        a, b = f.colptr[j], f.colptr[j + 1]
+        rows = f.cols[j]
+        if b > a:
+            w[rows] = Sv[a:b]
+        for pj, m, lo, hi, below in f.rows[j]:
+            ljm = Lx[pj]
+            u = ljm * D[m]
+            d = d - ljm * u
+            if hi > lo:
+                w[below] -= Lx[lo:hi] * u
         piv = d / sjj if rel else d
         rho = numpy.where(piv >= rho, rho, piv)
-        d = numpy.sqrt(numpy.where(d > 0, d, numpy.where(mu > 0, mu, 1.0)))
-        L[j, j] = d
-        if j + 1 < n:
-            L[j + 1:, j] = (Se[j + 1:, j] - numpy.einsum("ilb,lb->ib", L[j + 1:, :j], L[j, :j])) / d
-    return L, numpy.where(rho > 0, rho, 0.0)
+        d = numpy.where(d > 0, d, numpy.where(mu > 0, mu, 1.0))
+        D[j] = d
+        if b > a:
+            Lx[a:b] = w[rows] / d
+    return Lx, D, numpy.where(rho > 0, rho, 0.0)
 
 
-def _ksolve(S, den, mu, rhs):
-    """The looped routine of the C (NAME_ksolve): S (n, n, B) lower triangle in the elimination order,
-    den (n, B) the squared equilibration scales, rhs (n, B). mu None: the A A^T solve, which decides
-    the regularisation; else the A Mb^-1 A^T solve with that mu. Returns (x, mu, regularised, ill)."""
+def _ksubst(f, Lx, D, dx):
+    """(L D L^T)^-1 dx for dx of shape (n, B)."""
+    dx = numpy.array(dx, dtype=float)
+    for j in range(f.n):
+        a, b = f.colptr[j], f.colptr[j + 1]
+        if b > a:
+            dx[f.cols[j]] -= Lx[a:b] * dx[j]
+    dx /= D
+    for j in range(f.n - 1, -1, -1):
+        a, b = f.colptr[j], f.colptr[j + 1]
+        if b > a:
+            dx[j] = dx[j] - numpy.sum(Lx[a:b] * dx[f.cols[j]], axis=0)
+    return dx
+
+
+def _ksolve(f, Sv, Sd, den, mu, rhs):
+    """The looped routine of the C (NAME_ksolve): Sv (nnz, B) the strictly lower entries of S in the
+    elimination order at the pattern's positions (zero at fill-ins), Sd (n, B) its diagonal, den
+    (n, B) the squared equilibration scales, rhs (n, B). mu None: the A A^T solve, which decides the
+    regularisation; else the A Mb^-1 A^T solve with that mu. Returns (x, mu, regularised, ill)."""
     sc = 1.0 / numpy.sqrt(den)
-    de = numpy.array([S[i, i] for i in range(S.shape[0])]) * sc * sc
-    scale = numpy.max(numpy.where(de > 0, de, 0.0), axis=0)
+    Sd = Sd * sc * sc
+    Sv = Sv * sc[f.rowidx] * sc[f.colidx]
+    scale = numpy.max(numpy.where(Sd > 0, Sd, 0.0), axis=0)
     scale = numpy.where(scale > 0, scale, 1.0)
     if mu is None:
-        L, rho = _kfactor(S, sc, 0.0, False)
+        Lx, D, rho = _kfactor(f, Sv, Sd, 0.0, False)
         mu = numpy.where(rho < RANK_TOL, DAMPING * (1 - rho / RANK_TOL), 0.0)
         used = mu
         reg = used > 0
         if reg.any():
-            L = numpy.where(reg, _kfactor(S, sc, used, False)[0], L)
+            Lr, Dr, _ = _kfactor(f, Sv, Sd, used, False)
+            Lx, D = numpy.where(reg, Lr, Lx), numpy.where(reg, Dr, D)
     else:
         used = mu * scale
-        L, rho = _kfactor(S, sc, used, True)
+        Lx, D, rho = _kfactor(f, Sv, Sd, used, True)
         bad = ~(rho > 0)  # the factorisation failed although A A^T's did not
         if bad.any():
             used = numpy.where(bad, numpy.maximum(used, DAMPING * scale), used)
-            L = numpy.where(bad, _kfactor(S, sc, used, True)[0], L)
+            Lr, Dr, _ = _kfactor(f, Sv, Sd, used, True)
+            Lx, D = numpy.where(bad, Lr, Lx), numpy.where(bad, Dr, D)
         reg = used > 0
     rh = rhs * sc
-    x = _solve(L, rh)
+    x = _ksubst(f, Lx, D, rh)
     if reg.any():  # iterated Tikhonov: two refinements where regularised
-        n = S.shape[0]
-        Se = numpy.array([[S[max(i, l), min(i, l)] for l in range(n)] for i in range(n)]) * sc[:, None, :] * sc[None, :, :]
         for _ in range(2):
-            x = numpy.where(reg, x + _solve(L, rh - numpy.einsum("ilb,lb->ib", Se, x)), x)
+            r = rh - Sd * x
+            numpy.subtract.at(r, f.rowidx, Sv * x[f.colidx])
+            numpy.subtract.at(r, f.colidx, Sv * x[f.rowidx])
+            x = numpy.where(reg, x + _ksubst(f, Lx, D, r), x)
     return x * sc, mu, reg, ~(rho > COND_TOL)
 
 
-def _on_columns(ok, S, den, mu, rhs):
+def _on_columns(ok, f, Sv, Sd, den, mu, rhs):
     """_ksolve on the batch columns where the straight-line test failed (usually few), as full-size
     results: (x, mu, regularised, ill), zeros where ok."""
     idx = numpy.flatnonzero(~ok)
     B = ok.shape[0]
-    x, m, reg, ill = _ksolve(S[:, :, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
+    x, m, reg, ill = _ksolve(f, Sv[:, idx], Sd[:, idx], den[:, idx], None if mu is None else mu[idx], rhs[:, idx])
     X = numpy.zeros((rhs.shape[0], B))
     X[:, idx] = x
     M = numpy.zeros(B)
@@ -509,11 +569,20 @@ def _lower(n, entries, B):
     return S
 
 
+#: largest batch evaluated at once (larger ones in chunks of this many columns: about
+#: 33 MiB of intermediates each)
+_CHUNK = 8192
+
+
 def control(t, q, qd, alpha_hat, params=None):
     """(u, tau, beta, alpha_hat_dot, status) as in the C function unicycle_triangle_control: u the
     actuator inputs (B u + A_n^T lambda_n = tau in least squares, saturated), tau the force before
     allocation."""
     t, q, qd, alpha_hat, B, single = _prepare(t, q, qd, alpha_hat)
+    if B > _CHUNK:  # bounded memory: every intermediate is a (B,) array
+        parts = [control(t[a:a + _CHUNK], q[:, a:a + _CHUNK], qd[:, a:a + _CHUNK], alpha_hat[:, a:a + _CHUNK], params)
+                 for a in range(0, B, _CHUNK)]
+        return tuple(numpy.concatenate([part[i] for part in parts], axis=-1) for i in range(len(parts[0])))
     p = {k: numpy.float64(v) for k, v in _params(params).items()}  # no Python-float arithmetic (1/0 raises)
     p_v = p["v"]
     finite_in = numpy.isfinite(t) & numpy.isfinite(q).all(axis=0) & numpy.isfinite(qd).all(axis=0)
@@ -952,7 +1021,7 @@ def control(t, q, qd, alpha_hat, params=None):
         reg2 = ill2 = numpy.zeros(B, dtype=bool)
         mu = numpy.zeros(B)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S2_1_1), (1, 1, S2_2_2), (2, 0, S2_7_1), (2, 1, S2_7_2), (2, 2, S2_7_7), (3, 3, S2_0_0), (4, 3, S2_3_0), (4, 4, S2_3_3), (5, 3, S2_4_0), (5, 4, S2_4_3), (5, 5, S2_4_4), (6, 0, S2_5_1), (6, 2, S2_7_5), (6, 3, S2_5_0), (6, 4, S2_5_3), (6, 5, S2_5_4), (6, 6, S2_5_5), (7, 1, S2_6_2), (7, 2, S2_7_6), (7, 3, S2_6_0), (7, 4, S2_6_3), (7, 5, S2_6_4), (7, 6, S2_6_5), (7, 7, S2_6_6), (8, 0, S2_8_1), (8, 1, S2_8_2), (8, 2, S2_8_7), (8, 3, S2_8_0), (8, 4, S2_8_3), (8, 5, S2_8_4), (8, 6, S2_8_5), (8, 7, S2_8_6), (8, 8, S2_8_8), ], B), _stack([numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), numpy.where(S2_2_2 > 1e-06, S2_2_2, 1e-06), numpy.where(S2_7_7 > 6.0335079424000004e-06, S2_7_7, 6.0335079424000004e-06), numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_3_3 > 1.0005800841e-06, S2_3_3, 1.0005800841e-06), numpy.where(S2_4_4 > 1.0219188099999997e-06, S2_4_4, 1.0219188099999997e-06), numpy.where(S2_5_5 > 8.209600257599999e-06, S2_5_5, 8.209600257599999e-06), numpy.where(S2_6_6 > 1.078596964e-05, S2_6_6, 1.078596964e-05), numpy.where(S2_8_8 > 1.5312330049000002e-06, S2_8_8, 1.5312330049000002e-06), ], B), None, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, PATTERN0, _stack([S2_7_1, S2_5_1, S2_8_1, S2_7_2, S2_6_2, S2_8_2, S2_7_5, S2_7_6, S2_8_7, S2_3_0, S2_4_0, S2_5_0, S2_6_0, S2_8_0, S2_4_3, S2_5_3, S2_6_3, S2_8_3, S2_5_4, S2_6_4, S2_8_4, S2_6_5, S2_8_5, S2_8_6], B), _stack([S2_1_1, S2_2_2, S2_7_7, S2_0_0, S2_3_3, S2_4_4, S2_5_5, S2_6_6, S2_8_8], B), _stack([numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), numpy.where(S2_2_2 > 1e-06, S2_2_2, 1e-06), numpy.where(S2_7_7 > 6.0335079424000004e-06, S2_7_7, 6.0335079424000004e-06), numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_3_3 > 1.0005800841e-06, S2_3_3, 1.0005800841e-06), numpy.where(S2_4_4 > 1.0219188099999997e-06, S2_4_4, 1.0219188099999997e-06), numpy.where(S2_5_5 > 8.209600257599999e-06, S2_5_5, 8.209600257599999e-06), numpy.where(S2_6_6 > 1.078596964e-05, S2_6_6, 1.078596964e-05), numpy.where(S2_8_8 > 1.5312330049000002e-06, S2_8_8, 1.5312330049000002e-06), ], B), None, rhs)
             y_1 = numpy.where(ok, y_1, routine[0])
             y_2 = numpy.where(ok, y_2, routine[1])
             y_7 = numpy.where(ok, y_7, routine[2])
@@ -1050,7 +1119,7 @@ def control(t, q, qd, alpha_hat, params=None):
         ok = numpy.broadcast_to(numpy.logical_and(numpy.logical_and(numpy.logical_and(numpy.logical_and(numpy.logical_and(numpy.greater(f1_d2, COND_TOL*S1_7_7), numpy.greater(f1_d4, COND_TOL*S1_3_3)), numpy.greater(f1_d5, COND_TOL*S1_4_4)), numpy.greater(f1_d6, COND_TOL*S1_5_5)), numpy.greater(f1_d7, COND_TOL*S1_6_6)), numpy.greater(f1_d8, COND_TOL*S1_8_8)), (B,)) & ~(mu > 0)
         reg1 = ill1 = numpy.zeros(B, dtype=bool)
         if not ok.all():
-            routine, mu_r, reg_r, ill_r = _on_columns(ok, _lower(NC, [(0, 0, S1_1_1), (1, 1, S1_2_2), (2, 0, S1_7_1), (2, 1, S1_7_2), (2, 2, S1_7_7), (3, 3, S1_0_0), (4, 3, S1_3_0), (4, 4, S1_3_3), (5, 3, S1_4_0), (5, 4, S1_4_3), (5, 5, S1_4_4), (6, 0, S1_5_1), (6, 2, S1_7_5), (6, 3, S1_5_0), (6, 4, S1_5_3), (6, 5, S1_5_4), (6, 6, S1_5_5), (7, 1, S1_6_2), (7, 2, S1_7_6), (7, 3, S1_6_0), (7, 4, S1_6_3), (7, 5, S1_6_4), (7, 6, S1_6_5), (7, 7, S1_6_6), (8, 0, S1_8_1), (8, 1, S1_8_2), (8, 2, S1_8_7), (8, 3, S1_8_0), (8, 4, S1_8_3), (8, 5, S1_8_4), (8, 6, S1_8_5), (8, 7, S1_8_6), (8, 8, S1_8_8), ], B), _stack([numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), numpy.where(S2_2_2 > 1e-06, S2_2_2, 1e-06), numpy.where(S2_7_7 > 6.0335079424000004e-06, S2_7_7, 6.0335079424000004e-06), numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_3_3 > 1.0005800841e-06, S2_3_3, 1.0005800841e-06), numpy.where(S2_4_4 > 1.0219188099999997e-06, S2_4_4, 1.0219188099999997e-06), numpy.where(S2_5_5 > 8.209600257599999e-06, S2_5_5, 8.209600257599999e-06), numpy.where(S2_6_6 > 1.078596964e-05, S2_6_6, 1.078596964e-05), numpy.where(S2_8_8 > 1.5312330049000002e-06, S2_8_8, 1.5312330049000002e-06), ], B), mu, rhs)
+            routine, mu_r, reg_r, ill_r = _on_columns(ok, PATTERN0, _stack([S1_7_1, S1_5_1, S1_8_1, S1_7_2, S1_6_2, S1_8_2, S1_7_5, S1_7_6, S1_8_7, S1_3_0, S1_4_0, S1_5_0, S1_6_0, S1_8_0, S1_4_3, S1_5_3, S1_6_3, S1_8_3, S1_5_4, S1_6_4, S1_8_4, S1_6_5, S1_8_5, S1_8_6], B), _stack([S1_1_1, S1_2_2, S1_7_7, S1_0_0, S1_3_3, S1_4_4, S1_5_5, S1_6_6, S1_8_8], B), _stack([numpy.where(S2_1_1 > 1e-06, S2_1_1, 1e-06), numpy.where(S2_2_2 > 1e-06, S2_2_2, 1e-06), numpy.where(S2_7_7 > 6.0335079424000004e-06, S2_7_7, 6.0335079424000004e-06), numpy.where(S2_0_0 > 1e-06, S2_0_0, 1e-06), numpy.where(S2_3_3 > 1.0005800841e-06, S2_3_3, 1.0005800841e-06), numpy.where(S2_4_4 > 1.0219188099999997e-06, S2_4_4, 1.0219188099999997e-06), numpy.where(S2_5_5 > 8.209600257599999e-06, S2_5_5, 8.209600257599999e-06), numpy.where(S2_6_6 > 1.078596964e-05, S2_6_6, 1.078596964e-05), numpy.where(S2_8_8 > 1.5312330049000002e-06, S2_8_8, 1.5312330049000002e-06), ], B), mu, rhs)
             x_1 = numpy.where(ok, x_1, routine[0])
             x_2 = numpy.where(ok, x_2, routine[1])
             x_7 = numpy.where(ok, x_7, routine[2])

@@ -50,19 +50,65 @@ void zhu_yang_2022_default_alpha(zhu_yang_2022_real alpha_hat[ZHU_YANG_2022_NALP
 }
 
 
-/* Cholesky factor L of the equilibrated matrix sc_i S_ij sc_j + mu [i == j] (S: lower triangle in
- * the elimination order). Returns the smallest pivot before its square root (relative to its
- * equilibrated diagonal when rel), 0 if one is not positive; such a pivot is replaced by mu (or 1,
- * leaving L unusable, when mu is 0: the caller then factors again with damping). */
-static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_real S[], const zhu_yang_2022_real sc[], zhu_yang_2022_real mu, int rel, zhu_yang_2022_real L[])
+/* The looped routine of the k x k solves: a sparse L D L^T whose elimination order and fill
+ * pattern are fixed at build time (the index tables below), so its time and memory follow the
+ * non-zeros of L, not k^2 or k^3. For a pattern: colptr/rowidx hold the strictly lower entries
+ * of L by column (rows ascending), the same positions hold those of S (zero at a fill-in);
+ * rowptr/rowpos/rowcol list the same entries by row (their CSC position and column). */
+typedef int ZHU_YANG_2022_index;
+typedef struct {
+    const ZHU_YANG_2022_index *colptr, *rowidx, *rowptr, *rowpos, *rowcol;
+    ZHU_YANG_2022_index nnz;
+} zhu_yang_2022_pattern;
+
+/* L of S2 and S1: k = 3, 2 strictly lower entries (0 of them fill-in) */
+static const ZHU_YANG_2022_index zhu_yang_2022_pattern0_colptr[4] = {
+    0, 1, 2, 2
+};
+static const ZHU_YANG_2022_index zhu_yang_2022_pattern0_rowidx[2] = {
+    2, 2
+};
+static const ZHU_YANG_2022_index zhu_yang_2022_pattern0_rowptr[4] = {
+    0, 0, 0, 2
+};
+static const ZHU_YANG_2022_index zhu_yang_2022_pattern0_rowpos[2] = {
+    0, 1
+};
+static const ZHU_YANG_2022_index zhu_yang_2022_pattern0_rowcol[2] = {
+    0, 1
+};
+static const zhu_yang_2022_pattern zhu_yang_2022_pattern0 = {
+    zhu_yang_2022_pattern0_colptr, zhu_yang_2022_pattern0_rowidx, zhu_yang_2022_pattern0_rowptr,
+    zhu_yang_2022_pattern0_rowpos, zhu_yang_2022_pattern0_rowcol, 2
+};
+
+/* L D L^T of the equilibrated matrix Se + mu I (Se: the strictly lower entries Sv in the pattern's
+ * positions, the diagonal Sd; both already equilibrated), left-looking with the dense row w.
+ * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
+ * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
+ * caller then factors again with damping). */
+static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_pattern *f, const zhu_yang_2022_real Sv[], const zhu_yang_2022_real Sd[], zhu_yang_2022_real mu, int rel,
+    zhu_yang_2022_real Lx[], zhu_yang_2022_real D[], zhu_yang_2022_real w[])
 {
     zhu_yang_2022_real rho = 1;
-    int i, j, l;
+    int j;
     for (j = 0; j < n; ++j) {
-        const zhu_yang_2022_real sjj = S[j * n + j] * sc[j] * sc[j] + mu;
+        const zhu_yang_2022_real sjj = Sd[j] + mu;
         zhu_yang_2022_real d = sjj;
-        for (l = 0; l < j; ++l) {
-            d -= L[j * n + l] * L[j * n + l];
+        ZHU_YANG_2022_index p, r;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            w[f->rowidx[p]] = Sv[p];
+        }
+        for (r = f->rowptr[j]; r < f->rowptr[j + 1]; ++r) {
+            const ZHU_YANG_2022_index pj = f->rowpos[r];
+            const ZHU_YANG_2022_index m = f->rowcol[r];
+            const zhu_yang_2022_real ljm = Lx[pj];
+            const zhu_yang_2022_real u = ljm * D[m];
+            ZHU_YANG_2022_index s;
+            d -= ljm * u;
+            for (s = pj + 1; s < f->colptr[m + 1]; ++s) {
+                w[f->rowidx[s]] -= Lx[s] * u;
+            }
         }
         {
             const zhu_yang_2022_real piv = rel ? d / sjj : d;
@@ -73,59 +119,93 @@ static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_real 
         if (!(d > 0)) {
             d = (mu > 0) ? mu : 1;
         }
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
-            zhu_yang_2022_real s = S[i * n + j] * sc[i] * sc[j];
-            for (l = 0; l < j; ++l) {
-                s -= L[i * n + l] * L[j * n + l];
-            }
-            L[i * n + j] = s / d;
+        D[j] = d;
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Lx[p] = w[f->rowidx[p]] / d;
         }
     }
     return (rho > 0) ? rho : 0;
 }
 
-/* Solve S x = rhs in place for one of the k x k systems (the looped routine; see the header):
- * S holds the lower triangle in the elimination order, den[i] = max(S2_ii, ROW_SCALE_i^2) the
- * square of row i's equilibration scale. *mu < 0: the A A^T solve, which decides the
- * regularisation from its smallest pivot and returns it in *mu; *mu >= 0: the A Mb^-1 A^T solve,
- * regularised alike (mu times its largest equilibrated diagonal). Returns status bits. */
-static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_yang_2022_real den[], zhu_yang_2022_real *mu, int flag, zhu_yang_2022_real L[], zhu_yang_2022_real x[])
+/* dx = (L D L^T)^-1 dx in place. */
+static void zhu_yang_2022_ksubst(int n, const zhu_yang_2022_pattern *f, const zhu_yang_2022_real Lx[], const zhu_yang_2022_real D[], zhu_yang_2022_real dx[])
 {
-    zhu_yang_2022_real sc[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real rh[ZHU_YANG_2022_NC];
-    zhu_yang_2022_real dx[ZHU_YANG_2022_NC];
+    int j;
+    ZHU_YANG_2022_index p;
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            dx[f->rowidx[p]] -= Lx[p] * dx[j];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        dx[j] /= D[j];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        zhu_yang_2022_real s = dx[j];
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            s -= Lx[p] * dx[f->rowidx[p]];
+        }
+        dx[j] = s;
+    }
+}
+
+/* Solve S x = rhs for one of the k x k systems (the looped routine; see the header). The caller
+ * fills the workspace's first nnz + 3 n entries: Sv (nnz, the strictly lower entries of S in the
+ * elimination order at the pattern's positions, zero at fill-ins), Sd (n, the diagonal), den (n,
+ * den[i] = max(S2_ii, ROW_SCALE_i^2), the square of row i's equilibration scale) and x (n, the
+ * right-hand side, overwritten by the solution); the rest (nnz + 5 n) is scratch.
+ * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
+ * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
+ * equilibrated diagonal). Returns status bits. */
+static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_pattern *f, zhu_yang_2022_real work[], zhu_yang_2022_real *mu, int flag)
+{
+    zhu_yang_2022_real *const Sv = work;
+    zhu_yang_2022_real *const Sd = Sv + f->nnz;
+    const zhu_yang_2022_real *const den = Sd + n;
+    zhu_yang_2022_real *const x = Sd + 2 * n;
+    zhu_yang_2022_real *const Lx = Sd + 3 * n;
+    zhu_yang_2022_real *const D = Lx + f->nnz;
+    zhu_yang_2022_real *const sc = D + n;
+    zhu_yang_2022_real *const w = D + 2 * n;
+    zhu_yang_2022_real *const rh = D + 3 * n;
+    zhu_yang_2022_real *const dx = D + 4 * n;
     zhu_yang_2022_real scale = 0;
     zhu_yang_2022_real used;
-    int i, l, it, status = 0;
+    int i, j, it, status = 0;
+    ZHU_YANG_2022_index p;
     for (i = 0; i < n; ++i) {
         sc[i] = 1 / sqrt(den[i]);
-        if (S[i * n + i] * sc[i] * sc[i] > scale) {
-            scale = S[i * n + i] * sc[i] * sc[i];
+        Sd[i] = Sd[i] * sc[i] * sc[i];
+        if (Sd[i] > scale) {
+            scale = Sd[i];
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+            Sv[p] = Sv[p] * sc[f->rowidx[p]] * sc[j];
         }
     }
     if (!(scale > 0)) {
         scale = 1;
     }
     if (*mu < 0) {
-        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, S, sc, 0, 0, L);
+        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, f, Sv, Sd, 0, 0, Lx, D, w);
         *mu = (rho < ZHU_YANG_2022_RANK_TOL) ? ZHU_YANG_2022_DAMPING * (1 - rho / ZHU_YANG_2022_RANK_TOL) : 0;
         if (!(rho > ZHU_YANG_2022_COND_TOL)) {
             status |= ZHU_YANG_2022_STATUS_ILL_CONDITIONED;
         }
         used = *mu;
         if (used > 0) {
-            (void)zhu_yang_2022_kfactor(n, S, sc, used, 0, L);
+            (void)zhu_yang_2022_kfactor(n, f, Sv, Sd, used, 0, Lx, D, w);
         }
     } else {
-        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, S, sc, *mu * scale, 1, L);
+        const zhu_yang_2022_real rho = zhu_yang_2022_kfactor(n, f, Sv, Sd, *mu * scale, 1, Lx, D, w);
         used = *mu * scale;
         if (!(rho > 0)) {
             /* the factorisation failed although A A^T's did not (Mb's conditioning, rounding):
              * damp it enough to succeed */
             used = (ZHU_YANG_2022_DAMPING * scale > used) ? ZHU_YANG_2022_DAMPING * scale : used;
-            (void)zhu_yang_2022_kfactor(n, S, sc, used, 1, L);
+            (void)zhu_yang_2022_kfactor(n, f, Sv, Sd, used, 1, Lx, D, w);
         }
         if (!(rho > ZHU_YANG_2022_COND_TOL)) {
             status |= ZHU_YANG_2022_STATUS_ILL_CONDITIONED;
@@ -139,32 +219,21 @@ static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_y
         dx[i] = rh[i];
         x[i] = 0;
     }
-    /* (S^ + used I) dx = rh - S^ x, x += dx: once without regularisation, three times (iterated
+    /* (Se + used I) dx = rh - Se x, x += dx: once without regularisation, three times (iterated
      * Tikhonov) with it */
     for (it = 0; it < ((used > 0) ? 3 : 1); ++it) {
         if (it > 0) {
             for (i = 0; i < n; ++i) {
-                zhu_yang_2022_real s = rh[i];
-                for (l = 0; l < n; ++l) {
-                    s -= ((i >= l) ? S[i * n + l] : S[l * n + i]) * sc[i] * sc[l] * x[l];
+                dx[i] = rh[i] - Sd[i] * x[i];
+            }
+            for (j = 0; j < n; ++j) {
+                for (p = f->colptr[j]; p < f->colptr[j + 1]; ++p) {
+                    dx[f->rowidx[p]] -= Sv[p] * x[j];
+                    dx[j] -= Sv[p] * x[f->rowidx[p]];
                 }
-                dx[i] = s;
             }
         }
-        for (i = 0; i < n; ++i) {
-            zhu_yang_2022_real s = dx[i];
-            for (l = 0; l < i; ++l) {
-                s -= L[i * n + l] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
-        for (i = n - 1; i >= 0; --i) {
-            zhu_yang_2022_real s = dx[i];
-            for (l = i + 1; l < n; ++l) {
-                s -= L[l * n + i] * dx[l];
-            }
-            dx[i] = s / L[i * n + i];
-        }
+        zhu_yang_2022_ksubst(n, f, Lx, D, dx);
         for (i = 0; i < n; ++i) {
             x[i] += dx[i];
         }
@@ -174,7 +243,6 @@ static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_real S[], const zhu_y
     }
     return status;
 }
-
 static int zhu_yang_2022_finite(const zhu_yang_2022_real v[], int n)
 {
     int i;
@@ -286,12 +354,19 @@ static void zhu_yang_2022_zero(zhu_yang_2022_real tau[], zhu_yang_2022_real beta
     }
 }
 
-int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
-    const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[])
+/* The body of zhu_yang_2022_control and zhu_yang_2022_control_ws: work holds ZHU_YANG_2022_WORK_SIZE reals (see the
+ * header; offsets below). */
+static
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((always_inline)) inline  /* a small body: inlined into both entry points, no extra call */
+#endif
+int zhu_yang_2022_run(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
+    const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[], zhu_yang_2022_real work[])
 {
     int status = 0;
     (void)t;
     (void)p;
+    (void)work;
 
     {
         /* A NaN or infinite value makes the sum of the state non-finite, and a sum of finite values
@@ -397,15 +472,20 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             y_0 = f2_y2;
             mu = 0;
         } else {
-            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
-            zhu_yang_2022_real L2[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
-            zhu_yang_2022_real db[ZHU_YANG_2022_NC];
-            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
-            Sb[0] = S2_1_1;
-            Sb[4] = S2_2_2;
-            Sb[6] = S2_1_0;
-            Sb[7] = S2_2_0;
-            Sb[8] = S2_0_0;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            zhu_yang_2022_real *const Sv = work;
+            zhu_yang_2022_real *const Sd = work + 2;
+            zhu_yang_2022_real *const db = Sd + ZHU_YANG_2022_NC;
+            zhu_yang_2022_real *const rb = Sd + 2 * ZHU_YANG_2022_NC;
+            ZHU_YANG_2022_index iw;
+            for (iw = 0; iw < 2; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S2_1_0;
+            Sv[1] = S2_2_0;
+            Sd[0] = S2_1_1;
+            Sd[1] = S2_2_2;
+            Sd[2] = S2_0_0;
             db[0] = (S2_1_1 > 6.80296689601e-05) ? S2_1_1 : 6.80296689601e-05;
             db[1] = (S2_2_2 > 2.1193132960000003e-05) ? S2_2_2 : 2.1193132960000003e-05;
             db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
@@ -413,7 +493,7 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             rb[1] = y_2;
             rb[2] = y_0;
             mu = -1;
-            status |= zhu_yang_2022_ksolve(ZHU_YANG_2022_NC, Sb, db, &mu, ZHU_YANG_2022_STATUS_RANK_LOSS_AAT, L2, rb);
+            status |= zhu_yang_2022_ksolve(ZHU_YANG_2022_NC, &zhu_yang_2022_pattern0, work, &mu, ZHU_YANG_2022_STATUS_RANK_LOSS_AAT);
             y_1 = rb[0];
             y_2 = rb[1];
             y_0 = rb[2];
@@ -446,22 +526,27 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
             x_2 = f1_y1;
             x_0 = f1_y2;
         } else {
-            zhu_yang_2022_real Sb[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC] = {0};
-            zhu_yang_2022_real L1[ZHU_YANG_2022_NC * ZHU_YANG_2022_NC];
-            zhu_yang_2022_real db[ZHU_YANG_2022_NC];
-            zhu_yang_2022_real rb[ZHU_YANG_2022_NC];
-            Sb[0] = S1_1_1;
-            Sb[4] = S1_2_2;
-            Sb[6] = S1_1_0;
-            Sb[7] = S1_2_0;
-            Sb[8] = S1_0_0;
+            /* the sparse looped routine: S, den and the right-hand side into the workspace */
+            zhu_yang_2022_real *const Sv = work;
+            zhu_yang_2022_real *const Sd = work + 2;
+            zhu_yang_2022_real *const db = Sd + ZHU_YANG_2022_NC;
+            zhu_yang_2022_real *const rb = Sd + 2 * ZHU_YANG_2022_NC;
+            ZHU_YANG_2022_index iw;
+            for (iw = 0; iw < 2; ++iw) {
+                Sv[iw] = 0;
+            }
+            Sv[0] = S1_1_0;
+            Sv[1] = S1_2_0;
+            Sd[0] = S1_1_1;
+            Sd[1] = S1_2_2;
+            Sd[2] = S1_0_0;
             db[0] = (S2_1_1 > 6.80296689601e-05) ? S2_1_1 : 6.80296689601e-05;
             db[1] = (S2_2_2 > 2.1193132960000003e-05) ? S2_2_2 : 2.1193132960000003e-05;
             db[2] = (S2_0_0 > 5.068443249000001e-07) ? S2_0_0 : 5.068443249000001e-07;
             rb[0] = x_1;
             rb[1] = x_2;
             rb[2] = x_0;
-            status |= zhu_yang_2022_ksolve(ZHU_YANG_2022_NC, Sb, db, &mu, ZHU_YANG_2022_STATUS_RANK_LOSS_AMA, L1, rb);
+            status |= zhu_yang_2022_ksolve(ZHU_YANG_2022_NC, &zhu_yang_2022_pattern0, work, &mu, ZHU_YANG_2022_STATUS_RANK_LOSS_AMA);
             x_1 = rb[0];
             x_2 = rb[1];
             x_0 = rb[2];
@@ -512,8 +597,21 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     return status;
 }
 
-int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
-    zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[])
+int zhu_yang_2022_control_ws(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
+    const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[], zhu_yang_2022_real work[])
+{
+    return zhu_yang_2022_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[], const zhu_yang_2022_real alpha_hat[],
+    const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[])
+{
+    zhu_yang_2022_real work[ZHU_YANG_2022_WORK_SIZE];  /* 224 bytes on the stack: see zhu_yang_2022_control_ws */
+    return zhu_yang_2022_run(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
+}
+
+static int zhu_yang_2022_step_run(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
+    zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real work[])
 {
     zhu_yang_2022_real alpha_hat_dot[ZHU_YANG_2022_NALPHA];
     zhu_yang_2022_real next[ZHU_YANG_2022_NALPHA];
@@ -522,7 +620,7 @@ int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_ya
         zhu_yang_2022_zero(tau, beta, alpha_hat_dot);
         return ZHU_YANG_2022_STATUS_NONFINITE_INPUT;
     }
-    status = zhu_yang_2022_control(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot);
+    status = zhu_yang_2022_control_ws(t, q, qd, alpha_hat, p, tau, beta, alpha_hat_dot, work);
     if (status & ZHU_YANG_2022_ERRORS) {
         return status;
     }
@@ -537,4 +635,17 @@ int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_ya
         alpha_hat[i] = next[i];
     }
     return status;
+}
+
+int zhu_yang_2022_step_ws(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
+    zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real work[])
+{
+    return zhu_yang_2022_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
+}
+
+int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
+    zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[])
+{
+    zhu_yang_2022_real work[ZHU_YANG_2022_WORK_SIZE];  /* 224 bytes on the stack: see zhu_yang_2022_step_ws */
+    return zhu_yang_2022_step_run(t, dt, q, qd, alpha_hat, p, tau, beta, work);
 }

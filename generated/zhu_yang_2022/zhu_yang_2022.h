@@ -4,7 +4,8 @@
  * Do not edit: regenerate with `ukgen build`.
  *
  * Udwadia-Kalaba constraint-following adaptive robust controller for "zhu_yang_2022".
- * C99, no dynamic memory, no mutable globals, no recursion, no VLAs.
+ * C99, no dynamic memory, no mutable globals, no recursion, no VLAs; the stack or workspace the
+ * controller needs is fixed at build time (ZHU_YANG_2022_WORK_SIZE).
  * Coordinates q = [x1, y1, x2, y2]
  * Constraints (rows of A q' = c): spacing, arrive_r1, arrive_r2
  */
@@ -40,6 +41,13 @@ typedef double zhu_yang_2022_real;
 #define ZHU_YANG_2022_RANK_TOL 5e-7
 #define ZHU_YANG_2022_DAMPING 2e-6
 #define ZHU_YANG_2022_COND_TOL 1e-6
+/* Workspace of zhu_yang_2022_control_ws and zhu_yang_2022_step_ws, in zhu_yang_2022_real elements: 28
+ * (224 bytes). It holds the looped routine's sparse L D L^T of the k x k systems
+ * (k = 3; S2: 2 entries of L, S1: 2 entries of L). zhu_yang_2022_control and zhu_yang_2022_step put it on the stack (in addition to
+ * their own frame, which `ukgen embed-check` reports); the _ws variants use the caller's buffer
+ * (any alignment of zhu_yang_2022_real, contents need not be kept between calls, one buffer per thread). */
+#define ZHU_YANG_2022_WORK_SIZE 28
+
 /* ROW_SCALE per constraint row (the floor of its equilibration scale: 1e-3 times its typical norm):
  *   spacing: 0.00071193
  *   arrive_r1: 0.00824801
@@ -87,11 +95,21 @@ int zhu_yang_2022_control(zhu_yang_2022_real t, const zhu_yang_2022_real q[], co
     const zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p,
     zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[]);
 
+/* zhu_yang_2022_control with the caller's workspace work[ZHU_YANG_2022_WORK_SIZE] instead of the stack. */
+int zhu_yang_2022_control_ws(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
+    const zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p,
+    zhu_yang_2022_real tau[], zhu_yang_2022_real beta[], zhu_yang_2022_real alpha_hat_dot[], zhu_yang_2022_real work[]);
+
 /* zhu_yang_2022_control, then alpha_hat += dt * alpha_hat_dot (explicit Euler), for a fixed-rate loop.
  * dt must be positive and finite (else NONFINITE_INPUT); an update that is not finite is not made
  * (NONFINITE_OUTPUT). With any zeroing bit tau and beta are zero and alpha_hat is unchanged. */
 int zhu_yang_2022_step(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
     zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[]);
+
+/* zhu_yang_2022_step with the caller's workspace work[ZHU_YANG_2022_WORK_SIZE] instead of the stack. */
+int zhu_yang_2022_step_ws(zhu_yang_2022_real t, zhu_yang_2022_real dt, const zhu_yang_2022_real q[], const zhu_yang_2022_real qd[],
+    zhu_yang_2022_real alpha_hat[], const zhu_yang_2022_params *p, zhu_yang_2022_real tau[], zhu_yang_2022_real beta[],
+    zhu_yang_2022_real work[]);
 
 #ifdef __cplusplus
 }

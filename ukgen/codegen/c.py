@@ -15,7 +15,8 @@ import sympy as sp
 from ukgen.synthesis.allocation import ACTUATOR_FLAGS, ALLOC_TOL, JACOBI_EPS, JACOBI_SWEEPS, REALISE_TOL
 from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
 from ukgen.synthesis.controller import STATUS_FLAGS, Plan, parse_ref, ref
-from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from ukgen.codegen.common import (check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table,
+                                  packed_entries, print_statements, shared_patterns, tail_sums)
 from ukgen.codegen.printers import balanced_sum, c_literal, make_printer
 
 _MATH = ["sqrt", "fabs"]
@@ -83,6 +84,11 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
             out.append(fmt.format(lhs=names[lhs], rhs=doprint(rhs)))
         return out
 
+    # mass tests that cannot fail (positive numbers at build time) are not emitted, nor their
+    # locals where nothing else reads them (cppcheck: knownConditionTrueFalse, unreadVariable)
+    constant_masses = {m for m in mass_checks(plan) if _positive_constant(plan, m)}
+    read = set().union(*[e.free_symbols for _, e in plan.pre + plan.post + plan.tail])
+    unread = {m for m in constant_masses if m not in read}
     betas = [names[ref("beta", i)] for i in range(k)]
     lit = "F" if precision == "float" else ""
     suffix = "f" if precision == "float" else ""
@@ -99,18 +105,17 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         defaults={kname: _literal(v, precision, f"the nominal value of {kname!r}") for kname, v in plan.defaults.items()},
         alpha0=[_literal(v, precision, "alpha0") for v in plan.alpha0],
         ctrl_temps=print_statements(ck.temps, names, doprint, decl),
-        ctrl_out=mixed(ck.outputs),
+        ctrl_out=mixed([st for st in ck.outputs if st[0] not in unread]),
         abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
         abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
         stages=_stages(plan, mixed),
         fast=fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
-        masses=_distinct(plan, mass_checks(plan), names),
+        masses=_distinct(plan, [m for m in mass_checks(plan) if m not in constant_masses], names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         rhs_names={S: [names[ref(x, i)] for i in plan.order[S]] for S, x in (("S1", "x"), ("S2", "y"))},
         tail=mixed(plan.tail),
         stores=_interleaved_stores(n, betas, plan.nalpha),
-        pack={S: _pack(plan, S, names) for S in ("S1", "S2")},
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
@@ -122,6 +127,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         **tail_sums(plan, names),
     )
     ctx.update(_actuator_context(plan, names, doprint, precision, lit, real, ctx))
+    ctx.update(_sparse_context(plan, names, precision, ctx["op_count"]))
     env = environment()
     return {
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
@@ -176,6 +182,13 @@ def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[
     }
 
 
+def _positive_constant(plan: Plan, target: sp.Symbol) -> bool:
+    """A mass test whose value is a positive number at build time (numeric nominal masses, e.g. the
+    formation shorthand): it can never fail, so it is not emitted (cppcheck: knownConditionTrueFalse)."""
+    v = dict(plan.control_kernel.outputs)[target]
+    return bool(v.is_number and v.is_positive)
+
+
 def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
     """Locals of ``targets`` for range checks, one per distinct kernel value (no repeated tests)."""
     rhs = dict(plan.control_kernel.outputs)
@@ -185,10 +198,66 @@ def _distinct(plan: Plan, targets: list[sp.Symbol], names: dict) -> list[str]:
     return list(first.values())
 
 
-def _pack(plan: Plan, S: str, names: dict) -> list[tuple[int, str]]:
-    """(flat index, local) pairs that fill the lower triangle of an array for the looped fallback
-    (in the elimination order)."""
-    return sorted((i * plan.k + l, names[s]) for (i, l), s in plan.permuted_entries(S))
+#: a controller with at most this many operations has its body inlined into both NAME_control and
+#: NAME_control_ws (the hot path keeps a single call; the body is small, so the copy is cheap)
+INLINE_BODY_OPS = 3000
+#: index tables: this many numbers per line
+_TABLE_LINE = 16
+
+
+def work_layout(plan: Plan) -> dict[str, int]:
+    """Offsets (in reals) of the parts of the workspace and its size ``size``: the looped routine's
+    part (S, den, x, L, D and scratch: ``2 nnz + 8 k``, the larger of the two systems), after it a
+    run-time Mb's factorisation and ``Z``, and (from offset 0 again, used after both solves) the
+    allocation's ``K``, right-hand side, solution, copy of ``K`` and ``V``."""
+    n, k = plan.n, plan.k
+    ks = max(2 * plan.pattern[S].nnz + 8 * k for S in ("S1", "S2"))
+    out = {"ksolve": ks, "size": ks}
+    if plan.mass_mode == "runtime":
+        out.update(mass=ks, Lm=ks + n * n, Z=ks + 2 * n * n, col=ks + 2 * n * n + n * (k + 1))
+        out["size"] = out["col"] + n
+    if plan.alloc is not None:
+        m = plan.alloc.p
+        out["size"] = max(out["size"], 2 * n * m + n + m + m * m)
+    return out
+
+
+def _sparse_context(plan: Plan, names: dict, precision: str, op_count: int) -> dict:
+    """Template values of the looped routine: the index tables (one set when S1 and S2 share a
+    pattern), what fills the workspace, the workspace layout and size."""
+    shared, which = shared_patterns(plan)
+    tables = []
+    for tid, pat, users in shared:
+        arrays = {"colptr": pat.colptr, "rowidx": pat.rowidx, "rowptr": pat.rowptr, "rowpos": pat.rowpos,
+                  "rowcol": pat.rowcol}
+        tables.append(dict(
+            id=tid, pattern=pat, nnz=pat.nnz,
+            comment=f"L of {' and '.join(users)}: k = {plan.k}, {pat.nnz} strictly lower entries "
+                    f"({pat.nnz - _entries_below(plan, users[0])} of them fill-in)",
+            lengths={a: max(1, len(v)) for a, v in arrays.items()},
+            arrays=[(a, _table_lines(v)) for a, v in arrays.items()]))
+    packed = {S: packed_entries(plan, S, names) for S in ("S1", "S2")}
+    big = max([plan.k + 1] + [v for _, pat, _ in shared for v in pat.rowidx + pat.colptr])
+    layout = work_layout(plan)
+    size = layout["size"]
+    real_bytes = 4 if precision == "float" else 8
+    detail = ", ".join(f"{S}: {plan.pattern[S].nnz} entries of L" for S in ("S2", "S1"))
+    return dict(patterns=tables, pat=which, spack={S: v[0] for S, v in packed.items()},
+                dpack={S: v[1] for S, v in packed.items()},
+                nnz={S: plan.pattern[S].nnz for S in ("S1", "S2")},
+                index_type="int" if big <= 32767 else "long", layout=layout, work_size=size,
+                work_bytes=size * real_bytes, work_detail=f"k = {plan.k}; {detail}",
+                inline_body=op_count <= INLINE_BODY_OPS)
+
+
+def _entries_below(plan: Plan, S: str) -> int:
+    return sum(1 for (i, l), _ in plan.permuted_entries(S) if i != l)
+
+
+def _table_lines(values: tuple[int, ...]) -> list[str]:
+    vals = list(values) or [0]  # C has no empty arrays
+    return [", ".join(map(str, vals[i:i + _TABLE_LINE])) + ("," if i + _TABLE_LINE < len(vals) else "")
+            for i in range(0, len(vals), _TABLE_LINE)]
 
 
 def _literal(v: float, precision: str, what: str = "the constant") -> str:

@@ -147,3 +147,31 @@ def header_comment(version: str, spec_file: str, spec_sha256: str) -> list[str]:
         f"spec sha256 {spec_sha256}",
         "Do not edit: regenerate with `ukgen build`.",
     )]
+
+
+def shared_patterns(plan: Plan) -> tuple[list[tuple[str, "object", list[str]]], dict[str, str]]:
+    """The looped routine's index tables: ``[(id, SparsePattern, [systems using it])]`` (one when S1
+    and S2 have the same pattern, as with a diagonal Mb) and ``{system: id}``."""
+    tables: list[tuple[str, object, list[str]]] = []
+    which: dict[str, str] = {}
+    for S in ("S2", "S1"):
+        pat = plan.pattern[S]
+        for tid, other, users in tables:
+            if other == pat:
+                users.append(S)
+                which[S] = tid
+                break
+        else:
+            tid = f"pattern{len(tables)}"
+            tables.append((tid, pat, [S]))
+            which[S] = tid
+    return tables, which
+
+
+def packed_entries(plan: Plan, S: str, names: dict[sp.Symbol, str]) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
+    """What fills the looped routine's input: ``(position, local)`` of each strictly lower entry of
+    ``S`` in its elimination order (positions of the pattern) and ``(row, local)`` of the diagonal."""
+    where = plan.pattern[S].position()
+    entries = plan.permuted_entries(S)
+    return (sorted((where[(i, l)], names[s]) for (i, l), s in entries if i != l),
+            sorted((i, names[s]) for (i, l), s in entries if i == l))

@@ -6,7 +6,8 @@ import sympy as sp
 from ukgen.synthesis.allocation import ACTUATOR_FLAGS, ALLOC_TOL, JACOBI_EPS, JACOBI_SWEEPS, REALISE_TOL
 from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
 from ukgen.synthesis.controller import STATUS_FLAGS, Plan, ref
-from ukgen.codegen.common import check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table, print_statements, tail_sums
+from ukgen.codegen.common import (check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table,
+                                  packed_entries, print_statements, shared_patterns, tail_sums)
 from ukgen.codegen.printers import make_printer
 
 
@@ -67,7 +68,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
                       if ref("mass", i, j) in names] if plan.mass_mode == "runtime" else [],
         zcols=[[(j, nm("A", i, j)) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, nm("w", j)) for j in range(n)]] if plan.mass_mode == "runtime" else [],
-        entries={S: sorted((i, l, names[e]) for (i, l), e in plan.permuted_entries(S)) for S in ("S1", "S2")},
+        **_sparse_context(plan, names),
         xs=[nm("x", i) for i in plan.order["S1"]], ys=[nm("y", i) for i in plan.order["S2"]],
         betas=[nm("beta", i) for i in range(k)], ph=[nm("ph", a) for a in range(plan.nalpha)],
         tail=print_statements(plan.tail, names, doprint, fmt),
@@ -76,6 +77,7 @@ def emit_numpy(plan: Plan) -> dict[str, str]:
         fast=fast_paths(plan, lambda stmts: print_statements(stmts, names, doprint, fmt), doprint),
         **tail_sums(plan, names),
         scalar=_floats_path_possible(plan),
+        **_chunk(plan),
     )
     ctx.update(_actuator_context(plan, names, doprint))
     if ctx["scalar"]:
@@ -98,6 +100,44 @@ def _actuator_context(plan: Plan, names: dict, doprint) -> dict:
                 kfill=[(j, c, names[ref("K", j, c)]) for j, c in al.K_nz],
                 alloc_tol=ALLOC_TOL["double"], realise_tol=REALISE_TOL["double"], jacobi_eps=JACOBI_EPS["double"],
                 jacobi_sweeps=JACOBI_SWEEPS)
+
+
+def _sparse_context(plan: Plan, names: dict) -> dict:
+    """The looped routine's index tables (module constants) and the values that fill its input."""
+    shared, which = shared_patterns(plan)
+    tables = []
+    for tid, pat, _ in shared:
+        lines = {}
+        for arr in ("colptr", "rowidx", "rowptr", "rowpos", "rowcol"):
+            vals = getattr(pat, arr)
+            lines[arr] = [", ".join(map(str, vals[i:i + 16])) + ("," if i + 16 < len(vals) or len(vals) == 1 else "")
+                          + ("\n    " if i + 16 < len(vals) else "") for i in range(0, len(vals), 16)]
+        tables.append(dict(id=tid, lines=lines))
+    sv: dict[str, list[str]] = {}
+    sd: dict[str, list[str]] = {}
+    for S in ("S1", "S2"):
+        low, diag = packed_entries(plan, S, names)
+        col = ["0.0"] * plan.pattern[S].nnz
+        for p, nm in low:
+            col[p] = nm
+        sv[S] = col
+        sd[S] = [nm for _, nm in diag]
+    return dict(patterns=tables, pat=which, sv=sv, sd=sd)
+
+
+#: intermediates of one chunk of a batch, in bytes (each statement of control() keeps a (B,) array)
+CHUNK_BYTES = 64 * 2 ** 20
+
+
+def _chunk(plan: Plan) -> dict:
+    """The batch chunk of control(): a power of two in [256, 16384] with about CHUNK_BYTES of
+    intermediates (one float64 per statement and column)."""
+    stmts = (len(plan.control_kernel.temps) + len(plan.control_kernel.outputs) + len(plan.pre) + len(plan.post)
+             + len(plan.tail) + sum(len(p.factor) + len(p.solve) for p in plan.fast.values() if p is not None))
+    chunk = 256
+    while chunk < 16384 and 2 * chunk * 8 * max(stmts, 1) <= CHUNK_BYTES:
+        chunk *= 2
+    return dict(chunk=chunk, chunk_mib=max(1, round(chunk * 8 * max(stmts, 1) / 2 ** 20)))
 
 
 def _floats_path_possible(plan: Plan) -> bool:

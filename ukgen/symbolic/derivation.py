@@ -13,6 +13,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from ukgen.symbolic.canonical import Memo
 from ukgen.symbolic.checks import check_derivation
 from ukgen.symbolic.allocation_check import check_allocation
 from ukgen.core.errors import Location, SpecError
@@ -126,13 +127,14 @@ def derive(model: Model) -> Derivation:
     def vec(items: list[Expr]) -> sp.Matrix:
         return sp.Matrix([lower(e, be) for e in items])
 
+    memo = Memo()
     rows_A: list[list[sp.Expr]] = []
     rows_c: list[sp.Expr] = []
     rows_b: list[sp.Expr] = []
     domains: list[tuple[int, sp.Expr]] = []
     for i, cm in enumerate(model.constraints):
         try:
-            a_row, c_i, b_i = _row(cm, be, q, qd, t)
+            a_row, c_i, b_i = _row(cm, be, q, qd, t, memo)
             if b_i is None:  # raw row: b = -(dA/dt) q' + dc/dt
                 b_i = -sp.Add(*[_ddt(a, q, qd, t) * v for a, v in zip(a_row, qd) if a != 0]) + _ddt(c_i, q, qd, t)
         except RecursionError:
@@ -165,7 +167,7 @@ def derive(model: Model) -> Derivation:
 
 
 def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.Symbol],
-         t: sp.Symbol) -> tuple[list[sp.Expr], sp.Expr, sp.Expr | None]:
+         t: sp.Symbol, memo: Memo | None = None) -> tuple[list[sp.Expr], sp.Expr, sp.Expr | None]:
     """One row of A, its c and (for error-function rows) its b in compact chain-rule form.
 
     With ``e = F(u)``, ``beta = F'(u) u' + g (F(u) - e*)``, differentiating ``A q' = c``
@@ -174,16 +176,40 @@ def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.
     if cm.is_raw:
         return [lower(a, be) for a in cm.A_row], lower(cm.c, be), None  # type: ignore[union-attr,arg-type,misc]
     u = lower(cm.u, be)  # type: ignore[arg-type]
-    U = sp.Dummy("u")
-    inner = SympyBackend({**be.symbols, "__u": U})
+    inner = SympyBackend({**be.symbols, "__u": _U})
     dF_U = lower(cm.dF, inner)  # type: ignore[arg-type]
-    ddF_U = sp.diff(dF_U, U)
-    F = lower(cm.F, inner).xreplace({U: u})  # type: ignore[union-attr,arg-type]
-    dF = dF_U.xreplace({U: u})  # type: ignore[union-attr]
-    ddF = ddF_U.xreplace({U: u})  # type: ignore[union-attr]
+    F_U = lower(cm.F, inner)  # type: ignore[arg-type]
     gain = lower(cm.gain, be)
     target = lower(cm.target, be)
+    inputs = (u, dF_U, F_U, gain, target)
     fs = u.free_symbols  # type: ignore[union-attr]
+    used = [j for j, qj in enumerate(q) if qj in fs]
+    if memo is None:
+        out = _row_of(inputs, [q[j] for j in used], [qd[j] for j in used], t)
+    else:  # once per form: a formation repeats each constraint with other coordinates in it
+        def key(fwd: dict) -> tuple:
+            return tuple((fwd[q[j]], fwd[qd[j]]) for j in used), fwd[t]
+
+        out = memo(lambda xs, fwd: _row_of(xs, [fwd[q[j]] for j in used], [fwd[qd[j]] for j in used], fwd[t]),
+                   inputs, [t, *(q[j] for j in used), *(qd[j] for j in used)], key)
+    row = [sp.S.Zero] * len(q)
+    for j, e in zip(used, out):
+        row[j] = e
+    return row, out[-2], out[-1]
+
+
+#: the inner variable of a constraint's F(u), the same in every row (so equal forms memoise)
+_U = sp.Dummy("u")
+
+
+def _row_of(inputs: tuple[sp.Expr, ...], q: list[sp.Symbol], qd: list[sp.Symbol], t: sp.Symbol) -> tuple[sp.Expr, ...]:
+    """The entries of the row on the coordinates ``q`` (those u depends on), c and b (see _row)."""
+    u, dF_U, F_U, gain, target = inputs
+    ddF_U = sp.diff(dF_U, _U)
+    F = F_U.xreplace({_U: u})
+    dF = dF_U.xreplace({_U: u})
+    ddF = ddF_U.xreplace({_U: u})
+    fs = u.free_symbols
     grad = [sp.diff(u, qj) if qj in fs else sp.S.Zero for qj in q]
     u_t = sp.diff(u, t) if t in fs else sp.S.Zero
     row = [dF * g if g != 0 else sp.S.Zero for g in grad]
@@ -192,7 +218,7 @@ def _row(cm: ConstraintModel, be: SympyBackend, q: list[sp.Symbol], qd: list[sp.
     # d/dt(udot) with q'' = 0
     u2 = sp.Add(*[_ddt(g, q, qd, t) * v for g, v in zip(grad, qd) if g != 0], _ddt(u_t, q, qd, t))
     b = -ddF * udot**2 - dF * (u2 + gain * udot)
-    return row, c, b
+    return (*row, c, b)
 
 
 def _ddt(e: sp.Expr, q: list[sp.Symbol], qd: list[sp.Symbol], t: sp.Symbol) -> sp.Expr:

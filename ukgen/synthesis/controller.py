@@ -35,9 +35,10 @@ import sympy as sp
 from ukgen.core.version import __version__
 from ukgen.synthesis.allocation import Allocation, plan_allocation
 from ukgen.synthesis.conditioning import row_scales
+from ukgen.symbolic.canonical import canonical
 from ukgen.symbolic.derivation import Derivation
 from ukgen.synthesis.kernel import Kernel, count_ops, cse
-from ukgen.synthesis.linalg import SolveProgram, fill_reducing_order, permute, solve_program
+from ukgen.synthesis.linalg import SolveProgram, SparsePattern, fill_reducing_order, permute, solve_program, sparse_pattern
 
 #: the placeholder for kappa + gamma phi^2, computed by the emitted code before ``Plan.tail``
 GAIN = sp.Symbol("gain__")  # "__": no spec name can be this symbol
@@ -109,6 +110,8 @@ class Plan:
     fast: dict[str, SolveProgram | None] = field(default_factory=dict)
     #: elimination order of S1 and S2 (shared by the straight-line solve and the looped routine)
     order: dict[str, list[int]] = field(default_factory=dict)
+    #: structure of L (fill included) of S1 and S2 in their elimination orders, for the looped routine
+    pattern: dict[str, SparsePattern] = field(default_factory=dict)
     #: after the gain (placeholder ``gain``) is known: tau = p1 - gain Mb u, as tau__j
     tail: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
     #: diagonal Mb: the coordinate whose local mass__j__j stands for coordinate j's (equal masses)
@@ -289,6 +292,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     for name, rhs in (("S1", "x"), ("S2", "y")):
         entries = dict(matrix_entries(pre, name))
         plan.order[name] = fill_reducing_order(entries, k)
+        plan.pattern[name] = sparse_pattern(permute(entries, plan.order[name]), k)
         floor = [r ** 2 for r in plan.row_scale] if name == "S2" else None
         plan.fast[name] = solve_program(f"f{name[1]}_", entries, [ref(rhs, i) for i in range(k)], plan.order[name],
                                         floor)
@@ -298,34 +302,58 @@ def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int
     """Entries of a row of ``A`` that are exactly +-1 times an earlier entry of the same row:
     ``{(i, j): (j0, sign)}``. Candidates must agree numerically at a random point (30 digits);
     only a symbolic proof, ``expand(A_ij - sign A_ij0) == 0``, makes them equal. An entry that
-    cannot be proved equal is simply kept (no wrong answer, one missed saving)."""
-    rng = random.Random(20221)
-    symbols = sorted(A.free_symbols, key=lambda s: s.name)
-    point = {s: sp.Float(rng.uniform(0.5, 2.0), 30) for s in symbols}
-    value: dict[tuple[int, int], sp.Expr | None] = {}
+    cannot be proved equal is simply kept (no wrong answer, one missed saving). Decided once per
+    form of a row (:mod:`ukgen.symbolic.canonical`): a formation's rows repeat a few forms."""
+    rows: dict[int, list[int]] = {}
     for i, j in nz:
+        rows.setdefault(i, []).append(j)
+    cache: dict[object, list[tuple[int, int, int]]] = {}
+    out: dict[tuple[int, int], tuple[int, int]] = {}
+    for i, js in rows.items():
+        entries = tuple(A[i, j] for j in js)
+        c = canonical(entries)
+        if c is None:
+            pairs = _row_duplicates(entries)
+        else:
+            key = (c[0], tuple(sorted(c[1].values(), key=lambda s: s.name)))
+            pairs = cache.get(key)
+            if pairs is None:
+                pairs = cache[key] = _row_duplicates(c[0])
+        for a, a0, sign in pairs:
+            out[(i, js[a])] = (js[a0], sign)
+    return out
+
+
+def _row_duplicates(entries: tuple[sp.Expr, ...]) -> list[tuple[int, int, int]]:
+    """``(a, a0, sign)``: entry ``a`` of the row is ``sign`` times the earlier entry ``a0``."""
+    rng = random.Random(20221)
+    symbols = sorted(set().union(*[e.free_symbols for e in entries]), key=lambda s: s.name)
+    point = {s: sp.Float(rng.uniform(0.5, 2.0), 30) for s in symbols}
+    value: list[sp.Expr | None] = []
+    for e in entries:
         try:
-            v = A[i, j].evalf(30, subs=point)
+            v = e.evalf(30, subs=point)
         except (ArithmeticError, TypeError, ValueError):  # pragma: no cover - evalf rarely raises
             v = None
-        value[(i, j)] = v if v is not None and v.is_real and v.is_finite and v != 0 else None
-    out: dict[tuple[int, int], tuple[int, int]] = {}
-    seen: dict[int, list[int]] = {}
-    for i, j in nz:
-        vj = value[(i, j)]
-        for j0 in seen.get(i, []) if vj is not None else []:
-            v0 = value[(i, j0)]
-            if v0 is None or A[i, j].free_symbols != A[i, j0].free_symbols:
+        value.append(v if v is not None and v.is_real and v.is_finite and v != 0 else None)
+    out: list[tuple[int, int, int]] = []
+    seen: list[int] = []
+    for a, e in enumerate(entries):
+        va = value[a]
+        found = False
+        for a0 in seen if va is not None else []:
+            v0 = value[a0]
+            if v0 is None or e.free_symbols != entries[a0].free_symbols:
                 continue
             for sign in (1, -1):
-                if abs(vj - sign * v0) <= sp.Float("1e-20") * abs(v0) and \
-                        sp.expand(A[i, j] - sign * A[i, j0]) == 0:
-                    out[(i, j)] = (j0, sign)
+                if abs(va - sign * v0) <= sp.Float("1e-20") * abs(v0) and sp.expand(e - sign * entries[a0]) == 0:
+                    out.append((a, a0, sign))
+                    found = True
                     break
-            if (i, j) in out:
+            if found:
                 break
-        if (i, j) not in out:
-            seen.setdefault(i, []).append(j)
+        if not found:
+            seen.append(a)
     return out
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from ukgen.symbolic.canonical import Memo
+
 
 def count_ops(e: sp.Basic) -> int:
     """Arithmetic operations and function calls in an expression tree, as emitted: a sum or
@@ -57,7 +59,9 @@ def cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Kern
     """SymPy CSE after pulling common factors out of sums (``2*x - 2*y`` -> ``2*(x - y)``, an exact
     rewrite): fewer products, and CSE then sees the shared differences. Temporaries are named
     ``w0, h0, e0, ...`` skipping every name in ``taken`` (the spec's own symbols)."""
-    exprs = _angle_sums([sp.factor_terms(e) for _, e in outputs])
+    # factor_terms once per form: a formation's rows repeat a few forms with other symbols in them
+    memo = Memo()
+    exprs = _angle_sums([memo(_factor_terms, (e,))[0] for _, e in outputs])
     taken = set(taken).union(*[e.free_symbols for e in exprs])
     temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w", exclude=taken), order="none")
     hoisted: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -96,6 +100,10 @@ def cse(outputs: list[tuple[sp.Symbol, sp.Expr]], taken: set[sp.Symbol]) -> Kern
         hoisted.clear()
         new_out.append((s, e2))
     return Kernel(_calls_first(new_temps), new_out)
+
+
+def _factor_terms(exprs: tuple[sp.Expr, ...], _fwd: dict) -> tuple[sp.Expr, ...]:
+    return (sp.factor_terms(exprs[0]),)
 
 
 def _angle_sums(exprs: list[sp.Expr]) -> list[sp.Expr]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
+from typing import Iterable
 
 import sympy as sp
 
@@ -155,3 +156,69 @@ def _ldl(prefix: str, S0: dict[tuple[int, int], sp.Symbol], rhs0: list[sp.Symbol
         solve.append((sol[i], z[i] * inv[i] - sp.Add(*[L[m, i] * sol[m] for m in col[i]])))
     solve += [(rhs[i], sol[i]) for i in range(k)]
     return SolveProgram(fact, test, solve, temps + inv + z + sol)
+
+
+@dataclass(frozen=True)
+class SparsePattern:
+    """The structure of ``L`` in ``P S P^T = L D L^T`` (the permuted pattern, fill included),
+    fixed at build time for the looped routine, which loops over these index tables:
+
+    * ``colptr``/``rowidx``: the strictly lower entries of ``L`` by column (CSC, rows ascending);
+      the same positions hold the strictly lower entries of ``S`` (zero where ``L`` has fill);
+    * ``rowptr``/``rowpos``/``rowcol``: the same entries by row: for row ``j``, the position in
+      the CSC arrays of each ``L[j, m]`` and its column ``m`` (ascending), for the left-looking
+      factorisation.
+    """
+
+    k: int
+    colptr: tuple[int, ...]
+    rowidx: tuple[int, ...]
+    rowptr: tuple[int, ...]
+    rowpos: tuple[int, ...]
+    rowcol: tuple[int, ...]
+
+    @property
+    def nnz(self) -> int:
+        return len(self.rowidx)
+
+    def position(self) -> dict[tuple[int, int], int]:
+        """``(i, j) -> p`` for every strictly lower entry of the pattern."""
+        return {(self.rowidx[p], j): p for j in range(self.k) for p in range(self.colptr[j], self.colptr[j + 1])}
+
+
+def sparse_pattern(S: "dict[tuple[int, int], object] | Iterable[tuple[int, int]]", k: int) -> SparsePattern:
+    """Symbolic factorisation of the (already permuted) lower pattern ``S`` (keys ``(i, j)``, ``i >= j``)
+    by the elimination tree: the pattern of column ``j`` of ``L`` is that of ``S`` below the diagonal
+    joined with the columns of its children in the tree, less ``j`` (O(nnz(L)) set work)."""
+    below: list[set[int]] = [set() for _ in range(k)]
+    for i, j in S:
+        if i > j:
+            below[j].add(i)
+    children: list[list[int]] = [[] for _ in range(k)]
+    cols: list[list[int]] = []
+    for j in range(k):
+        pat = below[j]
+        for c in children[j]:
+            pat.update(i for i in cols[c] if i > j)
+        col = sorted(pat)
+        cols.append(col)
+        below[j] = set()  # no longer needed
+        if col:
+            children[col[0]].append(j)
+    colptr = [0]
+    rowidx: list[int] = []
+    byrow: list[list[tuple[int, int]]] = [[] for _ in range(k)]
+    for j, col in enumerate(cols):
+        for i in col:
+            byrow[i].append((j, len(rowidx)))
+            rowidx.append(i)
+        colptr.append(len(rowidx))
+    rowptr = [0]
+    rowpos: list[int] = []
+    rowcol: list[int] = []
+    for j in range(k):
+        for m, p in byrow[j]:  # m ascending: columns were visited in order
+            rowcol.append(m)
+            rowpos.append(p)
+        rowptr.append(len(rowpos))
+    return SparsePattern(k, tuple(colptr), tuple(rowidx), tuple(rowptr), tuple(rowpos), tuple(rowcol))
