@@ -3,6 +3,7 @@
     .venv/bin/python bench/scale_bench.py scaffold [--robots 16,64,256,1024]
     .venv/bin/python bench/scale_bench.py build [--robots 4,8,16,32] [--topology chain,ring,grid]
     .venv/bin/python bench/scale_bench.py simulate --robots 64 [--controller c]
+    .venv/bin/python bench/scale_bench.py percall [--robots 64,256,512,1024] [--topology chain,ring]
 
 Prints figures measured in this run (no timing asserts anywhere):
 
@@ -11,6 +12,11 @@ Prints figures measured in this run (no timing asserts anywhere):
   from the written spec: band rows F'(d) dd/dq, arrival rows 2 (p - target));
 * ``build``: CPU seconds per stage (load, model, derive, synthesize, emit C, emit NumPy), k, n,
   generated C bytes, and the fitted exponents of CPU and C size in N (log-log least squares);
+* ``percall``: build CPU (in one process: derive, synthesize, emit C), the C file's size, gcc -O2
+  compile time, whether the straight-line factorisation or the looped sparse routine runs,
+  NAME_WORK_SIZE, gcc's -fstack-usage of NAME_control, and the time per call of NAME_control at the
+  spec's initial state, run under ``ulimit -s 8192`` (the default stack), with the fitted
+  exponents in N;
 * ``simulate``: wall time of ``ukgen simulate`` against its integration loop and the peak RSS of
   the process (getrusage of the child).
 """
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -30,11 +37,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _rows(spec, q: np.ndarray) -> np.ndarray:
+def _rows(spec, q: np.ndarray, topology: str) -> np.ndarray:
+    """The row-normalised A of a scaffolded formation at q: band rows F'(d) dd/dq, servo rows the
+    constant directions of ``ukgen.spec.scaffold.servo_rows``."""
+    from ukgen.spec.scaffold import formation_layout, servo_rows
+
     dim, r = spec.dim, len(spec.robots)
     p = spec.parameters
     P = q.reshape(r, dim)
     lo2, hi2 = p["d_min"] ** 2, p["d_max"] ** 2
+    pos, _ = formation_layout(r, topology, dim)
+    servo = {f"pin_{tag}_r{i + 1}": (i, np.array(w)) for i, w, tag in servo_rows(r, topology, pos, dim)}
     out = []
     for c in spec.constraints:
         row = np.zeros(dim * r)
@@ -44,9 +57,8 @@ def _rows(spec, q: np.ndarray) -> np.ndarray:
             g = (hi2 + lo2 - 2 * d) / ((hi2 - d) * (d - lo2)) * 2 * (P[i] - P[j])
             row[i * dim:(i + 1) * dim], row[j * dim:(j + 1) * dim] = g, -g
         else:
-            i = int(c.fields["robot"])
-            t = np.array([p[f"{ax}t{i + 1}" if ax != "z" else "zt"] for ax in "xyz"[:dim]])
-            row[i * dim:(i + 1) * dim] = 2 * (P[i] - t)
+            i, w = servo[c.name]
+            row[i * dim:(i + 1) * dim] = w
         out.append(row)
     A = np.array(out)
     return A / np.linalg.norm(A, axis=1, keepdims=True)
@@ -63,12 +75,9 @@ def scaffold_table(robots: list[int]) -> None:
             spec = parse_spec(scaffold_formation(N, topo, 2), "s.yaml")
             tp = time.process_time() - t0
             q0 = np.array(spec.simulation.q0)
-            P0 = q0.reshape(N, 2)
             T = np.array([[spec.parameters[f"xt{i + 1}"], spec.parameters[f"yt{i + 1}"]] for i in range(N)])
-            off = T - P0
-            qt = (T - spec.parameters["s_arr"] * off / np.linalg.norm(off, axis=1, keepdims=True)).ravel()
-            s0 = np.linalg.svd(_rows(spec, q0), compute_uv=False)[-1]
-            st = np.linalg.svd(_rows(spec, qt), compute_uv=False)[-1]
+            s0 = np.linalg.svd(_rows(spec, q0, topo), compute_uv=False)[-1]
+            st = np.linalg.svd(_rows(spec, T.ravel(), topo), compute_uv=False)[-1]
             print(f"{topo:8s} {N:5d} {len(spec.constraints):5d} {2 * N:5d}   {s0:11.3g}  {st:14.3g}  {tp:9.1f}",
                   flush=True)
 
@@ -120,6 +129,103 @@ print(json.dumps(T))
                       f"C size {_fit(Ns, [r[2] for r in rows]):.2f}", flush=True)
 
 
+PERCALL_HARNESS = r"""
+#include <stdio.h>
+#include <time.h>
+#include "NAME.h"
+static const double q0[] = {Q0};
+static const double qd0[] = {QD0};
+int main(void)
+{
+    NAME_params p;
+    NAME_real q[UP_NQ], qd[UP_NQ], a[UP_NALPHA], tau[UP_NQ], beta[UP_NC], ad[UP_NALPHA];
+    struct timespec t0, t1;
+    long i, n = 1;
+    int status = 0;
+    double sec = 0, sink = 0;
+    NAME_default_params(&p);
+    NAME_default_alpha(a);
+    for (i = 0; i < UP_NQ; ++i) {
+        q[i] = q0[i];
+        qd[i] = qd0[i];
+    }
+    for (;;) {  /* calibrate to about 0.3 s */
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (i = 0; i < n; ++i) {
+            q[0] = q0[0] + 0 * tau[0];
+            status |= NAME_control(0.0, q, qd, a, &p, tau, beta, ad);
+            sink += tau[0];
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        sec = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
+        if (sec > 0.3 || n > 100000000) break;
+        n *= 4;
+    }
+    printf("%.6g %d %g\n", sec / n * 1e6, status, sink);
+    return 0;
+}
+"""
+
+
+def percall_table(robots: list[int], topologies: list[str]) -> None:
+    from ukgen.codegen.c import emit_c, work_layout
+    from ukgen.spec.loader import load_spec
+    from ukgen.spec.scaffold import scaffold_formation
+    from ukgen.symbolic.derivation import derive
+    from ukgen.symbolic.model import build_model
+    from ukgen.synthesis.controller import synthesize
+
+    cc = os.environ.get("CC", "gcc")
+    with tempfile.TemporaryDirectory() as tmp:
+        for topo in topologies:
+            rows = []
+            print(f"{topo}: N  k  build CPU s  C bytes  gcc -O2 s  solve  WORK bytes  stack bytes  us/call  status",
+                  flush=True)
+            for N in robots:
+                name = f"{topo}{N}"
+                path = Path(tmp) / f"{name}.yaml"
+                path.write_text(scaffold_formation(N, topo, 2, name), encoding="utf-8")
+                t0 = time.process_time()
+                spec = load_spec(path)
+                plan = synthesize(derive(build_model(spec)))
+                files = emit_c(plan)
+                build_s = time.process_time() - t0
+                folder = Path(tmp) / name
+                folder.mkdir()
+                for fn, text in files.items():
+                    (folder / fn).write_text(text, encoding="utf-8")
+                c_bytes = len(files[f"{name}.c"])
+                solve = "straight" if all(plan.fast[S] is not None for S in ("S1", "S2")) else "looped"
+                src = PERCALL_HARNESS.replace("UP_", name.upper() + "_").replace("NAME", name)
+                src = src.replace("{Q0}", "{" + ", ".join(repr(float(v)) for v in spec.simulation.q0) + "}")
+                src = src.replace("{QD0}", "{" + ", ".join(repr(float(v)) for v in spec.simulation.qd0) + "}")
+                (folder / "main.c").write_text(src)
+                t0 = time.perf_counter()
+                subprocess.run([cc, "-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L", "-fstack-usage", "-c",
+                                f"{name}.c", "-o", f"{name}.o"], cwd=folder, check=True)
+                compile_s = time.perf_counter() - t0
+                subprocess.run([cc, "-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L", "main.c", f"{name}.o", "-lm",
+                                "-o", "main"], cwd=folder, check=True)
+                su = (folder / f"{name}.su").read_text()
+                stack = max([int(line.split("\t")[1]) for line in su.splitlines()
+                             if f":{name}_control\t" in line or f":{name}_run\t" in line] or [-1])
+                out = subprocess.run(["bash", "-c", "ulimit -s 8192 && exec ./main"], cwd=folder,
+                                     capture_output=True, text=True, stdin=subprocess.DEVNULL)
+                if out.returncode:
+                    print(f"  {N:5d} {plan.k:5d}  FAILED with the default stack: exit {out.returncode}", flush=True)
+                    continue
+                us, status = float(out.stdout.split()[0]), int(out.stdout.split()[1])
+                work = work_layout(plan)["size"] * 8
+                rows.append((N, build_s, c_bytes, us))
+                print(f"  {N:5d} {plan.k:5d} {build_s:10.1f} {c_bytes:9d} {compile_s:8.1f}  {solve:8s} {work:9d} "
+                      f"{stack:10d} {us:9.2f}  {status}", flush=True)
+            if len(rows) > 1:
+                Ns = [r[0] for r in rows]
+                print(f"  exponents in N ({Ns[0]}..{Ns[-1]}): build CPU {_fit(Ns, [r[1] for r in rows]):.2f}, "
+                      f"C size {_fit(Ns, [r[2] for r in rows]):.2f}, per call {_fit(Ns, [r[3] for r in rows]):.2f}",
+                      flush=True)
+
+
 def simulate_figures(N: int, topology: str, controller: str, t_final: float) -> None:
     from ukgen.spec.scaffold import scaffold_formation
 
@@ -142,7 +248,7 @@ def simulate_figures(N: int, topology: str, controller: str, t_final: float) -> 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["scaffold", "build", "simulate"])
+    ap.add_argument("what", choices=["scaffold", "build", "simulate", "percall"])
     ap.add_argument("--robots", default=None)
     ap.add_argument("--topology", default="chain,ring,grid")
     ap.add_argument("--controller", default="c")
@@ -150,6 +256,9 @@ def main() -> None:
     a = ap.parse_args()
     if a.what == "scaffold":
         scaffold_table([int(x) for x in (a.robots or "16,64,256,1024").split(",")])
+    elif a.what == "percall":
+        percall_table([int(x) for x in (a.robots or "64,256,512,1024").split(",")],
+                      a.topology.split(",") if a.topology != "chain,ring,grid" else ["chain", "ring"])
     elif a.what == "build":
         build_table([int(x) for x in (a.robots or "4,8,16,32").split(",")], a.topology.split(","))
     else:
