@@ -53,13 +53,16 @@ def _number_error(what: str, why: str, loc, path: str) -> SpecError:
 
 
 def _check_numbers(d) -> None:
+    rows = d.A_rows()
     for i, cm in enumerate(d.model.constraints):
-        for e in [*d.A.row(i), d.b[i], d.c[i]]:
+        for e in [*rows[i].values(), d.b[i], d.c[i]]:
             why = _bad_number(e)
             if why:
                 raise _number_error(f"constraint {cm.name!r}", why, cm.source.loc, cm.source.path)
     for mat, fields in _plant_fields(d):
         for e, f in zip(mat, fields):
+            if e is sp.S.Zero:  # most of an n x n plant matrix
+                continue
             why = _bad_number(e)
             if why:
                 raise _number_error("this expression", why, f.loc, f.path)
@@ -162,7 +165,7 @@ def _check_rows(d) -> None:
 
     # one pass over A; the structural zeros can hold neither zoo/nan/oo nor I, so only the
     # non-zero entries are searched (A is k x n: every entry three times was O(N^2) per search)
-    rows = [[e for e in d.A.row(i) if e != 0] for i in range(d.model.k)]
+    rows = [list(r.values()) for r in d.A_rows()]
     for i, cm in enumerate(d.model.constraints):
         if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in [*rows[i], d.b[i], d.c[i]]):
             raise SpecError(f"constraint {cm.name!r} is not finite (a division by zero?)",
@@ -265,11 +268,16 @@ def _check_initial_values(d) -> None:
             _value(f, env, "this expression")
     syms = [d.t, *d.q, *d.qd, *d.params.values()]
     point = {s: env[str(s)] for s in syms}
-    width = d.model.n + 2
-    flat = _values([e for i in range(d.model.k) for e in [*d.A.row(i), d.b[i], d.c[i]]], syms, point)
-    table = [flat[i * width:(i + 1) * width] for i in range(d.model.k)]
+    # the non-zero entries of A (a structural zero is finite), then b and c, per row
+    rows = d.A_rows()
+    cols = [[*r.keys(), d.model.n, d.model.n + 1] for r in rows]
+    flat = _values([e for i, r in enumerate(rows) for e in [*r.values(), d.b[i], d.c[i]]], syms, point)
+    table, at = [], 0
+    for c in cols:
+        table.append(list(zip(c, flat[at:at + len(c)])))
+        at += len(c)
     for i, (cm, vals) in enumerate(zip(d.model.constraints, table)):
-        for j, v in enumerate(vals):
+        for j, v in vals:
             if not np.isfinite(complex(v)) or (isinstance(v, complex) and v.imag != 0):
                 part = (f"A[{i}][{d.model.coordinates[j]}]" if j < d.model.n else ("b" if j == d.model.n else "c")
                         ) + f" = {v}"

@@ -97,6 +97,20 @@ class Derivation:
     #: the first ``model.n_natural`` rows of A, b, c are the plant (natural) constraints
     B: sp.Matrix | None = None
     limits: list[sp.Expr] | None = None
+    #: the non-zero entries of each row of A, ``{column: entry}`` in column order (see A_rows)
+    _a_rows: list[dict[int, sp.Expr]] | None = field(default=None, repr=False, compare=False)
+
+    def A_rows(self) -> list[dict[int, sp.Expr]]:  # noqa: N802 - A as in the paper
+        """The non-zero entries of each row of ``A`` (``{column: entry}``, columns ascending): a
+        formation's A is k x n with a few entries per row, and indexing a SymPy matrix entry by
+        entry costs ~25 us, so every k x n scan was quadratic in the formation's size."""
+        if self._a_rows is None:
+            rows: list[dict[int, sp.Expr]] = [{} for _ in range(self.A.rows)]
+            for (i, j), e in sorted(self.A.todok().items()):
+                if e != 0:
+                    rows[i][j] = e
+            self._a_rows = rows
+        return self._a_rows
 
     @property
     def symbols(self) -> dict[str, sp.Symbol]:
@@ -121,8 +135,16 @@ def derive(model: Model) -> Derivation:
                                   **random}
     be = SympyBackend(table)
 
+    lowered: dict[int, sp.Basic] = {}  # by id: an n x n plant matrix is mostly the one ZERO object
+
+    def low(e: Expr) -> sp.Basic:
+        got = lowered.get(id(e))
+        if got is None:
+            got = lowered[id(e)] = lower(e, be)  # type: ignore[assignment]
+        return got
+
     def mat(rows: list[list[Expr]]) -> sp.Matrix:
-        return sp.Matrix([[lower(e, be) for e in r] for r in rows])
+        return sp.Matrix([[low(e) for e in r] for r in rows])
 
     def vec(items: list[Expr]) -> sp.Matrix:
         return sp.Matrix([lower(e, be) for e in items])
@@ -154,6 +176,7 @@ def derive(model: Model) -> Derivation:
         dM=mat(model.dM), dC=mat(model.dC), dG=vec(model.dG), df=vec(model.df),
         phi_hat=vec([f.expr for f in model.spec.controller.phi_hat]), domains=domains, random=random,
     )
+    d._a_rows = [{j: e for j, e in enumerate(r) if e != 0} for r in rows_A]
     if model.B is not None:
         d.B = mat(model.B)
         d.limits = [lower(e, be) for e in model.limits] if model.limits is not None else None  # type: ignore[misc]

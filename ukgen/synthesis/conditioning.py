@@ -61,7 +61,7 @@ def row_scales(derivation: "object") -> list[float]:
     n, k = m.n, m.k
     pvals = {d.params[name]: v for name, v in m.parameters.items()}  # type: ignore[attr-defined]
     # xreplace, not subs: the same numbers put in (then evaluated the same way), 30x faster at 24 robots
-    rows = [[e.xreplace(pvals) for e in d.A.row(i) if e != 0] for i in range(k)]  # type: ignore[attr-defined]
+    rows = [[e.xreplace(pvals) for e in r.values()] for r in d.A_rows()]  # type: ignore[attr-defined]
     guards = [g.xreplace(pvals) for _, g in d.domains]  # type: ignore[attr-defined]
     args = [d.t, *d.q]  # type: ignore[attr-defined]
     norms2 = sp.lambdify(args, [sp.Add(*[e ** 2 for e in r]) for r in rows], "math")

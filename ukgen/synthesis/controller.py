@@ -152,16 +152,22 @@ def synthesize(d: Derivation) -> Plan:
     spec = m.spec
     n, k = m.n, m.k
     alpha = [sp.Symbol(f"alpha__{a}") for a in range(len(d.phi_hat))]
-    A_nz = [(i, j) for i in range(k) for j in range(n) if d.A[i, j] != 0]
+    Arows = d.A_rows()
+    A_nz = [(i, j) for i in range(k) for j in Arows[i]]
     mass_mode, Minv, minors = _mass_mode(d)
     minors = list(dict.fromkeys(minors))  # equal leading minors (repeated blocks) are tested once
     spec_symbols = {d.t, *d.q, *d.qd, *d.params.values()}
     guards = [g for _, g in d.domains]
 
-    abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), d.A[i, j]) for i, j in A_nz]
+    abc: list[tuple[sp.Symbol, sp.Expr]] = [(ref("A", i, j), Arows[i][j]) for i, j in A_nz]
     abc += [(ref("b", i), d.b[i]) for i in range(k)] + [(ref("c", i), d.c[i]) for i in range(k)]
     guard_out = [(ref("guard", g), e) for g, e in enumerate(guards)]
-    w = d.C * sp.Matrix(d.qd) + d.G + d.f
+    # w = Cb q' + Gb + fb over the non-zero entries of Cb (an n x n product was quadratic)
+    ccols: list[list[int]] = [[] for _ in range(n)]
+    for (i, j) in sorted(d.C.todok()):
+        if d.C[i, j] != 0:
+            ccols[i].append(j)
+    w = [sp.Add(*[d.C[j, l] * d.qd[l] for l in ccols[j]]) + d.G[j] + d.f[j] for j in range(n)]
     dyn: list[tuple[sp.Symbol, sp.Expr]] = [(ref("w", j), w[j]) for j in range(n)]
     # diagonal Mb: coordinates with equal masses (a robot's x and y) share one local mass__r__r and
     # one minv__r, r = mass_rep[j] the first of them
@@ -218,7 +224,7 @@ def _mass_mode(d: Derivation) -> tuple[str, sp.Matrix | None, list[sp.Expr]]:
     time by the leading principal minors (Sylvester). Anything else: Cholesky per call."""
     n = d.model.n
     M = d.M
-    if all(M[i, j] == 0 for i in range(n) for j in range(n) if i != j):
+    if all(i == j or e == 0 for (i, j), e in M.todok().items()):
         return "diag", None, []
     moving = set(d.q) | {d.t}
     limit = MAX_MOVING_BLOCK if any(e.free_symbols & moving for e in M) else MAX_CONSTANT_BLOCK
@@ -239,7 +245,7 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
     # A row often holds +-1 multiples of one entry (a spacing constraint depends on q_i - q_j):
     # those are written as the signed entry, so the kernel computes each magnitude once and the
     # products share it (A_i0 A_i0 = A_i2 A_i2 when A_i2 = -A_i0). Run-time Mb solves read all of A.
-    same = {} if mode == "runtime" else signed_duplicates(d.A, plan.A_nz)
+    same = {} if mode == "runtime" else signed_duplicates(d.A_rows(), plan.A_nz)
     rows: list[dict[int, sp.Expr]] = [{} for _ in range(k)]
     for i, j in plan.A_nz:
         j0, sign = same.get((i, j), (j, 1))
@@ -298,7 +304,8 @@ def _sparse_products(plan: Plan, d: Derivation, Minv: sp.Matrix | None) -> None:
                                         floor)
 
 
-def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int, int], tuple[int, int]]:
+def signed_duplicates(A: "sp.Matrix | list[dict[int, sp.Expr]]", nz: list[tuple[int, int]]
+                      ) -> dict[tuple[int, int], tuple[int, int]]:
     """Entries of a row of ``A`` that are exactly +-1 times an earlier entry of the same row:
     ``{(i, j): (j0, sign)}``. Candidates must agree numerically at a random point (30 digits);
     only a symbolic proof, ``expand(A_ij - sign A_ij0) == 0``, makes them equal. An entry that
@@ -310,7 +317,7 @@ def signed_duplicates(A: sp.Matrix, nz: list[tuple[int, int]]) -> dict[tuple[int
     cache: dict[object, list[tuple[int, int, int]]] = {}
     out: dict[tuple[int, int], tuple[int, int]] = {}
     for i, js in rows.items():
-        entries = tuple(A[i, j] for j in js)
+        entries = tuple(A[i][j] if isinstance(A, list) else A[i, j] for j in js)
         c = canonical(entries)
         if c is None:
             pairs = _row_duplicates(entries)
