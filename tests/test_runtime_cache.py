@@ -222,3 +222,28 @@ def test_eviction_removes_only_old_entries(cache, tmp_path, monkeypatch):
     names = sorted(p.name for p in cache.iterdir())
     assert lib.name in names and ".x-new.so.tmp" in names and ".x-old.so.tmp" not in names
     assert [n for n in names if n.startswith("x")] == [f"x{i}-{i:064x}.so" for i in (2, 3, 4)]
+
+
+def test_ccontroller_reuses_the_default_params_struct(cache):
+    """Without params the call passes the struct built once at load (no per-call rebuild); explicit params
+    are used in a copy and leave the defaults alone; results are those of a controller built with the
+    same values as its defaults."""
+    import numpy as np
+
+    c = ROOT / "generated" / "coupled_carts" / "coupled_carts.c"
+    ctrl = runtime.CController(c)
+    assert ctrl._params(None) is ctrl._params(None) is ctrl._params({})
+    t, q, qd, a = 0.3, np.array([0.2, 0.1]), np.array([0.05, -0.1]), ctrl.default_alpha()
+    base = ctrl.control(t, q, qd, a)
+    same = ctrl.control(t, q, qd, a, params=ctrl.default_params())
+    for x, y in zip(base[:3], same[:3]):
+        np.testing.assert_array_equal(x, y)
+    heavier = ctrl.control(t, q, qd, a, params={"m1": 3.0})
+    assert not np.array_equal(heavier[0], base[0])
+    ref = runtime.CController(c, defaults={"m1": 3.0}).control(t, q, qd, a)
+    for x, y in zip(heavier[:3], ref[:3]):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(ctrl.control(t, q, qd, a)[0], base[0])  # the defaults were not touched
+    assert ctrl.default_params()["m1"] == 2.0
+    with pytest.raises(KeyError, match="unknown parameter"):
+        ctrl.control(t, q, qd, a, params={"nope": 1.0})

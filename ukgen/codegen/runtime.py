@@ -263,14 +263,17 @@ class CController:
         return self._alpha0.astype(float)
 
     def _params(self, params: dict[str, float] | None) -> ctypes.Structure:
-        p = self._Params()
-        values = self.default_params()
-        if params:
-            unknown = set(params) - set(values)
-            if unknown:
-                raise KeyError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
-            values.update(params)
-        for n, v in values.items():
+        """The parameter struct of a call: the defaults' own struct without ``params`` (built once in
+        ``__init__`` and never written afterwards: every generated function takes ``const NAME_params *``),
+        else a copy of it with ``params`` set (building the struct field by field on every call cost more
+        than the C itself in a simulation loop)."""
+        if not params:
+            return self._defaults
+        unknown = set(params) - set(self.PARAMETERS)
+        if unknown:
+            raise KeyError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+        p = self._Params.from_buffer_copy(self._defaults)
+        for n, v in params.items():
             setattr(p, n, v)
         return p
 
