@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from ukgen.symbolic.derivation import Derivation
+from ukgen.spec.numeric import evaluate
 from ukgen.spec.unicycle import robot_positions
 
 _QUANTITY = {
@@ -74,6 +75,55 @@ def nominal(d: Derivation, e) -> sp.Expr:
     return lower(e, cached(d, "nominal_backend", table))
 
 
+class ArrayBackend:
+    """Evaluates a spec expression on whole columns of samples with NumPy (no SymPy, no lambdify):
+    coordinates and ``t`` are arrays, parameters their nominal floats. The reported residuals of a
+    64-robot formation (128 rows) took 15 s to lower to SymPy and lambdify; this takes milliseconds."""
+
+    functions = {
+        "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
+        "atan2": np.arctan2, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "log": np.log,
+        "sqrt": np.sqrt, "abs": np.abs, "sign": np.sign, "min": np.minimum, "max": np.maximum,
+    }
+
+    def __init__(self, env: dict) -> None:
+        self.env = env
+
+    def number(self, value) -> float:
+        return float(value)
+
+    def symbol(self, name: str):
+        from ukgen.spec.expr import CONSTANTS
+
+        return CONSTANTS[name] if name in CONSTANTS else self.env[name]
+
+
+def evaluate_columns(d: Derivation, e, t: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """The spec expression ``e`` (nominal parameters) at every sample, as a float array like ``t``."""
+    from ukgen.spec.expr import lower
+    from ukgen.spec.loader import TIME
+
+    env = {**d.model.parameters, **dict(zip(d.model.coordinates, Q.T)), TIME: t}
+    with np.errstate(all="ignore"):
+        return np.broadcast_to(np.asarray(lower(e, ArrayBackend(env)), dtype=float), t.shape).copy()
+
+
+class ColumnFunction:
+    """``f(t, *coordinates)`` of a spec expression at the nominal parameters, on arrays of any (common,
+    broadcastable) shape, evaluated by :class:`ArrayBackend` (the replacement of a lambdified SymPy form)."""
+
+    def __init__(self, d: Derivation, e) -> None:
+        self.e, self.parameters, self.coordinates = e, dict(d.model.parameters), list(d.model.coordinates)
+
+    def __call__(self, t, *coords):
+        from ukgen.spec.expr import lower
+        from ukgen.spec.loader import TIME
+
+        env = {**self.parameters, **dict(zip(self.coordinates, coords)), TIME: t}
+        with np.errstate(all="ignore"):
+            return lower(self.e, ArrayBackend(env))
+
+
 def _subs(d: Derivation) -> dict[sp.Symbol, float]:
     return {d.params[k]: v for k, v in d.model.parameters.items()}
 
@@ -114,10 +164,9 @@ def constraint_residuals(d: Derivation, t: np.ndarray, Q: np.ndarray, QD: np.nda
             out[cm.name] = Residual(cm.name, cm.kind, cm.name in active, _QUANTITY["velocity"], None, None,
                                     _column(fn, t, *Q.T, *QD.T), None)
             continue
-        fn, gain, target = cached(d, ("residual", row), lambda cm=cm: (
-            sp.lambdify([d.t, *d.q], nominal(d, cm.error_function()), "numpy"),
-            float(nominal(d, cm.gain)), float(nominal(d, cm.target))))
-        e = _column(fn, t, *Q.T)
+        gain, target = cached(d, ("residual", row), lambda cm=cm: (
+            float(evaluate(cm.gain, d.model.parameters)), float(evaluate(cm.target, d.model.parameters))))
+        e = evaluate_columns(d, cm.error_function(), t, Q)
         if gain == 0.0:
             rest = float(e[0]) if len(e) else 0.0
             quantity = _QUANTITY_GAIN0.format(e=_E_TEXT[cm.kind])
@@ -166,17 +215,22 @@ def pair_extremes(t: np.ndarray, Q: np.ndarray, robots: list[str], dim: int) -> 
         return None
     iu, ju = np.triu_indices(r, 1)
     P = Q[:, :r * dim].reshape(len(Q), r, dim)
-    step = max(1, _CHUNK_BYTES // (8 * r * r * (dim + 1)))
+    step = max(1, _CHUNK_BYTES // (8 * len(iu) * (dim + 1)))
     best = {"min": (np.inf, 0, 0), "max": (-np.inf, 0, 0)}
     for a in range(0, len(t), step):
-        X = P[a:a + step]
-        D = np.sqrt(np.sum((X[:, :, None, :] - X[:, None, :, :]) ** 2, axis=-1))[:, iu, ju]
+        D2 = np.zeros((len(P[a:a + step]), len(iu)))
+        for k in range(dim):  # only the pairs i < j, one axis at a time; the square root only at the extremes
+            X = np.ascontiguousarray(P[a:a + step, :, k])
+            diff = X[:, iu] - X[:, ju]
+            D2 += diff * diff
+        lo, hi = (np.nanargmin, np.nanargmax) if np.isnan(D2).any() else (np.argmin, np.argmax)
         with np.errstate(invalid="ignore"):
-            k_min, k_max = np.unravel_index(np.nanargmin(D), D.shape), np.unravel_index(np.nanargmax(D), D.shape)
-        if D[k_min] < best["min"][0]:
-            best["min"] = (float(D[k_min]), a + int(k_min[0]), int(k_min[1]))
-        if D[k_max] > best["max"][0]:
-            best["max"] = (float(D[k_max]), a + int(k_max[0]), int(k_max[1]))
+            k_min, k_max = np.unravel_index(lo(D2), D2.shape), np.unravel_index(hi(D2), D2.shape)
+        d_min, d_max = float(np.sqrt(D2[k_min])), float(np.sqrt(D2[k_max]))
+        if d_min < best["min"][0]:
+            best["min"] = (d_min, a + int(k_min[0]), int(k_min[1]))
+        if d_max > best["max"][0]:
+            best["max"] = (d_max, a + int(k_max[0]), int(k_max[1]))
     out: dict = {"pairs": len(iu)}
     for key, (v, ti, pi) in best.items():
         out[key] = v

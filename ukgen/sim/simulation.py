@@ -77,7 +77,7 @@ from ukgen.sim.report import summarize
 from ukgen.sim.result import (DEFAULT_ARRIVAL_TOL, DEFAULT_COND_LIMIT, ERROR_BITS, STATUS_EVENTS,
                               Arrival, Band, EventLog, SimulationResult)
 from ukgen.symbolic.model import build_model
-from ukgen.sim.quantities import (band_geometry, cached, cond_aat, nominal, constraint_residuals, pair_distances, pair_extremes,
+from ukgen.sim.quantities import (ColumnFunction, band_geometry, cached, cond_aat, nominal, constraint_residuals, pair_distances, pair_extremes,
                                   reported_pairs)
 from ukgen.spec.loader import Spec, parse_spec
 
@@ -170,7 +170,6 @@ def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = 
 # ---------------------------------------------------------------------------
 def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], list[Arrival]]:
     spec = d.model.spec
-    args = [d.t, *d.q]
     bands: list[Band] = []
     arrivals: list[Arrival] = []
 
@@ -182,7 +181,7 @@ def _bands_and_arrivals(d: Derivation, active: set[str]) -> tuple[list[Band], li
             def band(cs=cs):
                 expr = nominal(d, cs.fields["d"].expr)
                 robots, is_distance = band_geometry(d, expr)
-                return (value(cs.fields["lower"]), value(cs.fields["upper"]), sp.lambdify(args, expr, "numpy"),
+                return (value(cs.fields["lower"]), value(cs.fields["upper"]), ColumnFunction(d, cs.fields["d"].expr),
                         sp.sstr(expr), robots, is_distance)
             lo, hi, fn, text, robots, is_distance = cached(d, ("band", cs.name), band)
             bands.append(Band(cs.name, lo, hi, fn, cs.name in active, text, robots, is_distance))
