@@ -134,6 +134,9 @@ def test_qemu_actuators_agree_with_host(name, precision, sources, states, qemu):
     out = qemu(name, precision)
     assert out.states == len(st) and out.u is not None and out.u.shape == (len(st), npm.NU)
     np.testing.assert_array_equal(out.values["step_u"], out.u)  # NAME_step = NAME_control + the alpha update
+    from ukgen.embedded.check import _workspace_mismatches
+
+    assert "ws_u" in out.values and _workspace_mismatches(out) == []  # NAME_control_ws / NAME_step_ws agree
     limits = np.array([rounded(v, precision) for v in npm.LIMITS])
     compared = 0
     for i, (t, q, qd) in enumerate(st):
@@ -204,6 +207,9 @@ def test_embed_check_cli_actuators_json(capsys):
     assert rep["inputs"] == 2 and rep["qemu_states"] == 4 and rep["host_status_agrees"]
     assert 0 <= rep["float_u_error_worst"] <= 1e-3 and 0 <= rep["float_error_worst"] <= 1e-3
     assert rep["numpy_states"] >= 1 and rep["numpy_u_error_worst"] <= 1e-3
+    assert rep["work_size"] > 0 and rep["work_bytes"] == 4 * rep["work_size"]
+    entries = {s["entry"] for s in rep["stack"]}
+    assert {f"unicycle_circle_{e}" for e in ("control", "step", "constraints", "control_ws", "step_ws")} == entries
     for s in rep["stack"]:
         assert s["bytes"] and not s["problems"] and 0 < s["measured"] <= s["bytes"], s
 
@@ -224,7 +230,22 @@ def test_embed_check_double_actuators_table(sources, states):
     assert all(s.bytes and s.measured and s.measured <= s.bytes for s in rep.stack), text
     assert rep.inputs == 2 and rep.numpy_states == 3 and rep.numpy_u_error_worst <= 1e-9
     assert "Host NumPy module (double) at the same inputs, 3 states" in text and ", u " in text
+    assert f"Workspace {name.upper()}_WORK_SIZE = {rep.work_size} reals ({8 * rep.work_size} bytes)" in text
     assert "embed-check: OK" in text
+
+
+def test_workspace_mismatch_is_reported(qemu):
+    """The comparison of the _ws variants with control/step finds a changed value or status."""
+    import copy
+
+    from ukgen.embedded.check import _workspace_mismatches
+
+    out = copy.deepcopy(qemu("unicycle_circle", "double"))
+    out.values["ws_u"][1, 0] = np.nextafter(out.values["ws_u"][1, 0], np.inf)
+    out.status["step_ws_status"][0] ^= 2
+    found = _workspace_mismatches(out)
+    assert any(m.startswith("ws_u differs from u") and "[1]" in m for m in found), found
+    assert any(m.startswith("step_ws_status differs from step_status") and "[0]" in m for m in found), found
 
 
 def test_branch_target_resolved_by_address():
@@ -276,8 +297,8 @@ def test_sanitizers_clean_actuators(precision, sources, states, tmp_path):
     d = sources(name, precision)
     st = states(name)
     hc = host_c(d, name)
-    (tmp_path / "driver.c").write_text(generate_test_program(name, precision, st, hc.NQ, hc.NALPHA, nu=hc.NU),
-                                       encoding="utf-8")
+    (tmp_path / "driver.c").write_text(generate_test_program(name, precision, st, hc.NQ, hc.NALPHA, nu=hc.NU,
+                                                             workspace=True), encoding="utf-8")
     exe = tmp_path / "driver"
     cmd = ["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-fno-omit-frame-pointer",
            "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-DUKGEN_HOST", "-I", str(d),
@@ -288,6 +309,7 @@ def test_sanitizers_clean_actuators(precision, sources, states, tmp_path):
                          env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"})
     assert run.returncode == 0 and "runtime error" not in run.stderr and "Sanitizer" not in run.stderr, run.stderr
     out = parse_output(run.stdout, precision)
+    np.testing.assert_array_equal(out.values["ws_u"], out.u)  # NAME_control_ws with a NaN-filled buffer
     for i, (t, q, qd) in enumerate(st):
         r = np.array([rounded(v, precision) for v in (t, *q, *qd)])
         u, tau, _, _, s = hc.control(r[0], r[1:1 + hc.NQ], r[1 + hc.NQ:], out.values["alpha"][i])

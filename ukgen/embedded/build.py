@@ -134,8 +134,8 @@ def build_image(files: dict[str, str], precision: str, states: Sequence, workdir
     nq = _macro(header, f"{name.upper()}_NQ")
     nalpha = _macro(header, f"{name.upper()}_NALPHA")
     nu = actuator_inputs(header, name)
-    (work / "main.c").write_text(generate_test_program(name, precision, states, nq, nalpha, measure_stack, nu=nu),
-                                 encoding="utf-8")
+    (work / "main.c").write_text(generate_test_program(name, precision, states, nq, nalpha, measure_stack, nu=nu,
+                                                       workspace=has_workspace(header, name)), encoding="utf-8")
 
     use_ci = _supports_callgraph_info(gcc, work)
     extra = [CALLGRAPH_FLAG] if use_ci else []
@@ -166,6 +166,19 @@ def actuator_inputs(header: str, name: str) -> int:
     if re.search(rf"^\s*#\s*define\s+{re.escape(name.upper())}_NU\b", header, re.M) is None:
         return 0
     return _macro(header, f"{name.upper()}_NU")
+
+
+def work_size(header: str, name: str) -> int | None:
+    """``NAME_WORK_SIZE`` (reals of the caller workspace of NAME_control_ws / NAME_step_ws), or None."""
+    if re.search(rf"^\s*#\s*define\s+{re.escape(name.upper())}_WORK_SIZE\b", header, re.M) is None:
+        return None
+    return _macro(header, f"{name.upper()}_WORK_SIZE")
+
+
+def has_workspace(header: str, name: str) -> bool:
+    """The header declares NAME_WORK_SIZE and both caller-workspace entry points."""
+    return work_size(header, name) is not None and all(
+        re.search(rf"\bint\s+{re.escape(name)}_{e}\s*\(", header) for e in ("control_ws", "step_ws"))
 
 
 _CI_SUPPORT: dict[str, bool] = {}

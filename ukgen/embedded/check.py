@@ -45,8 +45,8 @@ import numpy as np
 from ukgen.embedded.analysis import CallGraph, StackResult, SymbolRow, Totals, _union_length, size_report, stack_analysis
 from ukgen.embedded.opcount import OpCount, count_ops, generator_op_count
 from ukgen.embedded.build import (_DOUBLE_HELPER, CFLAGS, Image, actuator_inputs, build_image, generate_files,
-                                   require_tools, run_image)
-from ukgen.embedded.support.testprog import ENTRY_POINTS, parse_output
+                                   has_workspace, require_tools, run_image, work_size)
+from ukgen.embedded.support.testprog import ENTRY_POINTS, WORKSPACE_ENTRY_POINTS, parse_output
 from ukgen.core.errors import ToolchainError, UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
 # --------------------------------------------------------------------------- the check
@@ -84,6 +84,9 @@ class EmbedReport:
     numpy_states: int | None = None
     numpy_error_worst: float | None = None
     numpy_u_error_worst: float | None = None
+    #: NAME_WORK_SIZE (reals) of a controller with NAME_control_ws / NAME_step_ws, and its bytes
+    work_size: int | None = None
+    work_bytes: int | None = None
 
     def to_json(self) -> dict:
         def rowd(r: SymbolRow) -> dict:
@@ -103,6 +106,7 @@ class EmbedReport:
             "inputs": self.inputs, "float_u_error_worst": self.float_u_error_worst,
             "numpy_states": self.numpy_states, "numpy_error_worst": self.numpy_error_worst,
             "numpy_u_error_worst": self.numpy_u_error_worst,
+            "work_size": self.work_size, "work_bytes": self.work_bytes,
             "ok": not self.errors,
         }
 
@@ -277,7 +281,10 @@ def double_helpers(graph: CallGraph, rows: list[SymbolRow]) -> tuple[list[str], 
 def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> tuple[EmbedReport, object]:
     name = image.name
     rows, totals = size_report(image, tools["arm-none-eabi-nm"])
+    workspace = has_workspace(image.header, name)
     entries = [f"{name}_{e}" for e in ("control", "step", "constraints")]
+    if workspace:
+        entries += [f"{name}_{e}" for e in WORKSPACE_ENTRY_POINTS]
     stack, graph = stack_analysis(image, tools["arm-none-eabi-objdump"], tools["arm-none-eabi-nm"], entries)
     errors: list[str] = []
     for s in stack:
@@ -296,7 +303,9 @@ def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> tuple[Embed
             raise ToolchainError(f"QEMU run of {name} ({image.precision}): {exc}") from exc
         qemu_states = res.states
         qemu_status = [int(x) for x in res.control_status]
-        by_entry = {f"{name}_{e}": res.stack.get(e) for e in ENTRY_POINTS}
+        by_entry = {f"{name}_{e}": res.stack.get(e) for e in ENTRY_POINTS + WORKSPACE_ENTRY_POINTS}
+        if workspace:
+            errors += _workspace_mismatches(res)
         for s in stack:
             s.measured = by_entry.get(s.entry)
             if s.measured is not None and s.bytes is not None and s.measured > s.bytes:
@@ -309,7 +318,28 @@ def _analyse(image: Image, tools: dict[str, str], run_qemu: bool) -> tuple[Embed
         ops=ops, generator_ops=generator_op_count(image.source), double_helpers=helpers,
         double_helper_callers=callers, double_helper_flash=helper_flash, qemu_states=qemu_states,
         qemu_status=qemu_status, errors=errors, inputs=actuator_inputs(image.header, name),
+        work_size=work_size(image.header, name) if workspace else None,
+        work_bytes=work_size(image.header, name) * (4 if image.precision == "float" else 8) if workspace else None,
         status_names={int(v): k for k, v in re.findall(rf"#define {name.upper()}_STATUS_(\w+)\s+(\d+)", image.header)}), res
+
+
+def _workspace_mismatches(res) -> list[str]:
+    """NAME_control_ws / NAME_step_ws (a NaN-filled caller buffer) must return exactly what
+    NAME_control / NAME_step return at the same inputs on the target (the same values; NaN == NaN)."""
+    import numpy as np
+
+    pairs = [("ws_status", "ctl_status"), ("step_ws_status", "step_status")]
+    pairs += [(k, k[3:]) for k in ("ws_tau", "ws_beta", "ws_ahd", "ws_u") if k in res.values]
+    pairs += [(k, "step_" + k[8:]) for k in ("step_ws_tau", "step_ws_beta", "step_ws_alpha", "step_ws_u")
+              if k in res.values]
+    out = []
+    for ws, plain in pairs:
+        a = res.status[ws] if ws.endswith("status") else res.values[ws]
+        b = res.status[plain] if plain.endswith("status") else res.values[plain]
+        bad = [i for i in range(res.states) if not np.array_equal(a[i], b[i], equal_nan=not ws.endswith("status"))]
+        if bad:
+            out.append(f"{ws} differs from {plain} (the _ws variant with the caller's workspace) at states {bad[:5]}")
+    return out
 
 
 def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
@@ -355,6 +385,10 @@ def format_report(rep: EmbedReport, max_library_rows: int = 12) -> str:
             L.append(f"      ! {p}")
     L.append("  (measured: deepest stack use on QEMU over the test states, by stack painting; an interrupt "
              "taken during the call adds its own frame plus up to 104 bytes of exception stacking with FP context)")
+    if rep.work_size is not None:
+        L.append(f"  Workspace {rep.name.upper()}_WORK_SIZE = {rep.work_size} reals ({rep.work_bytes} bytes): on the "
+                 f"stack of {rep.name}_control / {rep.name}_step (counted in their rows above); "
+                 f"{rep.name}_control_ws / {rep.name}_step_ws take it from the caller instead (their rows exclude it)")
     L.append("")
     L.append("Operations in the generated C (static count of source operators in the function bodies; "
              "loops not unrolled)")

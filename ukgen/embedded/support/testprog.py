@@ -11,7 +11,10 @@ support is needed (newlib-nano lacks it).  Output lines are
 with kinds ``alpha`` (alpha_hat used), ``con_status``, ``A``, ``b``, ``c``, ``ctl_status``,
 ``tau``, ``beta``, ``ahd`` (alpha_hat_dot), ``step_status``, ``step_tau``, ``step_beta``,
 ``step_alpha``; for a spec with ``actuators`` (``NAME_NU`` inputs: ``NAME_control(..., u, tau,
-beta, alpha_hat_dot)``, ``NAME_step(..., u, tau, beta)``) also ``u`` and ``step_u``; on the target also ``stack <entry point> <bytes>`` (the deepest stack use
+beta, alpha_hat_dot)``, ``NAME_step(..., u, tau, beta)``) also ``u`` and ``step_u``; for a controller with a workspace (``NAME_WORK_SIZE``,
+``NAME_control_ws`` and ``NAME_step_ws``, called with a static buffer filled with NaN bytes) also
+``ws_status``, ``ws_tau``, ``ws_beta``, ``ws_ahd``, ``step_ws_status``, ``step_ws_tau``,
+``step_ws_beta``, ``step_ws_alpha`` (and ``ws_u``, ``step_ws_u`` with actuators); on the target also ``stack <entry point> <bytes>`` (the deepest stack use
 measured by painting the stack before each call) and finally ``done <count>``.
 
 Built with ``-DUKGEN_HOST`` it prints with ``fputs`` instead of semihosting (used for the
@@ -33,7 +36,14 @@ KINDS = ("alpha", "con_status", "A", "b", "c", "ctl_status", "tau", "beta", "ahd
          "step_status", "step_tau", "step_beta", "step_alpha")
 #: printed only for a controller with actuators (nu > 0): the inputs of NAME_control and NAME_step
 ACTUATOR_KINDS = ("u", "step_u")
+#: printed only for a controller with the caller-workspace variants NAME_control_ws / NAME_step_ws
+WORKSPACE_KINDS = ("ws_status", "ws_tau", "ws_beta", "ws_ahd", "step_ws_status", "step_ws_tau", "step_ws_beta",
+                   "step_ws_alpha")
+WORKSPACE_ACTUATOR_KINDS = ("ws_u", "step_ws_u")
+#: groups of kinds that are printed all or none
+OPTIONAL_KINDS = (ACTUATOR_KINDS, WORKSPACE_KINDS, WORKSPACE_ACTUATOR_KINDS)
 ENTRY_POINTS = ("constraints", "control", "step")
+WORKSPACE_ENTRY_POINTS = ("control_ws", "step_ws")
 
 
 def _bits(x: float, precision: str) -> str:
@@ -63,13 +73,15 @@ def _state_parts(state) -> tuple[float, list[float], list[float], list[float] | 
 
 
 def generate_test_program(name: str, precision: str, states: Sequence, nq: int, nalpha: int,
-                          measure_stack: bool = True, nu: int = 0) -> str:
+                          measure_stack: bool = True, nu: int = 0, workspace: bool = False) -> str:
     """C source of the test program for controller ``name`` (header ``name.h``).
 
     ``states`` are ``(t, q, qd)`` (alpha_hat from ``NAME_default_alpha``) or
     ``(t, q, qd, alpha_hat)``. ``nu``: the controller's ``NAME_NU`` (a spec with ``actuators``;
     its control and step functions take ``u[]`` before ``tau[]``), 0 for the four-output form
-    (the program then fails to compile if the header defines ``NAME_NU``).
+    (the program then fails to compile if the header defines ``NAME_NU``). ``workspace``: the header
+    has ``NAME_WORK_SIZE``, ``NAME_control_ws`` and ``NAME_step_ws``; they are called too (after
+    control and step, at the same inputs) and their stack measured.
     """
     if precision not in ("float", "double"):
         raise ValueError(f"precision must be 'float' or 'double', not {precision!r}")
@@ -89,6 +101,38 @@ def generate_test_program(name: str, precision: str, states: Sequence, nq: int, 
         nu_check = (f"#ifdef {NAME}_NU\n#error \"{name}.h has actuators ({NAME}_NU): generate the program with nu\"\n"
                     "#endif")
         u_decl = u_arg = u2_arg = u_put = u2_put = ""
+    entries = ENTRY_POINTS + (WORKSPACE_ENTRY_POINTS if workspace else ())
+    ws_block = ""
+    if workspace:
+        ua = "u3, " if nu else ""
+        ub = "u4, " if nu else ""
+        ws_block = f"""
+        memset(work, 0xFF, sizeof work); /* NaN bytes: the result must not depend on the contents */
+        MEASURE_BEGIN();
+        st = {name}_control_ws(t, q, qd, alpha, &p, {ua}tau3, beta3, ahd3, work);
+        MEASURE_END(3);
+        put_status("ws_status", s, st);{f'{chr(10)}        put_reals("ws_u", s, u3, {NAME}_NU);' if nu else ""}
+        put_reals("ws_tau", s, tau3, {NAME}_NQ);
+        put_reals("ws_beta", s, beta3, {NAME}_NC);
+        put_reals("ws_ahd", s, ahd3, {NAME}_NALPHA);
+
+        memcpy(alpha_step, alpha, sizeof alpha);
+        memset(work, 0xFF, sizeof work);
+        MEASURE_BEGIN();
+        st = {name}_step_ws(t, dt, q, qd, alpha_step, &p, {ub}tau4, beta4, work);
+        MEASURE_END(4);
+        put_status("step_ws_status", s, st);{f'{chr(10)}        put_reals("step_ws_u", s, u4, {NAME}_NU);' if nu else ""}
+        put_reals("step_ws_tau", s, tau4, {NAME}_NQ);
+        put_reals("step_ws_beta", s, beta4, {NAME}_NC);
+        put_reals("step_ws_alpha", s, alpha_step, {NAME}_NALPHA);"""
+    ws_decl = ""
+    if workspace:
+        ws_decl = (f"\n        real_t tau3[{NAME}_NQ], beta3[{NAME}_NC], ahd3[{NAME}_NALPHA], tau4[{NAME}_NQ], "
+                   f"beta4[{NAME}_NC];" + (f"\n        real_t u3[{NAME}_NU], u4[{NAME}_NU];" if nu else ""))
+    ws_static = f"static real_t work[{NAME}_WORK_SIZE];\n" if workspace else ""
+    nentry = len(entries)
+    entry_names = ", ".join(f'"{e}"' for e in entries)
+    zeros = ", ".join("0" for _ in entries)
     width = 1 + 2 * nq + nalpha
     utype = "uint32_t" if precision == "float" else "uint64_t"
     rows, have_alpha = [], []
@@ -137,7 +181,7 @@ static const bits_t inputs[NSTATES][WIDTH] = {{
 }};
 static const unsigned char have_alpha[NSTATES] = {{{", ".join(have_alpha)}}};
 
-static char line[1024];
+{ws_static}static char line[1024];
 static unsigned line_len;
 
 static void flush_line(void)
@@ -265,8 +309,8 @@ int main(void)
     {name}_params p;
     unsigned s;
 #if MEASURING
-    static const char *const entry[3] = {{"constraints", "control", "step"}};
-    uintptr_t stack_max[3] = {{0, 0, 0}};
+    static const char *const entry[{nentry}] = {{{entry_names}}};
+    uintptr_t stack_max[{nentry}] = {{{zeros}}};
     uintptr_t sp0;
     unsigned e;
 #endif
@@ -275,7 +319,7 @@ int main(void)
         real_t t, q[{NAME}_NQ], qd[{NAME}_NQ], alpha[{NAME}_NALPHA], alpha_step[{NAME}_NALPHA];
         real_t A[{NAME}_NC * {NAME}_NQ], b[{NAME}_NC], c[{NAME}_NC];
         real_t tau[{NAME}_NQ], beta[{NAME}_NC], ahd[{NAME}_NALPHA];
-        real_t tau2[{NAME}_NQ], beta2[{NAME}_NC];{u_decl}
+        real_t tau2[{NAME}_NQ], beta2[{NAME}_NC];{u_decl}{ws_decl}
         const real_t dt = ({name}_real){STEP_DT!r};
         int st;
         unsigned i;
@@ -316,10 +360,10 @@ int main(void)
         put_status("step_status", s, st);{u2_put}
         put_reals("step_tau", s, tau2, {NAME}_NQ);
         put_reals("step_beta", s, beta2, {NAME}_NC);
-        put_reals("step_alpha", s, alpha_step, {NAME}_NALPHA);
+        put_reals("step_alpha", s, alpha_step, {NAME}_NALPHA);{ws_block}
     }}
 #if MEASURING
-    for (e = 0; e < 3; ++e) {{
+    for (e = 0; e < {nentry}; ++e) {{
         put_str("stack ");
         put_str(entry[e]);
         put_char(' ');
@@ -378,7 +422,7 @@ def _decode(h: str, precision: str) -> float:
 
 def parse_output(text: str, precision: str) -> ProgramOutput:
     """Parse the test program's output; raises ValueError if it is incomplete."""
-    rows: dict[str, dict[int, list[str]]] = {k: {} for k in KINDS + ACTUATOR_KINDS}
+    rows: dict[str, dict[int, list[str]]] = {k: {} for k in KINDS + sum(OPTIONAL_KINDS, ())}
     stack: dict[str, int] = {}
     done = None
     for raw in text.splitlines():
@@ -398,9 +442,10 @@ def parse_output(text: str, precision: str) -> ProgramOutput:
         tail = "\n".join(text.splitlines()[-5:])
         raise ValueError(f"the test program did not finish (no 'done' line); last output:\n{tail}")
     out = ProgramOutput(precision=precision, states=done, stack=stack)
-    if not any(rows[k] for k in ACTUATOR_KINDS):  # a controller without actuators prints no u lines
-        for k in ACTUATOR_KINDS:
-            del rows[k]
+    for group in OPTIONAL_KINDS:  # e.g. a controller without actuators prints no u lines
+        if not any(rows[k] for k in group):
+            for k in group:
+                del rows[k]
     for kind, by_idx in rows.items():
         if sorted(by_idx) != list(range(done)):
             raise ValueError(f"the test program printed {len(by_idx)} '{kind}' lines for {done} states")
