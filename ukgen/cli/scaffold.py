@@ -20,8 +20,8 @@ What every scaffold guarantees (written as comments at the top of the spec too):
   the way and at the targets. Every band spacing is 2 there (inside the band
   (1, 4), off its centre 2.92 where the band row vanishes).
   chain, ring: pins (x and y servos) on r1, r3, ..., the others held by two
-  bands at right angles; sigma_min of the row-normalised A >= 0.35 for every N
-  (0.541 chains; rings 0.348 at N = 3, 0.54 at 1024).
+  bands at right angles; sigma_min of the row-normalised A >= 0.34 for every N
+  (0.541 chains; rings 0.348 at N = 3, >= 0.35 from N = 4, 0.54 at 1024).
   grid: square lattice, one x servo per lattice row and one y servo per column;
   sigma_min decays like N^-0.4 (0.354 at N = 16, 0.214 at 64, 0.121 at 256).
   --model unicycle: differential-drive robots (wheel torques with limits, the

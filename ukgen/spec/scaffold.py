@@ -25,7 +25,8 @@ tests/test_scaffold_closed_loop.py):
   its robot's one other band) leaves each other robot with two band rows that meet at right
   angles (the ring is a zig-zag bent round, see ``_ring``; N = 3 is a triangle, 60 degrees), so
   the row-normalised ``A`` has a sigma_min that does not depend on N: 0.541 for every chain
-  (N = 2..1024), rings 0.348 (N = 3) .. 0.540, >= 0.35 for every N measured (3..1024). Grid: the
+  (N = 2..1024), rings 0.348 at N = 3 (the triangle), >= 0.35 from N = 4 (every N up to 160,
+  and 256, 1024 measured), 0.540 at 1024. Grid: the
   lattice bars fix x along rows and y along columns, the servos the remaining x-shift of each row
   and y-shift of each column; sigma_min decays like N^-0.4 (up to half a lattice row between a
   robot and its row's servo): 0.354 at N = 16, 0.214 at 64, 0.121 at 256.
@@ -224,7 +225,7 @@ def guarantee_lines(topology: str, n_robots: int) -> list[str]:
         margin = (f"{topology}: pins on r1, r3, ..., the others held by two bands at right angles (a half pin "
                   "where one band);" if topology == "chain" or n_robots > 3 else
                   f"{topology}: a pin on r1, a half pin on r3, r2 held by two bands;")
-        margin += " sigma_min(row-normalised A) independent of N (>= 0.35; N = 3 ring 0.348)."
+        margin += " sigma_min(row-normalised A) independent of N (>= 0.34)."
     return [
         "Guarantee: k = n, the rows fix every robot's motion; A is square and invertible at q0 with margin:",
         margin,
