@@ -45,6 +45,7 @@ def run_one(N: int, topology: str, controller: str, t_final: float, dt: float | 
         "N": N, "topology": topology, "returncode": out.returncode, "wall_s": wall,
         "cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
         "loop_s": s.get("wall_time_integration_s"), "total_s": s.get("wall_time_total_s"),
+        "loop_cpu_s": s.get("cpu_time_integration_s"), "process_cpu_s": s.get("cpu_time_process_s"),
         "peak_rss_gib": after.ru_maxrss / 2 ** 20,  # ru_maxrss in KiB: the largest child so far
         "phases": s.get("wall_time_phases_s", {}), "events": len(s.get("events", [])),
         "csv_mb": csv.stat().st_size / 1e6 if csv.exists() else None,
@@ -78,6 +79,9 @@ def main() -> None:
               f"wall / loop {ratio:.2f} (target <= 3 at N = 64); peak RSS {r['peak_rss_gib']:.2f} GiB "
               f"(target <= 1); trajectory.csv {r['csv_mb']:.0f} MB; cond(A A^T) every {r['cond_every']} samples; "
               f"{r['events']} events; matplotlib warnings: {len(r['warnings'])}", flush=True)
+        if r["loop_cpu_s"]:
+            print(f"         CPU: ukgen process {r['process_cpu_s']:.1f} s (without gcc), integration loop "
+                  f"{r['loop_cpu_s']:.1f} s, ratio {r['process_cpu_s'] / r['loop_cpu_s']:.2f}", flush=True)
         if r["phases"]:
             print("         phases (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["phases"].items()), flush=True)
         for w in r["warnings"][:3]:

@@ -287,6 +287,8 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
         total = round(time.perf_counter() - started, 3)
         summary["wall_time_total_s"] = res.summary["wall_time_total_s"] = total
         summary["wall_time_total_covers"] = res.summary["wall_time_total_covers"] = WALL_TIME_TOTAL_COVERS
+        # CPU seconds of this process so far (start-up included, the compiler's child processes not)
+        summary["cpu_time_process_s"] = res.summary["cpu_time_process_s"] = round(time.process_time(), 3)
     files["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return files
 

@@ -259,7 +259,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     nalpha = len(y0) - 2 * n
     names = list(spec.coordinates) + list(spec.velocities) + [f"alpha_hat_{i}" for i in range(nalpha)]
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     with progress_bar(steps, progress, f"simulate {spec.name}") as bar:
         if not builtin:
             rec, stop = plant.run(ctrl, y0, n, h, steps, names, bar)
@@ -268,6 +268,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
         else:
             rec, stop = run_rk45(plant, ctrl, y0, n, h, steps, names, bar, rtol, atol)
     runtime = time.perf_counter() - t0
+    cpu_loop = time.process_time() - cpu0  # on a loaded host the CPU time is the steadier figure
     phases["integration"] = runtime
 
     t = np.array([r[0] for r in rec])
@@ -336,6 +337,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     res.summary.update(extra)
     phases["post_processing"] = time.perf_counter() - t0 - runtime
     res.summary["wall_time_phases_s"] = {k: round(v, 3) for k, v in phases.items()}
+    res.summary["cpu_time_integration_s"] = round(cpu_loop, 3)
     if not builtin:
         res.summary.update(plant.summary())  # 'plant', 'mujoco' (or the plant's own key), 'sampling'
     return res
