@@ -236,7 +236,9 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     lap = time.perf_counter()
     if ctrl is None:
         if drop:
-            reduced = drop_constraints(text, drop, str(spec_path))
+            # every constraint dropped (the run without constraints): tau = 0, no spec text to rewrite
+            # (the YAML round trip of a 64-robot spec costs ~2 s)
+            reduced = None if set(drop) == set(all_names) else drop_constraints(text, drop, str(spec_path))
             ctrl = (ZeroController(spec.n, spec.controller.alpha0) if reduced is None
                     else generated_controller(reduced, controller, spec_path.name))
         else:
