@@ -104,6 +104,9 @@ static const coupled_carts_pattern coupled_carts_pattern1 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens coupled_carts_control into its loop */
+#endif
 static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_pattern *f, const coupled_carts_real Sv[], const coupled_carts_real Sd[], coupled_carts_real mu, int rel,
     coupled_carts_real Lx[], coupled_carts_real D[], coupled_carts_real w[])
 {
@@ -145,6 +148,9 @@ static coupled_carts_real coupled_carts_kfactor(int n, const coupled_carts_patte
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens coupled_carts_control into its loop */
+#endif
 static void coupled_carts_ksubst(int n, const coupled_carts_pattern *f, const coupled_carts_real Lx[], const coupled_carts_real D[], coupled_carts_real dx[])
 {
     int j;
@@ -174,6 +180,9 @@ static void coupled_carts_ksubst(int n, const coupled_carts_pattern *f, const co
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens coupled_carts_control into its loop */
+#endif
 static int coupled_carts_ksolve(int n, const coupled_carts_pattern *f, coupled_carts_real work[], coupled_carts_real *mu, int flag)
 {
     coupled_carts_real *const Sv = work;
@@ -471,10 +480,6 @@ int coupled_carts_run(coupled_carts_real t, const coupled_carts_real q[], const 
             coupled_carts_real *const Sd = work + 1;
             coupled_carts_real *const db = Sd + COUPLED_CARTS_NC;
             coupled_carts_real *const rb = Sd + 2 * COUPLED_CARTS_NC;
-            COUPLED_CARTS_index iw;
-            for (iw = 0; iw < 1; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_1_0;
             Sd[0] = S1_0_0;
             Sd[1] = S1_1_1;

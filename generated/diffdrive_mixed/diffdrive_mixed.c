@@ -75,6 +75,9 @@ static const diffdrive_mixed_pattern diffdrive_mixed_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens diffdrive_mixed_control into its loop */
+#endif
 static diffdrive_mixed_real diffdrive_mixed_kfactor(int n, const diffdrive_mixed_pattern *f, const diffdrive_mixed_real Sv[], const diffdrive_mixed_real Sd[], diffdrive_mixed_real mu, int rel,
     diffdrive_mixed_real Lx[], diffdrive_mixed_real D[], diffdrive_mixed_real w[])
 {
@@ -116,6 +119,9 @@ static diffdrive_mixed_real diffdrive_mixed_kfactor(int n, const diffdrive_mixed
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens diffdrive_mixed_control into its loop */
+#endif
 static void diffdrive_mixed_ksubst(int n, const diffdrive_mixed_pattern *f, const diffdrive_mixed_real Lx[], const diffdrive_mixed_real D[], diffdrive_mixed_real dx[])
 {
     int j;
@@ -145,6 +151,9 @@ static void diffdrive_mixed_ksubst(int n, const diffdrive_mixed_pattern *f, cons
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens diffdrive_mixed_control into its loop */
+#endif
 static int diffdrive_mixed_ksolve(int n, const diffdrive_mixed_pattern *f, diffdrive_mixed_real work[], diffdrive_mixed_real *mu, int flag)
 {
     diffdrive_mixed_real *const Sv = work;
@@ -732,10 +741,6 @@ int diffdrive_mixed_run(diffdrive_mixed_real t, const diffdrive_mixed_real q[], 
             diffdrive_mixed_real *const Sd = work + 13;
             diffdrive_mixed_real *const db = Sd + DIFFDRIVE_MIXED_NC;
             diffdrive_mixed_real *const rb = Sd + 2 * DIFFDRIVE_MIXED_NC;
-            DIFFDRIVE_MIXED_index iw;
-            for (iw = 0; iw < 13; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_5_3;
             Sv[1] = S2_6_1;
             Sv[2] = S2_7_1;
@@ -874,10 +879,6 @@ int diffdrive_mixed_run(diffdrive_mixed_real t, const diffdrive_mixed_real q[], 
             diffdrive_mixed_real *const Sd = work + 13;
             diffdrive_mixed_real *const db = Sd + DIFFDRIVE_MIXED_NC;
             diffdrive_mixed_real *const rb = Sd + 2 * DIFFDRIVE_MIXED_NC;
-            DIFFDRIVE_MIXED_index iw;
-            for (iw = 0; iw < 13; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_5_3;
             Sv[1] = S1_6_1;
             Sv[2] = S1_7_1;

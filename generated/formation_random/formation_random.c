@@ -89,6 +89,9 @@ static const formation_random_pattern formation_random_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens formation_random_control into its loop */
+#endif
 static formation_random_real formation_random_kfactor(int n, const formation_random_pattern *f, const formation_random_real Sv[], const formation_random_real Sd[], formation_random_real mu, int rel,
     formation_random_real Lx[], formation_random_real D[], formation_random_real w[])
 {
@@ -130,6 +133,9 @@ static formation_random_real formation_random_kfactor(int n, const formation_ran
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens formation_random_control into its loop */
+#endif
 static void formation_random_ksubst(int n, const formation_random_pattern *f, const formation_random_real Lx[], const formation_random_real D[], formation_random_real dx[])
 {
     int j;
@@ -159,6 +165,9 @@ static void formation_random_ksubst(int n, const formation_random_pattern *f, co
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens formation_random_control into its loop */
+#endif
 static int formation_random_ksolve(int n, const formation_random_pattern *f, formation_random_real work[], formation_random_real *mu, int flag)
 {
     formation_random_real *const Sv = work;
@@ -491,10 +500,6 @@ int formation_random_run(formation_random_real t, const formation_random_real q[
             formation_random_real *const Sd = work + 2;
             formation_random_real *const db = Sd + FORMATION_RANDOM_NC;
             formation_random_real *const rb = Sd + 2 * FORMATION_RANDOM_NC;
-            FORMATION_RANDOM_index iw;
-            for (iw = 0; iw < 2; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_1_0;
             Sv[1] = S2_2_0;
             Sd[0] = S2_1_1;
@@ -545,10 +550,6 @@ int formation_random_run(formation_random_real t, const formation_random_real q[
             formation_random_real *const Sd = work + 2;
             formation_random_real *const db = Sd + FORMATION_RANDOM_NC;
             formation_random_real *const rb = Sd + 2 * FORMATION_RANDOM_NC;
-            FORMATION_RANDOM_index iw;
-            for (iw = 0; iw < 2; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_1_0;
             Sv[1] = S1_2_0;
             Sd[0] = S1_1_1;

@@ -83,6 +83,9 @@ static const two_link_arm_circle_pattern two_link_arm_circle_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens two_link_arm_circle_control into its loop */
+#endif
 static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_link_arm_circle_pattern *f, const two_link_arm_circle_real Sv[], const two_link_arm_circle_real Sd[], two_link_arm_circle_real mu, int rel,
     two_link_arm_circle_real Lx[], two_link_arm_circle_real D[], two_link_arm_circle_real w[])
 {
@@ -124,6 +127,9 @@ static two_link_arm_circle_real two_link_arm_circle_kfactor(int n, const two_lin
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens two_link_arm_circle_control into its loop */
+#endif
 static void two_link_arm_circle_ksubst(int n, const two_link_arm_circle_pattern *f, const two_link_arm_circle_real Lx[], const two_link_arm_circle_real D[], two_link_arm_circle_real dx[])
 {
     int j;
@@ -153,6 +159,9 @@ static void two_link_arm_circle_ksubst(int n, const two_link_arm_circle_pattern 
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens two_link_arm_circle_control into its loop */
+#endif
 static int two_link_arm_circle_ksolve(int n, const two_link_arm_circle_pattern *f, two_link_arm_circle_real work[], two_link_arm_circle_real *mu, int flag)
 {
     two_link_arm_circle_real *const Sv = work;
@@ -456,10 +465,6 @@ int two_link_arm_circle_run(two_link_arm_circle_real t, const two_link_arm_circl
             two_link_arm_circle_real *const Sd = work + 1;
             two_link_arm_circle_real *const db = Sd + TWO_LINK_ARM_CIRCLE_NC;
             two_link_arm_circle_real *const rb = Sd + 2 * TWO_LINK_ARM_CIRCLE_NC;
-            TWO_LINK_ARM_CIRCLE_index iw;
-            for (iw = 0; iw < 1; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_1_0;
             Sd[0] = S2_0_0;
             Sd[1] = S2_1_1;
@@ -502,10 +507,6 @@ int two_link_arm_circle_run(two_link_arm_circle_real t, const two_link_arm_circl
             two_link_arm_circle_real *const Sd = work + 1;
             two_link_arm_circle_real *const db = Sd + TWO_LINK_ARM_CIRCLE_NC;
             two_link_arm_circle_real *const rb = Sd + 2 * TWO_LINK_ARM_CIRCLE_NC;
-            TWO_LINK_ARM_CIRCLE_index iw;
-            for (iw = 0; iw < 1; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_1_0;
             Sd[0] = S1_0_0;
             Sd[1] = S1_1_1;

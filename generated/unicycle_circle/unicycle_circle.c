@@ -75,6 +75,9 @@ static const unicycle_circle_pattern unicycle_circle_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_circle_control into its loop */
+#endif
 static unicycle_circle_real unicycle_circle_kfactor(int n, const unicycle_circle_pattern *f, const unicycle_circle_real Sv[], const unicycle_circle_real Sd[], unicycle_circle_real mu, int rel,
     unicycle_circle_real Lx[], unicycle_circle_real D[], unicycle_circle_real w[])
 {
@@ -116,6 +119,9 @@ static unicycle_circle_real unicycle_circle_kfactor(int n, const unicycle_circle
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_circle_control into its loop */
+#endif
 static void unicycle_circle_ksubst(int n, const unicycle_circle_pattern *f, const unicycle_circle_real Lx[], const unicycle_circle_real D[], unicycle_circle_real dx[])
 {
     int j;
@@ -145,6 +151,9 @@ static void unicycle_circle_ksubst(int n, const unicycle_circle_pattern *f, cons
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_circle_control into its loop */
+#endif
 static int unicycle_circle_ksolve(int n, const unicycle_circle_pattern *f, unicycle_circle_real work[], unicycle_circle_real *mu, int flag)
 {
     unicycle_circle_real *const Sv = work;
@@ -521,10 +530,6 @@ int unicycle_circle_run(unicycle_circle_real t, const unicycle_circle_real q[], 
             unicycle_circle_real *const Sd = work + 3;
             unicycle_circle_real *const db = Sd + UNICYCLE_CIRCLE_NC;
             unicycle_circle_real *const rb = Sd + 2 * UNICYCLE_CIRCLE_NC;
-            UNICYCLE_CIRCLE_index iw;
-            for (iw = 0; iw < 3; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_1_0;
             Sv[1] = S2_2_0;
             Sv[2] = S2_2_1;
@@ -579,10 +584,6 @@ int unicycle_circle_run(unicycle_circle_real t, const unicycle_circle_real q[], 
             unicycle_circle_real *const Sd = work + 3;
             unicycle_circle_real *const db = Sd + UNICYCLE_CIRCLE_NC;
             unicycle_circle_real *const rb = Sd + 2 * UNICYCLE_CIRCLE_NC;
-            UNICYCLE_CIRCLE_index iw;
-            for (iw = 0; iw < 3; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_1_0;
             Sv[1] = S1_2_0;
             Sv[2] = S1_2_1;

@@ -78,6 +78,9 @@ static const unicycle_triangle_pattern unicycle_triangle_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_triangle_control into its loop */
+#endif
 static unicycle_triangle_real unicycle_triangle_kfactor(int n, const unicycle_triangle_pattern *f, const unicycle_triangle_real Sv[], const unicycle_triangle_real Sd[], unicycle_triangle_real mu, int rel,
     unicycle_triangle_real Lx[], unicycle_triangle_real D[], unicycle_triangle_real w[])
 {
@@ -119,6 +122,9 @@ static unicycle_triangle_real unicycle_triangle_kfactor(int n, const unicycle_tr
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_triangle_control into its loop */
+#endif
 static void unicycle_triangle_ksubst(int n, const unicycle_triangle_pattern *f, const unicycle_triangle_real Lx[], const unicycle_triangle_real D[], unicycle_triangle_real dx[])
 {
     int j;
@@ -148,6 +154,9 @@ static void unicycle_triangle_ksubst(int n, const unicycle_triangle_pattern *f, 
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens unicycle_triangle_control into its loop */
+#endif
 static int unicycle_triangle_ksolve(int n, const unicycle_triangle_pattern *f, unicycle_triangle_real work[], unicycle_triangle_real *mu, int flag)
 {
     unicycle_triangle_real *const Sv = work;
@@ -1026,10 +1035,6 @@ int unicycle_triangle_run(unicycle_triangle_real t, const unicycle_triangle_real
             unicycle_triangle_real *const Sd = work + 24;
             unicycle_triangle_real *const db = Sd + UNICYCLE_TRIANGLE_NC;
             unicycle_triangle_real *const rb = Sd + 2 * UNICYCLE_TRIANGLE_NC;
-            UNICYCLE_TRIANGLE_index iw;
-            for (iw = 0; iw < 24; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_7_1;
             Sv[1] = S2_5_1;
             Sv[2] = S2_8_1;
@@ -1219,10 +1224,6 @@ int unicycle_triangle_run(unicycle_triangle_real t, const unicycle_triangle_real
             unicycle_triangle_real *const Sd = work + 24;
             unicycle_triangle_real *const db = Sd + UNICYCLE_TRIANGLE_NC;
             unicycle_triangle_real *const rb = Sd + 2 * UNICYCLE_TRIANGLE_NC;
-            UNICYCLE_TRIANGLE_index iw;
-            for (iw = 0; iw < 24; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_7_1;
             Sv[1] = S1_5_1;
             Sv[2] = S1_8_1;

@@ -87,6 +87,9 @@ static const zhu_yang_2022_pattern zhu_yang_2022_pattern0 = {
  * Returns the smallest pivot (relative to its equilibrated diagonal when rel), 0 if one is not
  * positive; such a pivot is replaced by mu (or 1, leaving the factor unusable, when mu is 0: the
  * caller then factors again with damping). */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens zhu_yang_2022_control into its loop */
+#endif
 static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_pattern *f, const zhu_yang_2022_real Sv[], const zhu_yang_2022_real Sd[], zhu_yang_2022_real mu, int rel,
     zhu_yang_2022_real Lx[], zhu_yang_2022_real D[], zhu_yang_2022_real w[])
 {
@@ -128,6 +131,9 @@ static zhu_yang_2022_real zhu_yang_2022_kfactor(int n, const zhu_yang_2022_patte
 }
 
 /* dx = (L D L^T)^-1 dx in place. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens zhu_yang_2022_control into its loop */
+#endif
 static void zhu_yang_2022_ksubst(int n, const zhu_yang_2022_pattern *f, const zhu_yang_2022_real Lx[], const zhu_yang_2022_real D[], zhu_yang_2022_real dx[])
 {
     int j;
@@ -157,6 +163,9 @@ static void zhu_yang_2022_ksubst(int n, const zhu_yang_2022_pattern *f, const zh
  * *mu < 0: the A A^T solve, which decides the regularisation from its smallest pivot and returns
  * it in *mu; *mu >= 0: the A Mb^-1 A^T solve, regularised alike (mu times its largest
  * equilibrated diagonal). Returns status bits. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline, cold))  /* off the hot path, also where a caller flattens zhu_yang_2022_control into its loop */
+#endif
 static int zhu_yang_2022_ksolve(int n, const zhu_yang_2022_pattern *f, zhu_yang_2022_real work[], zhu_yang_2022_real *mu, int flag)
 {
     zhu_yang_2022_real *const Sv = work;
@@ -477,10 +486,6 @@ int zhu_yang_2022_run(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const 
             zhu_yang_2022_real *const Sd = work + 2;
             zhu_yang_2022_real *const db = Sd + ZHU_YANG_2022_NC;
             zhu_yang_2022_real *const rb = Sd + 2 * ZHU_YANG_2022_NC;
-            ZHU_YANG_2022_index iw;
-            for (iw = 0; iw < 2; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S2_1_0;
             Sv[1] = S2_2_0;
             Sd[0] = S2_1_1;
@@ -531,10 +536,6 @@ int zhu_yang_2022_run(zhu_yang_2022_real t, const zhu_yang_2022_real q[], const 
             zhu_yang_2022_real *const Sd = work + 2;
             zhu_yang_2022_real *const db = Sd + ZHU_YANG_2022_NC;
             zhu_yang_2022_real *const rb = Sd + 2 * ZHU_YANG_2022_NC;
-            ZHU_YANG_2022_index iw;
-            for (iw = 0; iw < 2; ++iw) {
-                Sv[iw] = 0;
-            }
             Sv[0] = S1_1_0;
             Sv[1] = S1_2_0;
             Sd[0] = S1_1_1;
