@@ -15,8 +15,9 @@ Prints figures measured in this run (no timing asserts anywhere):
 * ``percall``: build CPU (in one process: derive, synthesize, emit C), the C file's size, gcc -O2
   compile time, whether the straight-line factorisation or the looped sparse routine runs,
   NAME_WORK_SIZE, gcc's -fstack-usage of NAME_control, and the time per call of NAME_control at the
-  spec's initial state, run under ``ulimit -s 8192`` (the default stack), with the fitted
-  exponents in N;
+  spec's initial state (CPU time of the process, CLOCK_PROCESS_CPUTIME_ID: on a shared host the
+  wall time per call includes other tenants' time slices), run under ``ulimit -s 8192`` (the
+  default stack), with the fitted exponents in N; ``--keep DIR`` keeps the files;
 * ``simulate``: wall time of ``ukgen simulate`` against its integration loop and the peak RSS of
   the process (getrusage of the child).
 """
@@ -106,6 +107,9 @@ print(json.dumps(T))
     from ukgen.spec.scaffold import scaffold_formation
 
     with tempfile.TemporaryDirectory() as tmp:
+        if keep:
+            tmp = keep
+            Path(tmp).mkdir(parents=True, exist_ok=True)
         for topo in topologies:
             rows = []
             print(f"{topo}: N  k  n  load model derive synthesize emit_c emit_numpy total(CPU s)  C bytes", flush=True)
@@ -150,13 +154,13 @@ int main(void)
         qd[i] = qd0[i];
     }
     for (;;) {  /* calibrate to about 0.3 s */
-        clock_gettime(CLOCK_MONOTONIC, &t0);
+        clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t0);
         for (i = 0; i < n; ++i) {
             q[0] = q0[0] + 0 * tau[0];
             status |= NAME_control(0.0, q, qd, a, &p, tau, beta, ad);
             sink += tau[0];
         }
-        clock_gettime(CLOCK_MONOTONIC, &t1);
+        clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t1);
         sec = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
         if (sec > 0.3 || n > 100000000) break;
         n *= 4;
@@ -167,7 +171,7 @@ int main(void)
 """
 
 
-def percall_table(robots: list[int], topologies: list[str]) -> None:
+def percall_table(robots: list[int], topologies: list[str], keep: str | None = None) -> None:
     from ukgen.codegen.c import emit_c, work_layout
     from ukgen.spec.loader import load_spec
     from ukgen.spec.scaffold import scaffold_formation
@@ -177,6 +181,9 @@ def percall_table(robots: list[int], topologies: list[str]) -> None:
 
     cc = os.environ.get("CC", "gcc")
     with tempfile.TemporaryDirectory() as tmp:
+        if keep:
+            tmp = keep
+            Path(tmp).mkdir(parents=True, exist_ok=True)
         for topo in topologies:
             rows = []
             print(f"{topo}: N  k  build CPU s  C bytes  gcc -O2 s  solve  WORK bytes  stack bytes  us/call  status",
@@ -191,7 +198,7 @@ def percall_table(robots: list[int], topologies: list[str]) -> None:
                 files = emit_c(plan)
                 build_s = time.process_time() - t0
                 folder = Path(tmp) / name
-                folder.mkdir()
+                folder.mkdir(exist_ok=True)
                 for fn, text in files.items():
                     (folder / fn).write_text(text, encoding="utf-8")
                 c_bytes = len(files[f"{name}.c"])
@@ -253,12 +260,13 @@ def main() -> None:
     ap.add_argument("--topology", default="chain,ring,grid")
     ap.add_argument("--controller", default="c")
     ap.add_argument("--t-final", type=float, default=20.0)
+    ap.add_argument("--keep", default=None, help="percall: keep the generated files and programs here")
     a = ap.parse_args()
     if a.what == "scaffold":
         scaffold_table([int(x) for x in (a.robots or "16,64,256,1024").split(",")])
     elif a.what == "percall":
         percall_table([int(x) for x in (a.robots or "64,256,512,1024").split(",")],
-                      a.topology.split(",") if a.topology != "chain,ring,grid" else ["chain", "ring"])
+                      a.topology.split(",") if a.topology != "chain,ring,grid" else ["chain", "ring"], a.keep)
     elif a.what == "build":
         build_table([int(x) for x in (a.robots or "4,8,16,32").split(",")], a.topology.split(","))
     else:
