@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ukgen.core.errors import UkgenError
+from ukgen.core.limits import MAX_SIMULATION_STEPS
 
 if TYPE_CHECKING:
     from ukgen.sim.plant import Plant
@@ -21,6 +22,9 @@ def horizon_steps(t_final: float, dt: float) -> int:
         raise UkgenError("t_final and dt must be positive")
     if dt > t_final:
         raise UkgenError(f"dt = {dt:g} is larger than t_final = {t_final:g}")
+    if t_final / dt > MAX_SIMULATION_STEPS:  # the spec's own horizon is checked at load; this covers overrides
+        raise UkgenError(f"t_final / dt = {t_final:g} / {dt:g} = {t_final / dt:.3g} steps: at most "
+                         f"{MAX_SIMULATION_STEPS} (see 'Limits' in the README)")
     steps = int(round(t_final / dt))
     if abs(steps * dt - t_final) > 1e-9 * t_final:
         steps = int(math.ceil(t_final / dt))

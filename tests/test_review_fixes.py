@@ -1,0 +1,137 @@
+"""What an outside review of the commands found (2026-12-15), each fixed and pinned here.
+
+Every test fails on the code before its fix: a crash (exit 3) on valid input, a check that let a spec through
+which every other command refuses, command-line horizons past the step limit, a truncated normal whose samples
+all sat on one bound, duplicate CSV columns, PNGs written despite ``--no-plots``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import truncnorm
+
+from ukgen.cli.main import main
+from ukgen.spec.random import _truncated_normal_ppf
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "specs" / "formation_random.yaml"
+
+TWO_DOF = """version: 1
+name: {name}
+parameters: {{a: 1.0}}
+system:
+  coordinates: [x, y]
+  M: {M}
+constraints:
+  - name: s
+    servo: {{h: {h}, gain: 1}}
+{extra}controller: {{kappa: 1, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 1}}
+simulation: {{t_final: 1, dt: 0.001, initial: {{q: [0, 0], qd: [0, 0]}}}}
+"""
+
+
+def _spec(tmp_path, name="rv", M="{diag: [1, 1]}", h="x - a", extra=""):
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(TWO_DOF.format(name=name, M=M, h=h, extra=extra), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("M, h, why", [
+    ("[[1, 2], [2, 1]]", "x - a", "M is not positive definite at the initial state"),
+    ("{diag: [1, 1]}", "1/x", "divides by zero at the initial state"),
+])
+def test_check_refuses_what_derive_refuses(tmp_path, capsys, M, h, why):
+    """``ukgen check`` ran its analysis on specs the load-time checks of derive/build/simulate refuse
+    (exit 0 'ok' for an indefinite M); now the same located error and exit 2."""
+    path = _spec(tmp_path, M=M, h=h)
+    assert main(["derive", str(path)]) == 2
+    derive_err = capsys.readouterr().err
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert why in err and why in derive_err and f"{path}:" in err
+
+
+def test_negative_seeds_are_argument_errors(capsys):
+    for cmd in (["check", str(EXAMPLE)], ["sweep", str(EXAMPLE), "--samples", "2"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*cmd, "--seed", "-4"])
+        assert exc.value.code == 2
+        assert "expected a non-negative integer, got -4" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", str(EXAMPLE), "--t-final", "1e9", "--no-plots"],
+    ["sweep", str(EXAMPLE), "--samples", "2", "--t-final", "0.05", "--dt", "1e-12", "--no-plots"],
+])
+def test_command_line_horizons_obey_the_step_limit(tmp_path, capsys, args):
+    """The spec's own t_final / dt is limited at load; overrides on the command line ran unbounded."""
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    assert "steps: at most 10000000" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("lo, hi", [(5, 6), (-6, -5), (40, 41), (-41, -40), (3, 8), (0, 0.4), (-0.5, 0.5)])
+def test_truncated_normal_in_far_tails_matches_scipy(lo, hi):
+    """Windows 50 to 400 standard deviations out returned the far bound for every u (ndtr underflow);
+    the reference is scipy.stats.truncnorm (mean 0, std 0.1 for the first four windows)."""
+    std = 0.1 if abs(lo) >= 5 else 1.0
+    for u in (0.0, 1e-9, 0.1, 0.5, 0.9, 0.999999):
+        ref = truncnorm.ppf(u, lo / std, hi / std, loc=0.0, scale=std)
+        assert abs(_truncated_normal_ppf(u, 0.0, std, lo, hi) - ref) <= 1e-9 * max(1.0, abs(ref))
+
+
+def test_sweep_samples_spread_inside_a_far_truncation(tmp_path):
+    extra = ("uncertainty:\n  random:\n    u: {normal: {mean: 0, std: 0.1, truncate: [5, 6]}, nominal: 5.5}\n"
+             "  df: [u, 0]\n")
+    out = tmp_path / "sw"
+    assert main(["sweep", str(_spec(tmp_path, extra=extra)), "--samples", "20", "--t-final", "0.01",
+                 "--no-plots", "--out", str(out)]) == 0
+    u = np.genfromtxt(out / "samples.csv", delimiter=",", names=True)["u"]
+    # 50 standard deviations out the density falls by e^-50 per 0.1 over the window: all near 5, none at 6
+    assert np.all((u >= 5.0) & (u < 5.01)) and len(set(u.tolist())) == 20
+
+
+def test_random_names_that_clash_with_sample_columns_are_refused(tmp_path, capsys):
+    extra = ("uncertainty:\n  random:\n    completed: {uniform: [0, 1]}\n    index: {uniform: [0, 1]}\n"
+             "  df: [completed + index, 0]\n")
+    assert main(["sweep", str(_spec(tmp_path, extra=extra)), "--samples", "2", "--t-final", "0.01",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "completed, index clash with samples.csv columns" in capsys.readouterr().err
+
+
+def test_sweep_refuses_specs_with_actuators_cleanly(tmp_path, capsys):
+    text = (ROOT / "specs" / "wheeled" / "unicycle_circle.yaml").read_text(encoding="utf-8")
+    text = text.replace("constraints:", "uncertainty:\n  random: {dm: {uniform: [-0.4, 0.4]}}\n"
+                                        "  dM: {diag: [dm, dm, 0]}\nconstraints:", 1)
+    path = tmp_path / "uni_random.yaml"
+    path.write_text(text, encoding="utf-8")
+    for controller in ("numpy", "c"):
+        assert main(["sweep", str(path), "--samples", "2", "--t-final", "0.01", "--controller", controller,
+                     "--out", str(tmp_path / controller)]) == 2  # was an internal error (exit 3) with numpy
+        assert "no batched plant with actuators or plant constraints" in capsys.readouterr().err
+
+
+def test_interrupt_before_the_first_chunk_writes_an_empty_campaign(tmp_path, monkeypatch):
+    """Ctrl-C before any chunk finished, on a spec with a band: collect() built (0,) band arrays and
+    band_margins raised IndexError (exit 3, nothing written)."""
+    import ukgen.analysis.sweep.run as run
+    from ukgen.analysis.sweep.engine import EngineRun
+
+    monkeypatch.setattr(run, "execute", lambda *a, **k: EngineRun(results=[], interrupted=True))
+    out = tmp_path / "sw"
+    assert main(["sweep", str(EXAMPLE), "--samples", "4", "--t-final", "0.01", "--no-plots",
+                 "--out", str(out)]) == 130
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] and s["samples_done"] == 0
+    assert len((out / "samples.csv").read_text().splitlines()) == 1  # the header only
+
+
+def test_worst_without_plots_writes_no_png(tmp_path):
+    out = tmp_path / "sw"
+    assert main(["sweep", str(EXAMPLE), "--samples", "3", "--t-final", "0.05", "--worst", "1", "--no-plots",
+                 "--out", str(out)]) == 0
+    (folder,) = (out / "worst").iterdir()
+    assert (folder / "trajectory.csv").exists() and not list(folder.glob("*.png"))
