@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from ukgen.cli.main import command, positive_int
+from ukgen.cli.main import command, nonnegative_int, positive_int
 from ukgen.core.errors import SpecError
 
 
@@ -17,7 +17,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="times over [0, t_final] at which time-dependent rows are checked (default 21)")
     p.add_argument("--starts", type=positive_int, default=20,
                    help="seeded random starts of the IPOPT search, besides q0 (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--strict", action="store_true", help="exit with status 1 on any warning too")
 
 

@@ -5,18 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ukgen.cli.main import command, positive_float, positive_int
+from ukgen.cli.main import command, nonnegative_int, positive_float, positive_int
 from ukgen.core.fsutil import check_output_dir, staged_folder
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {v}")
-    return v
 
 
 def _count(text: str) -> int:
@@ -26,7 +16,7 @@ def _count(text: str) -> int:
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", help="spec file (YAML) with uncertainty.random (and optionally uncertainty.initial)")
     p.add_argument("--samples", type=positive_int, required=True, help="number of sampled plants N")
-    p.add_argument("--seed", type=_seed, default=0,
+    p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed S: plant i draws from numpy.random.SeedSequence(S).spawn(N)[i] (default 0)")
     p.add_argument("--engine", choices=["local", "dask"], default="local",
                    help="local: in this process (default); dask: a LocalCluster of --workers processes, or the "
@@ -80,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
           f"{_g(s['throughput_plant_steps_per_s'])} plant-steps/s")
     print(f"  wrote {', '.join(str(out / p.name) for p in staged.values())}")
     if args.worst and not s["interrupted"]:
-        folders = resimulate_worst(res, args.worst, out, controller=args.controller)
+        folders = resimulate_worst(res, args.worst, out, controller=args.controller, plots=not args.no_plots)
         print(f"  worst {len(folders)} re-simulated: {', '.join(str(f) for f in folders)}")
     if s["interrupted"]:
         print("ukgen: sweep interrupted: wrote the finished chunks", file=sys.stderr)

@@ -235,16 +235,25 @@ class Checker:
 
 
 def check_system(system: Any, t_samples: int = 21, starts: int = 20, seed: int = 0,
-                 fast: bool = False) -> CheckReport:
+                 fast: bool = False, validate: bool = True) -> CheckReport:
     """Check one spec (a :class:`ukgen.System`, a loaded :class:`Spec` or a built :class:`Model`);
     ``fast``: initial state and steady state only (the conflict set and its reason included, no rank
-    analysis). Needs no SymPy."""
+    analysis). ``validate``: first the derivation's load-time checks (SymPy; SpecError where
+    ``ukgen derive`` would refuse the spec); the analysis itself needs no SymPy."""
     if isinstance(system, Model):
         model = system
     elif isinstance(system, Spec):
         model = build_model(system)
     else:
         model = system.model()
+    if validate:  # the load-time checks of every other command (M positive definite at q0, rows finite
+        # there, constants in range): a spec they refuse is a spec error here too (exit 2), not a finding
+        from ukgen.symbolic.derivation import derive
+
+        if isinstance(system, (Model, Spec)):
+            derive(model)
+        else:
+            system.derive()
     prob = build_problem(model, seed)
     ck = Checker(prob, starts, t_samples, seed)
     rows = prob.rows
@@ -349,7 +358,7 @@ def precheck_line(system: Any, drop: Sequence[str] = ()) -> str | None:
         if reduced is None:
             return None
         target = parse_spec(reduced, f"{system.spec.file} (without {', '.join(drop)})")
-    rep = check_system(target, fast=True)
+    rep = check_system(target, fast=True, validate=False)  # simulate derives (and validates) itself
     line = f"check: {rep.summary_line()}"
     if not rep.feasible:
         line += " (simulating anyway: no state holds every row at rest, so beta cannot stay at 0)"
