@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ukgen.analysis.sweep.run import SweepResult
+from ukgen.analysis.sweep.run import SweepResult, sample_header
 from ukgen.sim.batch_plant import STOP_KINDS
 
 
@@ -23,18 +23,8 @@ def sample_rows(res: SweepResult) -> tuple[list[str], list[list[str]]]:
     """samples.csv's header and rows (floats as Python repr: bit-exact and deterministic)."""
     spec = res.spec
     c = res.columns
-    coords = list(spec.coordinates)
     pert = spec.random_initial
-    head = ["index", *res.random_names]
-    if pert is not None and pert.q_std is not None:
-        head += [f"dq0_{x}" for x in coords]
-    if pert is not None and pert.qd_std is not None:
-        head += [f"dqd0_{x}" for x in coords]
-    head += ["completed", "t_end", "stop_reason", "beta_norm_final", "beta_norm_max_after_transient", "tau_max",
-             "status_bits", "events", "within_tol"]
-    arrivals = [cs.name for cs in spec.constraints if cs.kind == "arrival"]
-    bands = [cs.name for cs in spec.constraints if cs.kind == "band"]
-    head += [f"arrival_error_{a}" for a in arrivals] + [f"band_margin_{b}" for b in bands]
+    head = sample_header(spec, res.random_names)
     rows = []
     for j in range(len(c["index"])):
         r = [str(int(c["index"][j])), *map(_num, c["values"][j])]
@@ -91,7 +81,7 @@ def write_outputs(res: SweepResult, out: Path, plots: bool = True) -> dict[str, 
     return files
 
 
-def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "numpy") -> list[Path]:
+def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "numpy", plots: bool = True) -> list[Path]:
     """Re-simulate the ``k`` worst plants in full with ``ukgen simulate``'s machinery (their sampled random
     values and initial state), each into ``out/worst/RANK_iINDEX/``."""
     from ukgen.analysis.sweep.chunk import context_for
@@ -111,6 +101,6 @@ def resimulate_worst(res: SweepResult, k: int, out: Path, controller: str = "num
                        derivation=ctx.d, plant=plant, ctrl=ctrl)
         folder = out / "worst" / f"{rank:02d}_i{int(c['index'][j])}"
         folder.mkdir(parents=True, exist_ok=True)
-        write_sim(sim, folder)
+        write_sim(sim, folder, plots=plots)
         folders.append(folder)
     return folders

@@ -91,6 +91,14 @@ def sweep(spec: Spec, samples: int, seed: int = 0, engine: str = "local", worker
         raise UkgenError(f"unknown controller {controller!r} ({', '.join(CONTROLLERS)})")
     if not spec.text:
         raise UkgenError("the spec has no source text (load it with ukgen.load or parse_spec)")
+    if spec.actuators is not None or spec.plant_constraints:
+        raise UkgenError(f"{spec.file}: ukgen sweep has no batched plant with actuators or plant constraints "
+                         "(wheeled robots, issue 17) yet; simulate such a spec one plant at a time with ukgen simulate")
+    head = sample_header(spec, list(spec.random))
+    clash = sorted({c for c in head if head.count(c) > 1})
+    if clash:
+        raise UkgenError(f"{spec.file}: random variable name(s) {', '.join(clash)} clash with samples.csv columns "
+                         "of the same name: rename them")
     if not spec.random and spec.random_initial is None:
         raise UkgenError(f"{spec.file}: no uncertainty.random or uncertainty.initial: every sampled plant would "
                          "be the same (see 'Robustness campaigns' in the README; one plant: ukgen simulate)")
@@ -106,6 +114,22 @@ def sweep(spec: Spec, samples: int, seed: int = 0, engine: str = "local", worker
     return collect(spec, run, jobs, samples, seed, chunk, controller, T, h, steps, beta_tol, wall)
 
 
+def sample_header(spec: Spec, random_names: list[str]) -> list[str]:
+    """The columns of samples.csv, in order (see ukgen.analysis.sweep.output.sample_rows)."""
+    coords = list(spec.coordinates)
+    pert = spec.random_initial
+    head = ["index", *random_names]
+    if pert is not None and pert.q_std is not None:
+        head += [f"dq0_{x}" for x in coords]
+    if pert is not None and pert.qd_std is not None:
+        head += [f"dqd0_{x}" for x in coords]
+    head += ["completed", "t_end", "stop_reason", "beta_norm_final", "beta_norm_max_after_transient", "tau_max",
+             "status_bits", "events", "within_tol"]
+    arrivals = [cs.name for cs in spec.constraints if cs.kind == "arrival"]
+    bands = [cs.name for cs in spec.constraints if cs.kind == "band"]
+    return head + [f"arrival_error_{a}" for a in arrivals] + [f"band_margin_{b}" for b in bands]
+
+
 def _cat(results: list[ChunkSummary], name: str, width: int | None = None) -> np.ndarray:
     arrs = [getattr(r, name) for r in results]
     if not arrs:
@@ -119,6 +143,7 @@ def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
     res = sorted(run.results, key=lambda r: int(r.index[0]) if len(r.index) else -1)
     n = spec.n
     names = list(spec.random)
+    nbands = sum(cs.kind == "band" for cs in spec.constraints)  # widths also when no chunk finished (Ctrl-C)
     idx = _cat(res, "index")
     every = jobs[0].every
     G = steps // every + 1
@@ -130,7 +155,7 @@ def collect(spec: Spec, run: EngineRun, jobs: list[ChunkJob], samples: int, seed
         "beta_norm_max_after_transient": _cat(res, "beta_norm_max_after"),
         "tau_max": _cat(res, "tau_abs_max"), "status_bits": _cat(res, "status_or").astype(np.int64),
         "y_final": _cat(res, "y_final", 2 * n + len(spec.controller.alpha0)),
-        "band_d_min": _cat(res, "band_d_min"), "band_d_max": _cat(res, "band_d_max"),
+        "band_d_min": _cat(res, "band_d_min", nbands), "band_d_max": _cat(res, "band_d_max", nbands),
     }
     env = _cat(res, "envelope", G).reshape(len(idx), G)
     from ukgen.analysis.sweep.metrics import arrival_errors, band_margins, plant_events
