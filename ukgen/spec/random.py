@@ -77,14 +77,24 @@ class Distribution:
 
 
 def _truncated_normal_ppf(u: float, mean: float, std: float, lo: float, hi: float) -> float:
-    """The inverse CDF of N(mean, std^2) restricted to [lo, hi] at u in [0, 1), through the normal CDF of
-    the tail the interval lies in (no cancellation when both bounds are far in one tail)."""
-    from scipy.special import ndtr, ndtri
+    """The inverse CDF of N(mean, std^2) restricted to [lo, hi] at u in [0, 1). When both bounds lie in
+    one tail the interval's CDF values are taken as logarithms (log_ndtr, inverted by ndtri_exp), so a
+    window 40 or 1000 standard deviations out neither cancels nor underflows to the far bound."""
+    import math
+
+    from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
     a, b = (lo - mean) / std, (hi - mean) / std
-    if a >= 0:  # upper tail: survival functions
-        sa, sb = float(ndtr(-a)), float(ndtr(-b))
-        return mean - std * float(ndtri(sa - u * (sa - sb)))
+    if a >= 0 or b <= 0:
+        # mirror the upper tail onto the lower one: z in [-b, -a] there, and u counts from the far side
+        near, far = (-b, -a) if a >= 0 else (a, b)
+        v = 1.0 - u if a >= 0 else u
+        la, lb = float(log_ndtr(near)), float(log_ndtr(far))   # la <= lb
+        # log(Phi(near) + v (Phi(far) - Phi(near))) = lb + log(e^(la - lb) + v (1 - e^(la - lb)))
+        r = math.exp(la - lb)
+        inner = r + v * (1.0 - r)
+        z = float(ndtri_exp(lb + math.log(inner))) if inner > 0 else near
+        return mean - std * z if a >= 0 else mean + std * z
     pa, pb = float(ndtr(a)), float(ndtr(b))
     return mean + std * float(ndtri(pa + u * (pb - pa)))
 
