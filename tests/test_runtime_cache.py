@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ukgen.codegen import runtime
@@ -247,3 +248,38 @@ def test_ccontroller_reuses_the_default_params_struct(cache):
     assert ctrl.default_params()["m1"] == 2.0
     with pytest.raises(KeyError, match="unknown parameter"):
         ctrl.control(t, q, qd, a, params={"nope": 1.0})
+
+
+@pytest.mark.parametrize("what,args", [
+    ("q", lambda q, z, a: (0.0, q + 0j, z, a)),            # complex: would lose its imaginary part
+    ("t", lambda q, z, a: (True, q, z, a)),                # bool is not a number here
+    ("q", lambda q, z, a: (0.0, None, z, a)),              # None: not "expected shape (2,), got (1,)"
+    ("t", lambda q, z, a: (10**400, q, z, a)),             # an int too large for a float
+    ("qd", lambda q, z, a: (0.0, q, ["x", "y"], a)),       # strings
+    ("alpha_hat", lambda q, z, a: (0.0, q, z, a[:0])),     # wrong shape, named
+    ("q", lambda q, z, a: (0.0, np.stack([q + 0j] * 3, axis=1), np.stack([z] * 3, axis=1), a)),  # batch
+], ids=["complex", "bool-t", "none", "bigint", "strings", "short-alpha", "batch-complex"])
+def test_ccontroller_rejects_what_the_numpy_module_rejects(what, args, cache, tmp_path):
+    """CController validates its inputs like the generated NumPy module (ValueError naming the input),
+    for control, constraints and step alike."""
+    import numpy as np
+
+    from ukgen.codegen.build import generate_files
+    from ukgen.codegen.runtime import load_numpy_module
+
+    c = ROOT / "generated" / "coupled_carts" / "coupled_carts.c"
+    ctrl = runtime.CController(c)
+    for fn, text in generate_files(str(ROOT / "specs" / "coupled_carts.yaml")).items():
+        (tmp_path / fn).write_text(text, encoding="utf-8")
+    npm = load_numpy_module(tmp_path / "coupled_carts_numpy.py")
+    call = args(np.array([0.2, 0.1]), np.zeros(2), ctrl.default_alpha())
+    with pytest.raises(ValueError):
+        npm.control(*call)
+    with pytest.raises(ValueError, match=rf"^{what} "):
+        ctrl.control(*call)
+    if np.ndim(call[1]) != 2 and what != "alpha_hat":
+        with pytest.raises(ValueError, match=rf"^{what} "):
+            ctrl.constraints(*call[:3])
+        with pytest.raises(ValueError, match=rf"^{what} "):
+            ctrl.step(call[0], 1e-3, *call[1:])
+    assert ctrl.control(0, [0.2, 0.1], [0, 0], list(ctrl.default_alpha()))[3] == 0  # lists of ints and floats work

@@ -204,8 +204,37 @@ def load_shared(lib: str | Path) -> ctypes.CDLL:
     return ctypes.CDLL(str(lib))
 
 
+def real_array(x, what: str) -> np.ndarray:
+    """``x`` as a float64 array, with the generated NumPy module's rules (its ``_real``): ValueError for
+    anything that is not real numbers -- bool, complex, strings, None, ragged nesting, integers too
+    large for a float -- instead of a silent cast (complex would lose its imaginary part)."""
+    try:
+        a = np.asarray(x)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise ValueError(f"{what} must be real numbers: {exc}") from None
+    if a.dtype.kind == "O":
+        if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+                   for v in a.flat):
+            raise ValueError(f"{what} must be real numbers (int or float), got {x!r}")
+        try:
+            return a.astype(float)
+        except OverflowError:
+            raise ValueError(f"{what} holds an integer too large for a float") from None
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must be real numbers (int or float), got dtype {a.dtype}")
+    return a.astype(float, copy=False)
+
+
+def _ndim(x) -> int:
+    try:
+        return np.ndim(x)
+    except ValueError:  # ragged: real_array reports it
+        return 1
+
+
 class CController:
-    """A generated C controller loaded with ctypes, with the NumPy module's call signatures."""
+    """A generated C controller loaded with ctypes, with the NumPy module's call signatures (and its
+    input checks: :func:`real_array`)."""
 
     def __init__(self, c_path: str | Path, extra_flags: tuple[str, ...] = (),
                  defaults: dict[str, float] | None = None) -> None:
@@ -277,11 +306,18 @@ class CController:
             setattr(p, n, v)
         return p
 
-    def _vec(self, x, n: int) -> np.ndarray:
-        a = np.ascontiguousarray(np.asarray(x, dtype=float).astype(self.dtype))
+    def _vec(self, x, n: int, what: str) -> np.ndarray:
+        a = real_array(x, what)
         if a.shape != (n,):
-            raise ValueError(f"expected shape ({n},), got {a.shape}")
-        return a
+            raise ValueError(f"{what} must have shape ({n},), got {a.shape}")
+        return np.ascontiguousarray(a.astype(self.dtype))
+
+    @staticmethod
+    def _scalar(x, what: str) -> float:
+        a = real_array(x, what)
+        if a.shape not in ((), (1,)):  # as the NumPy module: a scalar, or shape (B,) = (1,) for one state
+            raise ValueError(f"{what} must be a scalar for one state, got shape {a.shape}")
+        return float(a.reshape(()))
 
     def control(self, t, q, qd, alpha_hat, params=None):
         """(tau, beta, alpha_hat_dot, status) for one state, or for a batch on the trailing axis
@@ -289,32 +325,35 @@ class CController:
         ``(NALPHA, B)``): then the loop runs in C and ``status`` is an int array of shape ``(B,)``.
         A spec with ``actuators`` (``NU > 0``) returns ``(u, tau, beta, alpha_hat_dot, status)``, ``u`` of
         shape ``(NU,)`` or ``(NU, B)``, like its NumPy module."""
-        if np.ndim(q) == 2 or np.ndim(qd) == 2:
+        if _ndim(q) == 2 or _ndim(qd) == 2:
             return self._control_batch(t, q, qd, alpha_hat, params)
         tau = np.zeros(self.NQ, self.dtype)
         beta = np.zeros(self.NC, self.dtype)
         ahd = np.zeros(self.NALPHA, self.dtype)
         u = [np.zeros(self.NU, self.dtype)] if self.NU else []  # actuators: (u, tau, beta, ...)
-        st = self._control(float(t), self._vec(q, self.NQ), self._vec(qd, self.NQ), self._vec(alpha_hat, self.NALPHA),
-                           ctypes.byref(self._params(params)), *u, tau, beta, ahd)
+        st = self._control(self._scalar(t, "t"), self._vec(q, self.NQ, "q"), self._vec(qd, self.NQ, "qd"),
+                           self._vec(alpha_hat, self.NALPHA, "alpha_hat"), ctypes.byref(self._params(params)), *u,
+                           tau, beta, ahd)
         return (*[x.astype(float) for x in u], tau.astype(float), beta.astype(float), ahd.astype(float), int(st))
 
-    def _rows(self, x, n: int, B: int) -> np.ndarray:
+    def _rows(self, x, n: int, B: int, what: str) -> np.ndarray:
         """``x`` of shape (n,) or (n, B) as a C-contiguous (B, n) array of the controller's type."""
-        a = np.asarray(x, dtype=float)
+        a = real_array(x, what)
+        shape = a.shape
         if a.ndim == 1:
             a = a[:, None]
         if a.ndim != 2 or a.shape[0] != n or a.shape[1] not in (1, B):
-            raise ValueError(f"expected shape ({n},) or ({n}, {B}), got {np.shape(x)}")
+            raise ValueError(f"{what} must have shape ({n},) or ({n}, {B}), got {shape}")
         return np.ascontiguousarray(np.broadcast_to(a, (n, B)).T, dtype=self.dtype)
 
     def _control_batch(self, t, q, qd, alpha_hat, params):
-        B = max(np.shape(q)[-1] if np.ndim(q) == 2 else 1, np.shape(qd)[-1] if np.ndim(qd) == 2 else 1)
-        tt = np.asarray(t, dtype=float)
+        B = max(np.shape(q)[-1] if _ndim(q) == 2 else 1, np.shape(qd)[-1] if _ndim(qd) == 2 else 1)
+        tt = real_array(t, "t")
         if tt.ndim > 1 or (tt.ndim == 1 and tt.shape[0] not in (1, B)):
             raise ValueError(f"t: expected a scalar or shape ({B},), got {tt.shape}")
         tt = np.ascontiguousarray(np.broadcast_to(tt.reshape(-1) if tt.ndim else tt, (B,)), dtype=self.dtype)
-        Q, QD, AL = self._rows(q, self.NQ, B), self._rows(qd, self.NQ, B), self._rows(alpha_hat, self.NALPHA, B)
+        Q, QD = self._rows(q, self.NQ, B, "q"), self._rows(qd, self.NQ, B, "qd")
+        AL = self._rows(alpha_hat, self.NALPHA, B, "alpha_hat")
         tau = np.zeros((B, self.NQ), self.dtype)
         beta = np.zeros((B, self.NC), self.dtype)
         ahd = np.zeros((B, self.NALPHA), self.dtype)
@@ -364,7 +403,8 @@ class CController:
         A = np.zeros(self.NC * self.NQ, self.dtype)
         b = np.zeros(self.NC, self.dtype)
         c = np.zeros(self.NC, self.dtype)
-        st = self._abc(float(t), self._vec(q, self.NQ), self._vec(qd, self.NQ), ctypes.byref(self._params(params)),
+        st = self._abc(self._scalar(t, "t"), self._vec(q, self.NQ, "q"), self._vec(qd, self.NQ, "qd"),
+                       ctypes.byref(self._params(params)),
                        A, b, c)
         return A.reshape(self.NC, self.NQ).astype(float), b.astype(float), c.astype(float), int(st)
 
@@ -372,9 +412,10 @@ class CController:
         """(tau, beta, new alpha_hat, status) for one fixed-rate step."""
         tau = np.zeros(self.NQ, self.dtype)
         beta = np.zeros(self.NC, self.dtype)
-        alpha = self._vec(alpha_hat, self.NALPHA).copy()
+        alpha = self._vec(alpha_hat, self.NALPHA, "alpha_hat").copy()
         u = [np.zeros(self.NU, self.dtype)] if self.NU else []  # actuators: (u, tau, beta, ...)
-        st = self._step(float(t), float(dt), self._vec(q, self.NQ), self._vec(qd, self.NQ), alpha,
+        st = self._step(self._scalar(t, "t"), self._scalar(dt, "dt"), self._vec(q, self.NQ, "q"),
+                        self._vec(qd, self.NQ, "qd"), alpha,
                         ctypes.byref(self._params(params)), *u, tau, beta)
         return (*[x.astype(float) for x in u], tau.astype(float), beta.astype(float), alpha.astype(float), int(st))
 
