@@ -135,3 +135,38 @@ def test_worst_without_plots_writes_no_png(tmp_path):
                  "--out", str(out)]) == 0
     (folder,) = (out / "worst").iterdir()
     assert (folder / "trajectory.csv").exists() and not list(folder.glob("*.png"))
+
+
+@pytest.mark.parametrize("coords, names, clash", [
+    ("[x, y, z, status]", ("s", "s2"), "status"),
+    ("[x, beta_s, tau_x, w]", ("s", "s2"), "beta_s, tau_x"),
+])
+def test_simulate_refuses_names_that_repeat_a_csv_column(tmp_path, capsys, coords, names, clash):
+    """A coordinate 'status' crashed the CSV writer (exit 3); 'beta_s' beside a constraint 's' wrote the column
+    twice (a csv reader keeps one of them)."""
+    n = coords.count(",") + 1
+    text = (f"version: 1\nname: cols\nsystem:\n  coordinates: {coords}\n  M: {{diag: [{', '.join(['1'] * n)}]}}\n"
+            "constraints:\n"
+            + "".join(f"  - name: {nm}\n    servo: {{h: x - {i + 1}, gain: 1}}\n" for i, nm in enumerate(names))
+            + "controller: {kappa: 1, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 1}\n"
+            f"simulation: {{t_final: 0.05, dt: 0.001, initial: {{q: [{', '.join(['0'] * n)}], "
+            f"qd: [{', '.join(['0'] * n)}]}}}}\n")
+    path = tmp_path / "cols.yaml"
+    path.write_text(text, encoding="utf-8")
+    assert main(["simulate", str(path), "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    assert f"column(s) {clash} twice" in capsys.readouterr().err
+
+
+def test_mujoco_warnings_leave_no_log_file_in_the_working_directory(tmp_path, monkeypatch):
+    """MuJoCo's default warning handler appends to ./MUJOCO_LOG.TXT; ukgen collects the texts instead."""
+    text = (ROOT / "specs" / "two_link_arm_circle.yaml").read_text(encoding="utf-8")
+    assert text.count("  kappa: 2500") == 1
+    path = tmp_path / "hot.yaml"
+    path.write_text(text.replace("  kappa: 2500", "  kappa: 100000"), encoding="utf-8")  # unstable on purpose
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "o"
+    assert main(["simulate", str(path), "--t-final", "0.1", "--dt", "0.01", "--no-plots", "--no-compare",
+                 "--mjcf", str(ROOT / "specs" / "mujoco" / "two_link_arm.xml"), "--out", str(out)]) == 0
+    mj = json.loads((out / "summary.json").read_text())["mujoco"]
+    assert mj["mujoco_warnings"] and mj["mujoco_warning_texts"]
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

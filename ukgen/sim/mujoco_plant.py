@@ -121,10 +121,18 @@ class MujocoPlant:
                      "mujoco_warnings": {}}
         saved = m.opt.timestep
         m.opt.timestep = ts
+        # MuJoCo's default warning handler appends to ./MUJOCO_LOG.TXT: collect the texts instead (the
+        # warnings themselves are counted in d.warning and reported as mujoco_warnings)
+        texts: list[str] = []
+        handler = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(texts.append)
         try:
             rec, stop = self._loop(mujoco, m, ctrl, y0, n, dt, steps, names, bar, nsub)
         finally:
+            mujoco.set_mju_user_warning(handler)
             m.opt.timestep = saved
+        if texts:
+            self.last["mujoco_warning_texts"] = sorted(set(texts))[:10]
         self.last.update(self._lateral_speeds(rec, n, steps * dt))
         return rec, stop
 
@@ -197,7 +205,7 @@ class MujocoPlant:
                 "substeps": last.get("substeps"), "note": last.get("note"), "map": self.map.describe(),
                 "ctrl_clamped_steps": last.get("ctrl_clamped_steps", 0),
                 "mujoco_warnings": last.get("mujoco_warnings", {})}
-        for key in ("lateral_speed_max", "lateral_speed_max_after_transient"):
+        for key in ("lateral_speed_max", "lateral_speed_max_after_transient", "mujoco_warning_texts"):
             if key in last:
                 info[key] = last[key]
         sampling = (f"zero-order hold: tau and alpha_hat_dot computed at the start of each control step dt, "

@@ -207,6 +207,10 @@ def _band_envelope(res: SimulationResult, t: np.ndarray, tag: str, out: Path) ->
 CSV_CHUNK_ROWS = 2000
 
 
+#: the index of ``res.status`` among csv_columns' parts
+STATUS_PART = 6
+
+
 def csv_columns(res: SimulationResult) -> tuple[list[str], list[np.ndarray]]:
     """trajectory.csv's column names and the arrays (samples first) they come from, in order."""
     cols = ["t"] + res.coordinates + [f"{c}_dot" for c in res.coordinates] + [f"tau_{c}" for c in res.coordinates]
@@ -226,8 +230,8 @@ def write_csv(res: SimulationResult, path: str | Path, chunk_rows: int = CSV_CHU
     """trajectory.csv: a header line, then one line per sample, every value ``%.12g`` except the integer
     status; written in chunks of ``chunk_rows`` samples (memory: one chunk of text at a time)."""
     cols, parts = csv_columns(res)
-    st = cols.index("status")
     widths = [p.shape[1] for p in parts]
+    st = sum(widths[:STATUS_PART])  # by position: a column name may repeat in results made outside simulate()
     before = sum(widths[:parts_index(cols, widths, st)])
     n_before, n_after = before, sum(widths) - before - 1
     line = ",".join(["%.12g"] * n_before + ["%d"] + ["%.12g"] * n_after) + "\n"

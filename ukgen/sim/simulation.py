@@ -149,6 +149,24 @@ class ZeroController:
         return np.zeros((0, self.NQ)), np.zeros(0), np.zeros(0), 0
 
 
+def _check_column_names(spec: Spec) -> None:
+    """trajectory.csv names its columns after coordinates, constraints and inputs (``tau_x``, ``beta_s``,
+    ``u_tau_R``, ``status``, ...): a spec whose names produce one column name twice is refused before the run,
+    since a reader (csv.DictReader, pandas) would silently keep only one of the two."""
+    coords = list(spec.coordinates)
+    rows = [c.name for c in [*spec.plant_constraints, *spec.constraints]]
+    cols = ["t", *coords, *[f"{c}_dot" for c in coords], *[f"tau_{c}" for c in coords], *[f"beta_{r}" for r in rows],
+            *[f"alpha_hat_{i}" for i in range(len(spec.controller.alpha0))], "status", "cond_AAT"]
+    if spec.actuators is not None:
+        cols += [f"u_{nm}" for nm in spec.actuators.names] + ["plant_constraint_residual"]
+    seen: set[str] = set()
+    dup = sorted({c for c in cols if c in seen or seen.add(c)})  # type: ignore[func-returns-value]
+    if dup:
+        raise UkgenError(f"{spec.file}: the names of coordinates, constraints or inputs make the trajectory.csv "
+                         f"column(s) {', '.join(dup)} twice (e.g. a coordinate 'beta_s' next to a constraint "
+                         "'s', or a coordinate 'status'): rename them")
+
+
 def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = "spec.yaml"):
     """Generate the controller for a spec (a loaded :class:`Spec`, or spec text) and load it.
 
@@ -230,6 +248,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     T = float(t_final if t_final is not None else sim.t_final)
     h = float(dt if dt is not None else sim.dt)
     steps = horizon_steps(T, h)
+    _check_column_names(spec)
     drop = list(dict.fromkeys(drop))
     all_names = [c.name for c in spec.constraints]
     phases: dict[str, float] = {}
