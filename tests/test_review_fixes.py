@@ -170,3 +170,29 @@ def test_mujoco_warnings_leave_no_log_file_in_the_working_directory(tmp_path, mo
     mj = json.loads((out / "summary.json").read_text())["mujoco"]
     assert mj["mujoco_warnings"] and mj["mujoco_warning_texts"]
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+@pytest.mark.parametrize("where, text", [
+    ("parameters", "parameters: {a: 1e-400}"),
+    ("an expression", "parameters: {a: 1.0}\n# x - 1.5e-310 below"),
+])
+def test_literals_below_the_double_range_are_refused(tmp_path, capsys, where, text):
+    """1e-400 became 0 silently (a parameter, a constant in h) while 1e309 and 10**(-400) were refused."""
+    h = "x - 1.5e-310" if where == "an expression" else "x - a"
+    spec = TWO_DOF.format(name="tiny", M="{diag: [1, 1]}", h=h, extra="").replace("parameters: {a: 1.0}",
+                                                                                   text.split("\n")[0])
+    path = tmp_path / "tiny.yaml"
+    path.write_text(spec, encoding="utf-8")
+    assert main(["derive", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "is below the double range" in err and f"{path}:" in err
+
+
+@pytest.mark.parametrize("literal", ["0", "0.0", "0e5", "1e-300", "2.5e-3"])
+def test_zero_and_small_normal_literals_still_load(tmp_path, literal):
+    from ukgen.spec.loader import load_spec
+
+    path = tmp_path / "ok.yaml"
+    path.write_text(TWO_DOF.format(name="ok", M="{diag: [1, 1]}", h=f"x - a + {literal}*y", extra="")
+                    .replace("parameters: {a: 1.0}", f"parameters: {{a: 1.0, b: {literal}}}"), encoding="utf-8")
+    assert load_spec(path).parameters["b"] == float(literal)

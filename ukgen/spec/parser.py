@@ -54,7 +54,7 @@ def parse(source: str, names: Iterable[str]) -> Expr:
         raise ExprError(f"cannot parse expression {_short(source)}: {exc}", lead) from None
     allowed = names if isinstance(names, frozenset) else frozenset(names)  # callers may pass one set for many
     try:
-        return _Converter(allowed, lead).visit(tree.body, 0)
+        return _Converter(allowed, lead, text).visit(tree.body, 0)
     except RecursionError:
         raise ExprError(f"expression nested too deeply (at most {MAX_NESTING} levels)", lead) from None
 
@@ -88,12 +88,25 @@ def _short(source: str, limit: int = 80) -> str:
     return text if len(text) <= limit else text[: limit - 5] + "...'"
 
 
+def tiny_literal(text: str, value: float) -> str | None:
+    """Why a non-zero number literal is refused for being below the double range (it would silently be 0
+    or a subnormal): numbers must lie within 1e-300 .. 1e300 in magnitude, as for constants elsewhere."""
+    if not math.isfinite(value) or (value != 0 and abs(value) >= 1e-300):
+        return None  # non-finite numbers have their own error
+    mantissa = re.split(r"[eE]", text.replace("_", ""), maxsplit=1)[0]
+    if value == 0 and not re.search(r"[1-9]", mantissa):
+        return None  # a written zero (0, 0.0, 0e5)
+    return (f"the number {text.strip()} is below the double range (numbers must be 0 or within 1e-300 .. "
+            "1e300 in magnitude, see 'Limits' in the README)")
+
+
 class _Converter:
     _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
 
-    def __init__(self, names: set[str], lead: int = 0) -> None:
+    def __init__(self, names: set[str], lead: int = 0, text: str = "") -> None:
         self.names = names
         self.lead = lead  # columns of leading blanks that ast did not see
+        self.text = text  # what ast parsed (for the literal text of a number)
 
     def visit(self, node: ast.AST, depth: int) -> Expr:
         col = getattr(node, "col_offset", 0) + self.lead  # ASCII only: byte offsets are columns
@@ -106,6 +119,10 @@ class _Converter:
                 raise ExprError(f"only numbers are allowed as literals, not {value!r}", col)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ExprError("non-finite number", col)
+            if isinstance(value, float) and (value == 0 or abs(value) < 1e-300):
+                why = tiny_literal(ast.get_source_segment(self.text, node) or repr(value), value)
+                if why:
+                    raise ExprError(why, col)
             return Expr.num(value)
         if isinstance(node, ast.Name):
             return self._name(node.id, col)

@@ -14,7 +14,7 @@ from ruamel.yaml.scalarstring import DoubleQuotedScalarString, SingleQuotedScala
 
 from ukgen.core.errors import Location, SpecError
 from ukgen.spec.expr import Expr, ExprError
-from ukgen.spec.parser import parse
+from ukgen.spec.parser import parse, tiny_literal
 from ukgen.core.limits import MAX_DIGITS, MAX_YAML_DEPTH
 from ukgen.spec.yamlscan import prescan
 
@@ -44,7 +44,16 @@ class _Constructor(RoundTripConstructor):
         return super().construct_yaml_int(node)
 
 
+    def construct_yaml_float(self, node):  # type: ignore[no-untyped-def]
+        value = super().construct_yaml_float(node)
+        why = tiny_literal(str(node.value), float(value))
+        if why:
+            raise ConstructorError(None, None, why, node.start_mark)
+        return value
+
+
 _Constructor.add_constructor("tag:yaml.org,2002:int", _Constructor.construct_yaml_int)
+_Constructor.add_constructor("tag:yaml.org,2002:float", _Constructor.construct_yaml_float)
 
 
 def load_yaml(text: str, filename: str) -> "Node":
