@@ -196,3 +196,32 @@ def test_zero_and_small_normal_literals_still_load(tmp_path, literal):
     path.write_text(TWO_DOF.format(name="ok", M="{diag: [1, 1]}", h=f"x - a + {literal}*y", extra="")
                     .replace("parameters: {a: 1.0}", f"parameters: {{a: 1.0, b: {literal}}}"), encoding="utf-8")
     assert load_spec(path).parameters["b"] == float(literal)
+
+
+@pytest.mark.parametrize("spec", ["formation_random.yaml", "zhu_yang_2022.yaml", "two_link_arm_circle.yaml",
+                                  "wheeled/unicycle_triangle.yaml"])
+def test_column_function_program_equals_the_tree_walk(spec):
+    """ColumnFunction (called at every sample of a sweep) runs a flat program compiled once; it must give
+    the floats of ukgen.spec.expr.lower with ArrayBackend, bit for bit."""
+    import ukgen
+    from ukgen.sim.quantities import ArrayBackend, ColumnFunction
+    from ukgen.spec.expr import lower
+    from ukgen.spec.loader import TIME
+
+    s = ukgen.load(ROOT / "specs" / spec)
+    d = s.derive()
+    rng = np.random.default_rng(1)
+    seen = 0
+    for cs in s.spec.constraints:
+        for key in ("d", "h"):
+            f = cs.fields.get(key)
+            if f is None:
+                continue
+            t, Q = rng.random(64), [3 * rng.random(64) - 1 for _ in d.model.coordinates]
+            env = {**d.model.parameters, **dict(zip(d.model.coordinates, Q)), TIME: t}
+            with np.errstate(all="ignore"):
+                ref = np.broadcast_to(lower(f.expr, ArrayBackend(env)), t.shape)
+            got = np.broadcast_to(ColumnFunction(d, f.expr)(t, *Q), t.shape)
+            assert np.array_equal(ref, got, equal_nan=True), cs.name
+            seen += 1
+    assert seen

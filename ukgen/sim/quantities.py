@@ -114,14 +114,68 @@ class ColumnFunction:
 
     def __init__(self, d: Derivation, e) -> None:
         self.e, self.parameters, self.coordinates = e, dict(d.model.parameters), list(d.model.coordinates)
+        self._program = _compile(e, self.parameters, self.coordinates)
 
     def __call__(self, t, *coords):
-        from ukgen.spec.expr import lower
-        from ukgen.spec.loader import TIME
-
-        env = {**self.parameters, **dict(zip(self.coordinates, coords)), TIME: t}
+        """The value (called at every sample of a sweep: a flat program compiled once, no tree walk)."""
+        inputs = (t, *coords)
+        vals: list = []
+        push = vals.append
         with np.errstate(all="ignore"):
-            return lower(self.e, ArrayBackend(env))
+            for op, a, b in self._program:
+                if op == 0:
+                    push(a)                        # a constant (number, parameter, pi / e)
+                elif op == 1:
+                    push(inputs[a])                # t or a coordinate
+                elif op == 2:
+                    push(vals[a] + vals[b])
+                elif op == 3:
+                    push(vals[a] * vals[b])
+                elif op == 4:
+                    push(vals[a] ** vals[b])
+                elif op == 5:
+                    push(-vals[a])
+                else:
+                    push(a(*[vals[i] for i in b]))  # a function of ArrayBackend.functions
+        return vals[-1]
+
+
+def _compile(e, parameters: dict[str, float], coordinates: list[str]) -> list[tuple]:
+    """``e`` as a post-order program of (op, a, b) over value slots: what :func:`ukgen.spec.expr.lower`
+    computes with :class:`ArrayBackend`, in the same order (so the same floats), each node once."""
+    from ukgen.spec.expr import CONSTANTS
+    from ukgen.spec.loader import TIME
+
+    slot_of_input = {TIME: 0, **{c: i + 1 for i, c in enumerate(coordinates)}}
+    program: list[tuple] = []
+    slot: dict[int, int] = {}
+    stack: list[tuple] = [(e, False)]
+    ops = {"add": 2, "mul": 3, "pow": 4, "neg": 5}
+    while stack:
+        node, ready = stack.pop()
+        if id(node) in slot:
+            continue
+        if not ready and node.args:
+            stack.append((node, True))
+            stack.extend((x, False) for x in node.args)
+            continue
+        args = [slot[id(x)] for x in node.args]
+        if node.op == "num":
+            program.append((0, float(node.value), None))
+        elif node.op == "sym":
+            name = str(node.value)
+            if name in slot_of_input:
+                program.append((1, slot_of_input[name], None))
+            else:
+                program.append((0, float(CONSTANTS[name] if name in CONSTANTS else parameters[name]), None))
+        elif node.op in ops:
+            program.append((ops[node.op], args[0], args[1] if len(args) > 1 else None))
+        elif node.op == "call":
+            program.append((6, ArrayBackend.functions[str(node.value)], tuple(args)))
+        else:  # pragma: no cover - the parser never builds other nodes
+            raise ValueError(node.op)
+        slot[id(node)] = len(program) - 1
+    return program
 
 
 def _subs(d: Derivation) -> dict[sp.Symbol, float]:
