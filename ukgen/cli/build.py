@@ -9,6 +9,7 @@ from ukgen.cli.main import command
 from ukgen.codegen.build import BACKENDS, TARGETS
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir
+from ukgen.spec.floatrange import check_float_range
 from ukgen.system import System, load
 
 def parse_targets(text: str) -> tuple[str, ...]:
@@ -48,6 +49,8 @@ def _run(args: argparse.Namespace) -> int:
             continue
         seen.add(Path(spec).resolve())
         system = load(spec)  # each spec is read and parsed once
+        if args.precision == "float":  # a number float cannot hold, at its line (before the derivation)
+            check_float_range(system.spec)
         name = system.name
         if name in systems:  # the second would silently replace the first one's files
             raise UkgenError(f"{spec}: spec name {name!r} is also the name of {systems[name][0]}; "

@@ -8,6 +8,8 @@ import sys
 from ukgen.cli.main import command, positive_int
 from ukgen.core.fsutil import check_output_dir
 from ukgen.embedded.check import embed_check, format_report
+from ukgen.spec.floatrange import check_float_range
+from ukgen.spec.loader import load_spec
 
 # --------------------------------------------------------------------------- CLI
 
@@ -23,7 +25,10 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.keep:
+    spec = load_spec(args.spec)  # the spec's own errors first, before the toolchain's
+    if args.precision == "float":  # a number float cannot hold, at its line
+        check_float_range(spec)
+    if args.keep is not None:
         check_output_dir(args.keep, "--keep folder")  # before the build, not after it
     rep = embed_check(args.spec, args.precision, nstates=args.states, run_qemu=not args.no_qemu,
                       workdir=args.keep)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import Callable, Mapping
 
-import numpy as np
 import sympy as sp
 from sympy.codegen.ast import float32, float64, real
 from sympy.printing.c import C99CodePrinter
@@ -17,6 +16,7 @@ from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
 from ukgen.core.errors import UkgenError
+from ukgen.spec.floatrange import float_range_problem, range_message
 
 MAX_UNROLLED_POWER = 4
 
@@ -135,18 +135,16 @@ class CPrinter(_NumberLiterals, _NameTable, _BalancedSums, C99CodePrinter):
 
 
 def c_literal(value: float, precision: str, what: str = "the constant") -> str:
-    """A C floating literal of ``value`` (``F`` suffix in float). In float, a value beyond FLT_MAX
-    is an error (it would be inf, and gcc/clang reject it under -Werror) and one that rounds to
-    zero is printed as 0.0F (what the compiler makes of it, without its -Woverflow warning)."""
+    """A C floating literal of ``value`` (``F`` suffix in float). In float, a non-zero value that is not a
+    normal float is an error: beyond FLT_MAX it would be inf (gcc/clang reject it under -Werror), below
+    FLT_MIN it would be 0.0F or a subnormal with fewer significant bits, 0 where subnormals are flushed
+    (see :mod:`ukgen.spec.floatrange`, which reports the spec's own numbers at their line first)."""
     value = float(value)
     if precision != "float":
         return repr(value)
-    with np.errstate(over="ignore", under="ignore"):
-        single = np.float32(value)
-    if not np.isfinite(single) and np.isfinite(value):
-        raise PrintError(f"{what} {value!r} is beyond the range of float (--precision float): use double")
-    if single == 0 and value != 0:
-        return "-0.0F" if value < 0 else "0.0F"
+    why = float_range_problem(value)
+    if why:
+        raise PrintError(range_message(what, value, why))
     return repr(value) + "F"
 
 

@@ -122,6 +122,9 @@ class Spec:
     random: dict[str, Distribution] = field(default_factory=dict)
     random_initial: InitialPerturbation | None = None
     text: str = field(default="", repr=False, compare=False)  # the YAML source, newlines as \n
+    #: where the plain numbers were written, by key path (``parameters.m1``, ``controller.kappa``,
+    #: ``controller.alpha0[0]``): the float build's range check (:mod:`ukgen.spec.floatrange`) names them
+    locations: dict[str, Location] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def velocities(self) -> list[str]:
@@ -180,6 +183,13 @@ class _SpecReader:
         self.random: dict[str, Distribution] = {}
         self.random_initial: InitialPerturbation | None = None
         self._sets: dict[tuple[str, int, int], frozenset[str]] = {}
+        self.locations: dict[str, Location] = {}
+
+    def _number(self, node: Node, **kind: bool) -> float:
+        """``node.number(**kind)``, remembering where it was written (:attr:`Spec.locations`)."""
+        value = node.number(**kind)
+        self.locations[node.path] = node.loc
+        return value
 
     def _names(self, which: str) -> frozenset[str]:
         """The allowed symbols of a field, built once ('QPT': coordinates, parameters, t; 'P': parameters),
@@ -250,7 +260,7 @@ class _SpecReader:
             parameters=params, coordinates=coords, M=M, C=C, G=G, f=f, uncertainty=unc,
             constraints=constraints, controller=ctrl, simulation=sim, robots=robots, dim=dim,
             random=self.random, random_initial=self.random_initial,
-            plant_constraints=natural, actuators=actuators,
+            plant_constraints=natural, actuators=actuators, locations=self.locations,
         )
 
     # -- sections ---------------------------------------------------------
@@ -266,7 +276,7 @@ class _SpecReader:
             knode = Node(key, child.file, child.path, kline or child.line, kcol or child.col)
             knode.identifier("parameter")
             self._claim(key, knode, "parameter")
-            out[str(key)] = child.number()
+            out[str(key)] = self._number(child)
         return out
 
     def _formation(self, node: Node):
@@ -411,10 +421,12 @@ class _SpecReader:
                                      "parameters (see 'Limits' in the README)")
         phi = self._vector(m["phi_hat"], None, names) if "phi_hat" in m else [Field(Expr.num(1), node.loc, node.path)]
         a0n = m["alpha0"]
-        alpha0 = [x.number(positive=True) for x in a0n.seq(length=len(phi))] if a0n.is_seq() else [a0n.number(positive=True)] * len(phi)
+        alpha0 = ([self._number(x, positive=True) for x in a0n.seq(length=len(phi))] if a0n.is_seq()
+                  else [self._number(a0n, positive=True)] * len(phi))
         return ControllerSpec(
-            kappa=m["kappa"].number(positive=True), lam=m["lambda"].number(positive=True),
-            k1=m["k1"].number(positive=True), k2=m["k2"].number(positive=True), alpha0=alpha0, phi_hat=phi,
+            kappa=self._number(m["kappa"], positive=True), lam=self._number(m["lambda"], positive=True),
+            k1=self._number(m["k1"], positive=True), k2=self._number(m["k2"], positive=True), alpha0=alpha0,
+            phi_hat=phi,
             anti_windup=read_anti_windup(m.get("anti_windup")),
         )
 

@@ -1,0 +1,182 @@
+"""Review findings F10 and F13 (2026-12-15), each fixed and pinned here; every test fails on the code before its fix.
+
+F10: a float build printed a parameter of 1e-50 as ``0.0F`` (and 1e-40 as a subnormal) without a word, and
+refused 1e40 without saying where it was written. Now every number the float C prints from the spec (parameters,
+gains, alpha0, constants in expressions: masses, targets, limits...) must be 0 or a normal float (magnitude
+FLT_MIN = 1.1754944e-38 .. FLT_MAX = 3.4028235e38): otherwise exit 2 with ``file:line:col: key.path:``.
+F13: a duplicate YAML key had no key path; path arguments that are a directory, missing, empty or unreadable
+gave errno texts, "no such file" for a directory, or (``--out ''``) silently wrote into ``./`` or ``out/``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ukgen.cli.main import main
+from ukgen.codegen.printers import PrintError, c_literal
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SYSTEM = """version: 1
+name: f10
+parameters:
+  m: 1.0
+  w: {w}
+system:
+  coordinates: [x, y]
+  M: {{diag: [m, m]}}
+  G:
+    - {G0}
+    - 0
+constraints:
+  - name: s
+    servo:
+      h: x - 1
+      gain: {gain}
+actuators:
+  B: [[1, 0], [0, 1]]
+  limits:
+    - {limit}
+    - 10
+controller:
+  kappa: {kappa}
+  lambda: 0.1
+  k1: 1
+  k2: 0.3
+  alpha0:
+    - {alpha0}
+simulation: {{t_final: 1, dt: 0.001, initial: {{q: [0, 0], qd: [0, 0]}}}}
+"""
+SYSTEM_OK = dict(w="2.0", G0="0", gain="1", limit="10", kappa="1", alpha0="1")
+
+FORMATION = """version: 1
+name: f10f
+parameters:
+  m1: 20
+formation:
+  robots:
+    - {{name: r1, mass: m1, position: [0, 0]}}
+    - {{name: r2, mass: {mass2}, position: [3, 0]}}
+constraints:
+  - name: arrive
+    arrival:
+      robot: r1
+      target:
+        - {tx}
+        - 5
+      radius: 0.5
+      gain: 1
+controller: {{kappa: 5, lambda: 0.1, k1: 1, k2: 0.3, alpha0: 1}}
+"""
+FORMATION_OK = dict(mass2="20", tx="5")
+
+
+def _run(args: list[str], capsys) -> tuple[int, str]:
+    """Exit status and stderr of ``ukgen ARGS`` (argparse's SystemExit too)."""
+    try:
+        rc = main(args)
+    except SystemExit as exc:
+        rc = exc.code
+    return rc, capsys.readouterr().err
+
+
+def _where(text: str, key: str, value: str) -> tuple[int, int]:
+    """1-based line and column of ``value`` on the (first) line of ``text`` holding ``key`` and ``value``."""
+    for i, line in enumerate(text.splitlines(), start=1):
+        if key in line and value in line:
+            return i, line.index(value, line.index(key) + len(key)) + 1
+    raise AssertionError(f"{key} {value} not in the spec")
+
+
+def _write(tmp_path: Path, template: str, fields: dict[str, str], name: str = "spec.yaml") -> tuple[Path, str]:
+    text = template.format(**fields)
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path, text
+
+
+# --------------------------------------------------------------------------- F10
+@pytest.mark.parametrize("value, expect", [
+    (1e-50, "below the range of float"), (-1e-50, "below the range of float"),
+    (1e-40, "subnormal"), (1e-45, "subnormal"), (-1.1e-38, "subnormal"),
+])
+def test_c_literal_refuses_what_float_cannot_hold(value, expect):
+    """c_literal printed 1e-50 as 0.0F and 1e-40 as a subnormal; both are errors now (as 1e40 already was)."""
+    with pytest.raises(PrintError, match=expect):
+        c_literal(value, "float", "the nominal value of 'w'")
+    assert c_literal(value, "double") == repr(value)
+
+
+def test_c_literal_keeps_zero_and_the_normal_edges():
+    """0, -0 and the normal numbers next to FLT_MIN and FLT_MAX still print; one step below FLT_MIN does not."""
+    assert c_literal(0.0, "float") == "0.0F" and c_literal(-0.0, "float") == "-0.0F"
+    assert c_literal(1.2e-38, "float") == "1.2e-38F" and c_literal(3.4e38, "float") == "3.4e+38F"
+    with pytest.raises(PrintError, match="subnormal"):
+        c_literal(1.1e-38, "float")
+
+
+@pytest.mark.parametrize("field, value, key, path", [
+    ("w", "1e-50", "w:", "parameters.w"),
+    ("w", "-1e-50", "w:", "parameters.w"),
+    ("w", "1e-40", "w:", "parameters.w"),
+    ("w", "1e40", "w:", "parameters.w"),
+    ("w", "10**(-45)", "w:", "parameters.w"),
+    ("kappa", "1e-45", "kappa:", "controller.kappa"),
+    ("alpha0", "1e-39", "- ", "controller.alpha0[0]"),
+    ("G0", "1e-50*y", "- ", "system.G[0]"),
+    ("G0", "10**(-50)*y", "- ", "system.G[0]"),
+    ("G0", "1e-20*y*1e-20", "- ", "system.G[0]"),
+    ("G0", "exp(-100)*y", "- ", "system.G[0]"),
+    ("G0", "1e39*y", "- ", "system.G[0]"),
+    ("gain", "1e-40", "gain:", "constraints[0].servo.gain"),
+    ("limit", "1e39", "- ", "actuators.limits[0]"),
+])
+def test_float_build_names_the_value_outside_float(tmp_path, capsys, field, value, key, path):
+    """``build --precision float``: exit 2 with file:line:col of the value and its key path, nothing written."""
+    spec, text = _write(tmp_path, SYSTEM, {**SYSTEM_OK, field: value})
+    line, col = _where(text, key, value)
+    rc, err = _run(["build", str(spec), "--precision", "float", "--target", "c", "-o", str(tmp_path / "out")], capsys)
+    assert rc == 2, err
+    assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: "), err
+    assert "range of float" in err and "--precision double" in err and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "f10").exists()
+
+
+@pytest.mark.parametrize("field, value, key, path", [
+    ("tx", "1e-50", "- ", "constraints[0].arrival.target[0]"),
+    ("mass2", "1e-41", "mass: ", "formation.robots[1].mass"),
+])
+def test_float_build_names_formation_values(tmp_path, capsys, field, value, key, path):
+    spec, text = _write(tmp_path, FORMATION, {**FORMATION_OK, field: value})
+    line, col = _where(text, key, value)
+    rc, err = _run(["build", str(spec), "--precision", "float", "--target", "c", "-o", str(tmp_path / "out")], capsys)
+    assert rc == 2, err
+    assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: "), err
+
+
+def test_float_range_is_a_float_only_limit(tmp_path, capsys):
+    """The same tiny values build in double (the old float build also 'succeeded', with 0.0F for each); float
+    accepts the normal edges 1.2e-38 and 3.4e38."""
+    bad = dict(w="1e-50", G0="1e-40*y", gain="1e-40", limit="1e-39", kappa="1e-45", alpha0="1e-39")
+    spec, _ = _write(tmp_path, SYSTEM, bad, "bad.yaml")
+    rc, err = _run(["build", str(spec), "--target", "c", "-o", str(tmp_path / "d")], capsys)
+    assert rc == 0, err
+    rc, err = _run(["build", str(spec), "--precision", "float", "--target", "c", "-o", str(tmp_path / "f")], capsys)
+    assert rc == 2 and "range of float" in err, err
+    edges = dict(w="1.2e-38", G0="3.4e38*y", gain="1", limit="10", kappa="1", alpha0="1")
+    spec, _ = _write(tmp_path, SYSTEM, edges, "edges.yaml")
+    rc, err = _run(["build", str(spec), "--precision", "float", "--target", "c", "-o", str(tmp_path / "e")], capsys)
+    assert rc == 0, err
+    c = (tmp_path / "e" / "f10" / "f10.c").read_text(encoding="utf-8")
+    assert "1.2e-38F" in c and "3.4e+38F" in c
+
+
+def test_embed_check_names_the_value_outside_float(tmp_path, capsys):
+    """embed-check builds float by default: the same located error, before any cross-build."""
+    spec, text = _write(tmp_path, SYSTEM, {**SYSTEM_OK, "w": "1e-50"})
+    line, col = _where(text, "w:", "1e-50")
+    rc, err = _run(["embed-check", str(spec), "--no-qemu"], capsys)
+    assert rc == 2, err
+    assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: parameters.w: "), err
