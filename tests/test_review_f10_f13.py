@@ -9,6 +9,7 @@ gave errno texts, "no such file" for a directory, or (``--out ''``) silently wro
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -180,3 +181,27 @@ def test_embed_check_names_the_value_outside_float(tmp_path, capsys):
     rc, err = _run(["embed-check", str(spec), "--no-qemu"], capsys)
     assert rc == 2, err
     assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: parameters.w: "), err
+
+
+# --------------------------------------------------------------------------- F13a
+@pytest.mark.parametrize("template, fields, old, new, path", [
+    (SYSTEM, SYSTEM_OK, "  m: 1.0\n", "  m: 1.0\n  m: 2.0\n", "parameters.m"),
+    (SYSTEM, SYSTEM_OK, "  kappa: 1\n", "  kappa: 1\n  kappa: 2\n", "controller.kappa"),
+    (SYSTEM, SYSTEM_OK, "      gain: 1\n", "      gain: 1\n      gain: 3\n", "constraints[0].servo.gain"),
+    (SYSTEM, SYSTEM_OK, "version: 1\n", "version: 1\nversion: 1\n", "version"),
+    (FORMATION, FORMATION_OK, "mass: 20,", "mass: 20, mass: 21,", "formation.robots[1].mass"),
+])
+def test_duplicate_key_names_its_key_path(tmp_path, capsys, template, fields, old, new, path):
+    text = template.format(**fields).replace(old, new, 1)
+    assert text != template.format(**fields)
+    spec = tmp_path / "dup.yaml"
+    spec.write_text(text, encoding="utf-8")
+    key = path.rsplit(".", 1)[-1]
+    lines = text.splitlines()
+    second = [i for i, ln in enumerate(lines, start=1) if re.search(rf"\b{key}:", ln)]
+    line = second[1] if len(second) > 1 else second[0]
+    col = [m.start() for m in re.finditer(rf"\b{key}:", lines[line - 1])][-1] + 1
+    rc, err = _run(["derive", str(spec)], capsys)
+    assert rc == 2
+    assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: duplicate key '{key}'"), err
+    assert err.count("\n") == 1

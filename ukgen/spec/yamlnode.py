@@ -9,7 +9,8 @@ from typing import Any, Iterable
 
 from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq, TaggedScalar
-from ruamel.yaml.constructor import ConstructorError, RoundTripConstructor
+from ruamel.yaml.constructor import ConstructorError, DuplicateKeyError, RoundTripConstructor
+from ruamel.yaml.nodes import MappingNode, ScalarNode, SequenceNode
 from ruamel.yaml.scalarstring import DoubleQuotedScalarString, SingleQuotedScalarString
 
 from ukgen.core.errors import Location, SpecError
@@ -71,6 +72,8 @@ def load_yaml(text: str, filename: str) -> "Node":
     except RecursionError:
         raise SpecError(f"invalid YAML: nested too deeply (at most {MAX_YAML_DEPTH} levels)",
                         Location(filename, 1, 1)) from None
+    except DuplicateKeyError as exc:
+        raise _duplicate_key(exc, text, filename) from None
     except Exception as exc:  # ruamel raises many types; all are the user's input problem
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         line = mark.line + 1 if mark is not None else None
@@ -80,6 +83,51 @@ def load_yaml(text: str, filename: str) -> "Node":
             line, col = _position_of(exc, text)
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
     return Node(data, filename, "", 1, 1)
+
+
+def _duplicate_key(exc: DuplicateKeyError, text: str, filename: str) -> SpecError:
+    """A key written twice in one mapping, at the second one, with its key path (``robots[1].mass``)
+    and the line of the first (ruamel says only 'found duplicate key')."""
+    mark = exc.problem_mark
+    line, col = (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
+    found = None
+    try:
+        yaml = YAML(typ="rt")
+        found = _find_key(yaml.compose(text), (line - 1, col - 1))
+    except Exception:  # noqa: BLE001 - the text already failed to load: fall back to ruamel's words
+        found = None
+    if found is None:
+        problem = getattr(exc, "problem", None) or str(exc)
+        return SpecError(f"invalid YAML: {problem}", Location(filename, line, col))
+    path, key, first = found
+    where = f"line {first[0] + 1}" if first[0] + 1 != line else f"column {first[1] + 1}"
+    return SpecError(f"duplicate key {key!r} (first written at {where}): a key may appear only once in a "
+                     "mapping", Location(filename, line, col), path)
+
+
+def _find_key(root: Any, at: tuple[int, int]) -> tuple[str, str, tuple[int, int]] | None:
+    """(key path, key, (line, column) of its first occurrence) of the mapping key written at ``at``
+    (0-based) in a composed YAML tree, or None."""
+    stack: list[tuple[Any, str]] = [(root, "")]
+    seen: set[int] = set()
+    while stack:
+        node, path = stack.pop()
+        if id(node) in seen:  # an alias: the same node again
+            continue
+        seen.add(id(node))
+        if isinstance(node, MappingNode):
+            firsts: dict[str, tuple[int, int]] = {}
+            for knode, vnode in node.value:
+                key = str(knode.value) if isinstance(knode, ScalarNode) else "?"
+                kpos = (knode.start_mark.line, knode.start_mark.column)
+                child = f"{path}.{key}" if path else key
+                if kpos == at and key in firsts:
+                    return child, key, firsts[key]
+                firsts.setdefault(key, kpos)
+                stack.append((vnode, child))
+        elif isinstance(node, SequenceNode):
+            stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
+    return None
 
 
 def _position_of(exc: Exception, text: str) -> tuple[int, int]:
