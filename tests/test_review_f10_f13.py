@@ -9,6 +9,7 @@ gave errno texts, "no such file" for a directory, or (``--out ''``) silently wro
 """
 from __future__ import annotations
 
+import pathlib
 import re
 from pathlib import Path
 
@@ -205,3 +206,75 @@ def test_duplicate_key_names_its_key_path(tmp_path, capsys, template, fields, ol
     assert rc == 2
     assert err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: duplicate key '{key}'"), err
     assert err.count("\n") == 1
+
+
+# --------------------------------------------------------------------------- F13b: input paths
+SPEC_COMMANDS = [["derive"], ["build", "--target", "numpy"], ["check"], ["simulate", "--no-plots"],
+                 ["sweep", "--samples", "1"], ["embed-check", "--no-qemu"]]
+
+
+@pytest.mark.parametrize("cmd", SPEC_COMMANDS, ids=lambda c: c[0])
+def test_spec_path_problems_are_one_clear_line(tmp_path, capsys, monkeypatch, cmd):
+    """A folder, a missing file, an empty path, a non-UTF-8 file: one 'ukgen: error:' line, exit 2, no errno
+    noise ('[Errno 21] Is a directory: ...') and no '.' for an empty path."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "folder.yaml").mkdir()
+    (tmp_path / "latin1.yaml").write_bytes(b"version: 1\nname: caf\xe9\n")
+    cases = [("folder.yaml", "folder.yaml: cannot read spec: is a directory, not a file"),
+             ("missing.yaml", "missing.yaml: cannot read spec: no such file"),
+             ("", "'': cannot read spec: the path is empty"),
+             ("latin1.yaml", "latin1.yaml:2:10: cannot read spec: not UTF-8 (byte 0xe9)")]
+    for arg, message in cases:
+        rc, err = _run([cmd[0], arg, *cmd[1:]], capsys)
+        assert rc == 2, (arg, err)
+        assert err == f"ukgen: error: {message}\n", (arg, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.yaml", "latin1.yaml"]
+
+
+def test_unreadable_spec_says_permission_denied(tmp_path, capsys, monkeypatch):
+    """(Tests run as root, where chmod 000 still reads: the open is made to fail as it would for a user.)"""
+    spec, _ = _write(tmp_path, SYSTEM, SYSTEM_OK)
+    real_open = pathlib.Path.open
+
+    def fake_open(self, *args, **kwargs):
+        if self == spec:
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_open(self, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "open", fake_open)
+    rc, err = _run(["derive", str(spec)], capsys)
+    assert rc == 2 and err == f"ukgen: error: {spec}: cannot read spec: permission denied\n", err
+
+
+# --------------------------------------------------------------------------- F13c: output paths
+OUTPUT_CASES = {
+    "build": (["build", "{spec}", "--target", "numpy", "-o"], "-o/--out",
+              "{file}", "output folder {file}: {file} is a file, not a folder"),
+    "sweep": (["sweep", "{random}", "--samples", "1", "--t-final", "0.01", "--no-plots", "--out"], "--out",
+              "{file}", "output folder {file}: {file} is a file, not a folder"),
+    "scaffold": (["scaffold", "formation", "--robots", "3", "-o"], "-o/--out", "{dir}", "output file {dir}: is a folder"),
+    "embed-check": (["embed-check", "{spec}", "--no-qemu", "--keep"], "--keep",
+                    "{file}", "--keep folder {file}: {file} is a file, not a folder"),
+}
+
+
+@pytest.mark.parametrize("command", list(OUTPUT_CASES))
+def test_output_path_empty_or_of_the_wrong_kind(tmp_path, capsys, monkeypatch, command):
+    """``--out ''`` wrote into ./NAME (build), out/NAME (simulate, sweep), standard output (scaffold) or, for
+    embed-check --keep '', dumped the image and objects into the current folder: now exit 2 and nothing written.
+    A file where a folder is expected (a folder for scaffold's file) was, and stays, exit 2 before any work."""
+    monkeypatch.chdir(tmp_path)
+    args, option, wrong, message = OUTPUT_CASES[command]
+    spec, _ = _write(tmp_path, SYSTEM, SYSTEM_OK)
+    (tmp_path / "afile").write_text("x", encoding="utf-8")
+    (tmp_path / "adir").mkdir()
+    subst = {"spec": str(spec), "random": str(ROOT / "specs" / "formation_random.yaml"),
+             "file": str(tmp_path / "afile"), "dir": str(tmp_path / "adir")}
+    argv = [a.format(**subst) for a in args]
+    rc, err = _run([*argv, ""], capsys)
+    assert rc == 2, err
+    assert f"argument {option}: an empty path" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "spec.yaml"]
+    rc, err = _run([*argv, wrong.format(**subst)], capsys)
+    assert rc == 2 and message.format(**subst) in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "spec.yaml"]

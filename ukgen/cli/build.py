@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ukgen.cli.main import command
+from ukgen.cli.main import command, path_arg
 from ukgen.codegen.build import BACKENDS, TARGETS
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir
@@ -25,7 +25,7 @@ def parse_targets(text: str) -> tuple[str, ...]:
 
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("specs", nargs="+", help="spec files (YAML)")
-    p.add_argument("-o", "--out", default="generated", help="output folder (default generated/)")
+    p.add_argument("-o", "--out", type=path_arg, default="generated", help="output folder (default generated/)")
     p.add_argument("--target", type=parse_targets, default=None,
                    help="comma-separated targets: c, numpy (default both; c with --backend casadi)")
     p.add_argument("--precision", choices=["double", "float"], default="double")

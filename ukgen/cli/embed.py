@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from ukgen.cli.main import command, positive_int
+from ukgen.cli.main import command, path_arg, positive_int
 from ukgen.core.fsutil import check_output_dir
 from ukgen.embedded.check import embed_check, format_report
 from ukgen.spec.floatrange import check_float_range
@@ -21,7 +21,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--states", type=positive_int, default=32, help="valid states the QEMU run evaluates (default 32)")
     p.add_argument("--no-qemu", action="store_true", help="only build and analyse, do not run on QEMU")
-    p.add_argument("--keep", metavar="DIR", help="build in DIR and keep the image, map, .su and .ci files")
+    p.add_argument("--keep", type=path_arg, metavar="DIR", help="build in DIR and keep the image, map, .su and .ci files")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -51,6 +51,14 @@ def positive_int(text: str) -> int:
     return _int_at_least(text, 1, "positive")
 
 
+def path_arg(text: str) -> str:
+    """argparse type of a path option (``--out``, ``--keep``, ``--mjcf``): not empty. ``''`` would silently
+    become the current folder (``Path('')`` is ``.``), or for ``scaffold -o ''`` standard output."""
+    if text == "":
+        raise argparse.ArgumentTypeError("an empty path (give a name)")
+    return text
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     try:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ukgen.cli.main import command, positive_int
+from ukgen.cli.main import command, path_arg, positive_int
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_file, write_file
 from ukgen.core.limits import MAX_ROBOTS
@@ -39,7 +39,7 @@ def _add(p: argparse.ArgumentParser) -> None:
     f.add_argument("--model", choices=list(MODELS), default="point",
                    help="point: point masses pushed by forces (default); unicycle: differential-drive robots "
                         "(issue 17 shorthand: wheel torques, no slip, rows on the reference point; --dim 2)")
-    f.add_argument("-o", "--out", help="output file (default: standard output)")
+    f.add_argument("-o", "--out", type=path_arg, help="output file (default: standard output)")
     f.add_argument("--name", help="spec name (default formation_<topology>_<N>_<dim>d)")
 
 
@@ -48,10 +48,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.robots > MAX_ROBOTS:  # the spec loader's limit: a larger scaffold would not load
         raise UkgenError(f"--robots {args.robots}: a formation has at most {MAX_ROBOTS} robots "
                          "(see 'Limits' in the README)")
-    if args.out:
+    if args.out is not None:
         check_output_file(args.out)
     text = scaffold_formation(args.robots, args.topology, args.dim, args.name, args.model)
-    if args.out:
+    if args.out is not None:
         write_file(args.out, text)
         print(f"wrote {args.out}", file=sys.stderr)
     else:

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ukgen.cli.main import command, nonnegative_int, positive_float, positive_int
+from ukgen.cli.main import command, nonnegative_int, path_arg, positive_float, positive_int
 from ukgen.core.fsutil import check_output_dir, staged_folder
 
 
@@ -34,7 +34,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="a plant passes when max ||beta|| after the transient is <= this (default 1e-2)")
     p.add_argument("--worst", type=_count, default=0, metavar="K",
                    help="re-simulate the K worst plants in full (trajectory CSV + the usual PNGs)")
-    p.add_argument("--out", default=None, help="output folder (default out/<name>_sweep/)")
+    p.add_argument("--out", type=path_arg, default=None, help="output folder (default out/<name>_sweep/)")
     p.add_argument("--no-plots", action="store_true", help="write only the CSVs and summary.json")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar over chunks on stderr (default: when stderr is a terminal)")

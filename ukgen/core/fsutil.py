@@ -47,6 +47,45 @@ def describe(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+def read_problem(exc: OSError, path: str | Path | None = None) -> str:
+    """Why a file could not be opened for reading, in words (no errno noise): ``is a directory, not a
+    file``, ``no such file``, ``permission denied`` ..."""
+    if isinstance(exc, IsADirectoryError):
+        return "is a directory, not a file"
+    if isinstance(exc, NotADirectoryError):
+        return "no such file (a part of its path is a file, not a folder)"
+    if isinstance(exc, FileNotFoundError):
+        if path is not None and os.path.islink(path):
+            return "no such file (a symbolic link to a missing file)"
+        return "no such file"
+    if isinstance(exc, PermissionError):
+        return "permission denied"
+    return describe(exc)
+
+
+def input_file_problem(path: str | Path) -> str | None:
+    """Why ``path`` cannot be read as a file (an empty path, a directory, missing, unreadable), or None.
+    (An empty string is not the current folder here: ``Path('')`` would silently be ``.``.)"""
+    if str(path) == "":
+        return "the path is empty"
+    if os.path.isdir(path):  # os.open opens a directory read-only without complaint
+        return "is a directory, not a file"
+    try:  # non-blocking: a FIFO without a writer must not hang the check
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        return read_problem(exc, path)
+    os.close(fd)
+    return None
+
+
+def check_input_file(path: str | Path, what: str = "input file") -> Path:
+    """``Path(path)``, or an :class:`UkgenError` ``'<what> <path>: <why>'`` (see :func:`input_file_problem`)."""
+    why = input_file_problem(path)
+    if why:
+        raise UkgenError(f"{what} {str(path) or repr('')}: {why}")
+    return Path(path)
+
+
 def ensure_dir(path: str | Path, what: str = "output folder") -> Path:
     """Create folder ``path`` (and its parents) if needed; an OutputError if it is not a usable folder."""
     path = Path(path)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ukgen.spec.reserved import reserved_name_reason, reserved_spec_name_reason
 from ukgen.core.errors import Location, SpecError
+from ukgen.core.fsutil import read_problem
 from ukgen.spec.expr import CONSTANTS, FUNCTIONS, Expr
 from ukgen.core.limits import (MAX_COORDINATES, MAX_FILE_BYTES, MAX_PARAMETERS, MAX_PHI_HAT, MAX_ROBOTS,
                      MAX_SIMULATION_STEPS)
@@ -137,12 +138,14 @@ class Spec:
 
 def load_spec(path: str | Path) -> Spec:
     """Read and check a spec file (at most :data:`ukgen.core.limits.MAX_FILE_BYTES`, UTF-8)."""
+    if str(path) == "":  # Path('') is '.', the current folder: say what was given
+        raise SpecError("cannot read spec: the path is empty", Location("''"))
     p = Path(path)
     try:
         with p.open("rb") as fh:
             raw = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise SpecError(f"cannot read spec: {exc}", Location(str(path))) from None
+    except OSError as exc:  # a directory, a missing or unreadable file: in words, without the errno
+        raise SpecError(f"cannot read spec: {read_problem(exc, p)}", Location(str(path))) from None
     if len(raw) > MAX_FILE_BYTES:
         raise SpecError(f"cannot read spec: larger than {MAX_FILE_BYTES} bytes (see 'Limits' in the README)",
                         Location(str(path)))
