@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ukgen.analysis.check.run import precheck_line
-from ukgen.cli.main import command, positive_float
+from ukgen.cli.main import command, path_arg, positive_float
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
 from ukgen.sim.report import summary_lines, write_outputs
@@ -26,7 +26,7 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=["builtin", "mujoco"], default=None,
                    help="builtin: the spec's own true plant (default); mujoco: a MuJoCo model (--mjcf, or "
                         "simulation.mujoco.model in the spec) as an independent physics plant")
-    p.add_argument("--mjcf", default=None, metavar="MODEL.xml",
+    p.add_argument("--mjcf", type=path_arg, default=None, metavar="MODEL.xml",
                    help="the MuJoCo model (MJCF) for --plant mujoco (implies it); the spec's simulation.mujoco.map "
                         "still applies")
     p.add_argument("--integrator", choices=list(INTEGRATORS), default="rk4",
@@ -34,7 +34,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                         "controller evaluated inside the right-hand side (default rk4)")
     p.add_argument("--drop", nargs="+", action="extend", default=[], metavar="NAME",
                    help="remove these constraints before generating the controller (all of them: tau = 0)")
-    p.add_argument("--out", default=None, help="output folder (default out/<name>/)")
+    p.add_argument("--out", type=path_arg, default=None, help="output folder (default out/<name>/)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 when any event happened or the run did not complete")
     p.add_argument("--no-compare", action="store_true",

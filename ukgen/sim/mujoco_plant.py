@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ukgen.core.errors import UkgenError
+from ukgen.core.fsutil import check_input_file
 from ukgen.sim.integrators import Stop
 from ukgen.sim.mujoco_map import CoordinateMap, build_map
 from ukgen.sim.result import TRANSIENT_FRACTION
@@ -44,9 +45,7 @@ def import_mujoco():
 def load_model(path: str | Path):
     """An ``MjModel`` from an MJCF file; MuJoCo's own complaint names the file."""
     mujoco = import_mujoco()
-    p = Path(path)
-    if not p.is_file():
-        raise UkgenError(f"MuJoCo model {p}: no such file")
+    p = check_input_file(path, "MuJoCo model")  # a directory, no such file, permission denied, an empty path
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as exc:
