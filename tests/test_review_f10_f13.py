@@ -246,10 +246,26 @@ def test_unreadable_spec_says_permission_denied(tmp_path, capsys, monkeypatch):
     assert rc == 2 and err == f"ukgen: error: {spec}: cannot read spec: permission denied\n", err
 
 
+def test_mjcf_directory_is_not_no_such_file(tmp_path, capsys):
+    """``simulate --mjcf DIR`` said 'no such file'; an empty --mjcf became '.'."""
+    pytest.importorskip("mujoco")
+    spec = ROOT / "specs" / "coupled_carts.yaml"
+    (tmp_path / "model").mkdir()
+    out = ["--out", str(tmp_path / "o"), "--no-plots"]
+    rc, err = _run(["simulate", str(spec), "--mjcf", str(tmp_path / "model"), *out], capsys)
+    assert rc == 2 and f"{tmp_path / 'model'}: is a directory, not a file" in err, err
+    rc, err = _run(["simulate", str(spec), "--mjcf", str(tmp_path / "nope.xml"), *out], capsys)
+    assert rc == 2 and "nope.xml: no such file" in err, err
+    rc, err = _run(["simulate", str(spec), "--mjcf", "", *out], capsys)
+    assert rc == 2 and "--mjcf: an empty path" in err, err
+
+
 # --------------------------------------------------------------------------- F13c: output paths
 OUTPUT_CASES = {
     "build": (["build", "{spec}", "--target", "numpy", "-o"], "-o/--out",
               "{file}", "output folder {file}: {file} is a file, not a folder"),
+    "simulate": (["simulate", "{spec}", "--t-final", "0.01", "--no-plots", "--out"], "--out",
+                 "{file}/sub", "output folder {file}/sub: {file} is a file, not a folder"),
     "sweep": (["sweep", "{random}", "--samples", "1", "--t-final", "0.01", "--no-plots", "--out"], "--out",
               "{file}", "output folder {file}: {file} is a file, not a folder"),
     "scaffold": (["scaffold", "formation", "--robots", "3", "-o"], "-o/--out", "{dir}", "output file {dir}: is a folder"),
@@ -278,3 +294,15 @@ def test_output_path_empty_or_of_the_wrong_kind(tmp_path, capsys, monkeypatch, c
     rc, err = _run([*argv, wrong.format(**subst)], capsys)
     assert rc == 2 and message.format(**subst) in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile", "spec.yaml"]
+
+
+# --------------------------------------------------------------------------- same class, found while testing
+def test_empty_name_and_scheduler_are_errors(tmp_path, capsys):
+    """``scaffold --name ''`` silently used the default name; ``sweep --scheduler ''`` reached dask, which said
+    'missing port number in address'. Both are argument errors now (exit 2)."""
+    rc, err = _run(["scaffold", "formation", "--robots", "3", "--name", "", "-o", str(tmp_path / "s.yaml")], capsys)
+    assert rc == 2 and "spec name '' is not an identifier" in err, err
+    assert not (tmp_path / "s.yaml").exists()
+    rc, err = _run(["sweep", str(ROOT / "specs" / "formation_random.yaml"), "--samples", "1", "--engine", "dask",
+                    "--scheduler", "", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and "argument --scheduler: an empty address" in err, err

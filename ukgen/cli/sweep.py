@@ -13,6 +13,13 @@ def _count(text: str) -> int:
     return 0 if text == "0" else positive_int(text)
 
 
+def _address(text: str) -> str:
+    """``--scheduler``: not empty (dask would say 'missing port number in address' of nothing)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty address (give the scheduler's tcp://host:port)")
+    return text
+
+
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", help="spec file (YAML) with uncertainty.random (and optionally uncertainty.initial)")
     p.add_argument("--samples", type=positive_int, required=True, help="number of sampled plants N")
@@ -22,7 +29,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="local: in this process (default); dask: a LocalCluster of --workers processes, or the "
                         "cluster at --scheduler")
     p.add_argument("--workers", type=positive_int, default=None, help="dask LocalCluster worker processes")
-    p.add_argument("--scheduler", default=None, metavar="ADDR",
+    p.add_argument("--scheduler", type=_address, default=None, metavar="ADDR",
                    help="address of a running dask scheduler (tcp://host:port)")
     p.add_argument("--chunk", type=positive_int, default=None,
                    help="plants integrated together in one batch (default 1000 locally; on dask about N / (4 K))")

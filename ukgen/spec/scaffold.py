@@ -247,7 +247,8 @@ def scaffold_formation(n_robots: int, topology: str = "chain", dim: int = 2, nam
     if model == "unicycle" and dim != 2:
         raise UkgenError("unicycle robots move in the plane: use --dim 2")
     pos, edges = formation_layout(n_robots, topology, dim)
-    name = name or (f"formation_{topology}_{n_robots}_{dim}d" + ("_unicycle" if model == "unicycle" else ""))
+    if name is None:  # an empty name is refused below, not replaced by the default
+        name = f"formation_{topology}_{n_robots}_{dim}d" + ("_unicycle" if model == "unicycle" else "")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):  # keeps the YAML below well-formed
         raise UkgenError(f"spec name {name!r} is not an identifier (letters, digits, underscores)")
     _check_name(name)
