@@ -306,3 +306,24 @@ def test_empty_name_and_scheduler_are_errors(tmp_path, capsys):
     rc, err = _run(["sweep", str(ROOT / "specs" / "formation_random.yaml"), "--samples", "1", "--engine", "dask",
                     "--scheduler", "", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "argument --scheduler: an empty address" in err, err
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("simulation: {", "---\na: 1\n...\nsimulation: {",
+     ":{doc}:1: invalid YAML: a spec is a single YAML document, but a second one starts here"),
+    ("  m: 1.0\n  w: 2.0\n", "  m: 2001-12-14\n  w: 2.0\n",
+     ":4:6: parameters.m: expected a number, got date 2001-12-14 (YAML reads an unquoted yyyy-mm-dd as a date)"),
+    ("  m: 1.0\n  w: 2.0\n", "  m: !!binary aGVsbG8=\n  w: 2.0\n", ":4:6: parameters.m: expected a number, got bytes (!!binary data)"),
+    ("parameters:\n  m: 1.0\n  w: 2.0\n", "parameters: !!set {m, w}\n", ":3:13: parameters: expected a mapping, got a set"),
+])
+def test_yaml_oddities_are_named_in_words(tmp_path, capsys, old, new, message):
+    """A second YAML document was 'but found another document'; a date, binary data or a set were named by their
+    Python type alone ('got date', 'got bytes', 'got CommentedSet')."""
+    text = SYSTEM.format(**SYSTEM_OK)
+    assert old in text
+    spec = tmp_path / "odd.yaml"
+    text = text.replace(old, new, 1)
+    spec.write_text(text, encoding="utf-8")
+    rc, err = _run(["derive", str(spec)], capsys)
+    doc = text.splitlines().index("---") + 1 if "---" in text else 0
+    assert rc == 2 and err.startswith(f"ukgen: error: {spec}{message.format(doc=doc)}"), err

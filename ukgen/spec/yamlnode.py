@@ -1,7 +1,9 @@
 """Reading YAML with positions: every value knows its file, line, column and key path."""
 from __future__ import annotations
 
+import datetime
 import keyword
+from collections.abc import Set as AbstractSet
 import math
 import re
 from fractions import Fraction
@@ -79,6 +81,8 @@ def load_yaml(text: str, filename: str) -> "Node":
         line = mark.line + 1 if mark is not None else None
         col = mark.column + 1 if mark is not None else None
         problem = getattr(exc, "problem", None) or f"{type(exc).__name__}: {exc}"[:200]
+        if problem == "but found another document":  # ruamel's words after 'expected a single document'
+            problem = "a spec is a single YAML document, but a second one starts here ('---' or '...')"
         if line is None:
             line, col = _position_of(exc, text)
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
@@ -364,4 +368,10 @@ def _kind(v: Any) -> str:
         return f"the string {str(v)!r}"[:80]
     if isinstance(v, (int, float)):
         return f"the number {v}"
+    if isinstance(v, AbstractSet):
+        return "a set (!!set)"
+    if isinstance(v, (bytes, bytearray)):
+        return "bytes (!!binary data)"
+    if isinstance(v, (datetime.date, datetime.datetime)):
+        return f"date {v} (YAML reads an unquoted yyyy-mm-dd as a date)"
     return type(v).__name__
