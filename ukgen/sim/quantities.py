@@ -263,7 +263,13 @@ def reported_pairs(robots: list[str], band_pairs: list[tuple[int, int]]) -> list
 
 def pair_extremes(t: np.ndarray, Q: np.ndarray, robots: list[str], dim: int) -> dict | None:
     """min and max of ``|p_i - p_j|`` over every robot pair and sample, with the pair and time,
-    computed in chunks of samples (vectorised, never all pairs x samples at once)."""
+    computed in chunks of samples (vectorised, never all pairs x samples at once).
+
+    Within a chunk the squared distances are formed one offset ``j - i`` at a time (contiguous slices, no
+    gather of the i < j pairs), with the same operations as the pair-by-pair form (``dx*dx + dy*dy``, axes
+    in order), so the extremes are the same values; the first sample reaching the chunk's extreme is then
+    searched pair by pair in the i < j order, so ties resolve as before (first sample, then first pair).
+    A chunk with a NaN distance is done pair by pair (``nanargmin`` / ``nanargmax``)."""
     r = len(robots)
     if r < 2 or len(t) == 0:
         return None
@@ -271,16 +277,43 @@ def pair_extremes(t: np.ndarray, Q: np.ndarray, robots: list[str], dim: int) -> 
     P = Q[:, :r * dim].reshape(len(Q), r, dim)
     step = max(1, _CHUNK_BYTES // (8 * len(iu) * (dim + 1)))
     best = {"min": (np.inf, 0, 0), "max": (-np.inf, 0, 0)}
-    for a in range(0, len(t), step):
-        D2 = np.zeros((len(P[a:a + step]), len(iu)))
-        for k in range(dim):  # only the pairs i < j, one axis at a time; the square root only at the extremes
-            X = np.ascontiguousarray(P[a:a + step, :, k])
-            diff = X[:, iu] - X[:, ju]
+
+    def pairwise(X: list[np.ndarray], rows) -> np.ndarray:  # every i < j pair of the samples ``rows``
+        D2 = np.zeros((len(X[0][rows]), len(iu)))
+        for k in range(dim):  # one axis at a time; the square root only at the extremes
+            diff = X[k][rows][:, iu] - X[k][rows][:, ju]
             D2 += diff * diff
-        lo, hi = (np.nanargmin, np.nanargmax) if np.isnan(D2).any() else (np.argmin, np.argmax)
-        with np.errstate(invalid="ignore"):
-            k_min, k_max = np.unravel_index(lo(D2), D2.shape), np.unravel_index(hi(D2), D2.shape)
-        d_min, d_max = float(np.sqrt(D2[k_min])), float(np.sqrt(D2[k_max]))
+        return D2
+
+    for a in range(0, len(t), step):
+        X = [np.ascontiguousarray(P[a:a + step, :, k]) for k in range(dim)]
+        m = len(X[0])
+        lo_o, hi_o = np.empty((r - 1, m)), np.empty((r - 1, m))
+        finite = True
+        for o in range(1, r):  # the pairs (i, i + o)
+            D = X[0][:, :r - o] - X[0][:, o:]
+            D *= D  # 0 + dx*dx in the pairwise form: the same value
+            for k in range(1, dim):
+                diff = X[k][:, :r - o] - X[k][:, o:]
+                diff *= diff
+                D += diff
+            if np.isnan(D).any():
+                finite = False
+                break
+            lo_o[o - 1], hi_o[o - 1] = D.min(axis=1), D.max(axis=1)
+        if finite:
+            per_lo, per_hi = lo_o.min(axis=0), hi_o.max(axis=0)
+            s_min, s_max = int(np.argmin(per_lo)), int(np.argmax(per_hi))
+            k_min = (s_min, int(np.argmin(pairwise(X, slice(s_min, s_min + 1))[0])))
+            k_max = (s_max, int(np.argmax(pairwise(X, slice(s_max, s_max + 1))[0])))
+            v_min, v_max = per_lo[s_min], per_hi[s_max]
+        else:
+            D2 = pairwise(X, slice(None))
+            lo, hi = (np.nanargmin, np.nanargmax) if np.isnan(D2).any() else (np.argmin, np.argmax)
+            with np.errstate(invalid="ignore"):
+                k_min, k_max = np.unravel_index(lo(D2), D2.shape), np.unravel_index(hi(D2), D2.shape)
+            v_min, v_max = D2[k_min], D2[k_max]
+        d_min, d_max = float(np.sqrt(v_min)), float(np.sqrt(v_max))
         if d_min < best["min"][0]:
             best["min"] = (d_min, a + int(k_min[0]), int(k_min[1]))
         if d_max > best["max"][0]:
