@@ -226,9 +226,14 @@ def csv_columns(res: SimulationResult) -> tuple[list[str], list[np.ndarray]]:
     return cols, [np.asarray(p).reshape(len(res.t), -1) for p in parts]
 
 
-def write_csv(res: SimulationResult, path: str | Path, chunk_rows: int = CSV_CHUNK_ROWS) -> None:
+def write_csv(res: SimulationResult, path: str | Path, chunk_rows: int = CSV_CHUNK_ROWS,
+              fast: bool | None = None) -> None:
     """trajectory.csv: a header line, then one line per sample, every value ``%.12g`` except the integer
-    status; written in chunks of ``chunk_rows`` samples (memory: one chunk of text at a time)."""
+    status; written in chunks of ``chunk_rows`` samples (memory: one chunk of text at a time).
+
+    The values are formatted by the C formatter of :mod:`ukgen.sim.csv_format` (the same bytes, ~10x
+    faster) when it can be compiled and the status column holds integers; else (or with ``fast=False``) by
+    Python's ``%`` operator."""
     cols, parts = csv_columns(res)
     widths = [p.shape[1] for p in parts]
     st = sum(widths[:STATUS_PART])  # by position: a column name may repeat in results made outside simulate()
@@ -236,12 +241,21 @@ def write_csv(res: SimulationResult, path: str | Path, chunk_rows: int = CSV_CHU
     n_before, n_after = before, sum(widths) - before - 1
     line = ",".join(["%.12g"] * n_before + ["%d"] + ["%.12g"] * n_after) + "\n"
     status_part = parts_index(cols, widths, st)
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(",".join(cols) + "\n")
+    fmt = None
+    if fast is not False and np.asarray(parts[status_part]).dtype.kind in "iu":
+        from ukgen.sim.csv_format import RowFormatter, formatter
+
+        lib = formatter()
+        fmt = RowFormatter(lib, chunk_rows, sum(widths)) if lib is not None else None
+    with open(path, "w" if fmt is None else "wb", **({"encoding": "utf-8"} if fmt is None else {})) as fh:
+        fh.write((",".join(cols) + "\n") if fmt is None else (",".join(cols) + "\n").encode("utf-8"))
         for a in range(0, len(res.t), chunk_rows):
             block = np.hstack([np.asarray(p[a:a + chunk_rows], dtype=float) if k != status_part else
                                np.zeros((len(p[a:a + chunk_rows]), 1)) for k, p in enumerate(parts)])
             status = np.asarray(parts[status_part][a:a + chunk_rows]).ravel()
+            if fmt is not None:  # POSIX only (the compile cache needs it): no newline translation to lose
+                fh.write(fmt(block, before, status))
+                continue
             rows = block.tolist()
             for r, s_ in zip(rows, status.tolist()):
                 r[before] = int(s_)
@@ -267,10 +281,11 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"trajectory": out / "trajectory.csv", "summary": out / "summary.json"}
-    lap = time.perf_counter()
+    lap, cpu_lap = time.perf_counter(), time.process_time()
     write_csv(res, files["trajectory"])
     summary = dict(res.summary)
     phases = dict(summary.get("wall_time_phases_s", {}))
+    cpu = dict(summary.get("cpu_time_phases_s", {}))
     if compare is not None:
         cs = compare.summary
         summary["without_constraints"] = {
@@ -280,13 +295,18 @@ def write_outputs(res: SimulationResult, out_dir: str | Path, compare: Simulatio
         write_csv(compare, out / "trajectory_without_constraints.csv")
         files["trajectory_without_constraints"] = out / "trajectory_without_constraints.csv"
         phases["run_without_constraints"] = round(sum(compare.summary.get("wall_time_phases_s", {}).values()), 3)
-    phases["csv"] = round(time.perf_counter() - lap, 3)
+        if "cpu_time_phases_s" in compare.summary:
+            cpu["run_without_constraints"] = round(sum(compare.summary["cpu_time_phases_s"].values()), 3)
+    phases["csv"] = round(time.perf_counter() - lap, 3)  # both CSVs
+    cpu["csv"] = round(time.process_time() - cpu_lap, 3)
     if plots:
-        lap = time.perf_counter()
+        lap, cpu_lap = time.perf_counter(), time.process_time()
         files.update(plot_all(res, out, compare))
         phases["plots"] = round(time.perf_counter() - lap, 3)
+        cpu["plots"] = round(time.process_time() - cpu_lap, 3)
     if phases:  # where the command's time went (the whole command: wall_time_total_s)
         summary["wall_time_phases_s"] = phases
+        summary["cpu_time_phases_s"] = cpu
     if started is not None:
         total = round(time.perf_counter() - started, 3)
         summary["wall_time_total_s"] = res.summary["wall_time_total_s"] = total
