@@ -47,7 +47,9 @@ def run_one(N: int, topology: str, controller: str, t_final: float, dt: float | 
         "loop_s": s.get("wall_time_integration_s"), "total_s": s.get("wall_time_total_s"),
         "loop_cpu_s": s.get("cpu_time_integration_s"), "process_cpu_s": s.get("cpu_time_process_s"),
         "peak_rss_gib": after.ru_maxrss / 2 ** 20,  # ru_maxrss in KiB: the largest child so far
-        "phases": s.get("wall_time_phases_s", {}), "events": len(s.get("events", [])),
+        "phases": s.get("wall_time_phases_s", {}), "cpu_phases": s.get("cpu_time_phases_s", {}),
+        "compare_loop_s": (s.get("without_constraints") or {}).get("wall_time_integration_s"),
+        "events": len(s.get("events", [])),
         "csv_mb": csv.stat().st_size / 1e6 if csv.exists() else None,
         "cond_every": s.get("cond_AAT_every"),
         "warnings": [ln for ln in out.stderr.splitlines() if "Warning" in ln],
@@ -69,6 +71,8 @@ def main() -> None:
         a.keep.mkdir(parents=True, exist_ok=True)
     print(f"ukgen simulate of scaffolded {a.topology} formations, --controller {a.controller}, {a.t_final:g} s"
           f"{'' if a.dt is None else f' at dt {a.dt:g}'}; host load {os.getloadavg()[0]:.1f}", flush=True)
+    if a.controller not in ("c", "numpy"):
+        ap.error("--controller is c or numpy")
     for N in (int(x) for x in a.robots.split(",")):
         r = run_one(N, a.topology, a.controller, a.t_final, a.dt, a.keep)
         if r["returncode"] not in (0, 1):
@@ -78,12 +82,18 @@ def main() -> None:
         print(f"N = {N:4d}: wall {r['wall_s']:.1f} s (CPU {r['cpu_s']:.1f} s), integration loop {r['loop_s']:.1f} s, "
               f"wall / loop {ratio:.2f} (target <= 3 at N = 64); peak RSS {r['peak_rss_gib']:.2f} GiB "
               f"(target <= 1); trajectory.csv {r['csv_mb']:.0f} MB; cond(A A^T) every {r['cond_every']} samples; "
-              f"{r['events']} events; matplotlib warnings: {len(r['warnings'])}", flush=True)
+              f"{r['events']} events; matplotlib warnings: {len(r['warnings'])}; host load {os.getloadavg()[0]:.1f} after "
+              f"the run", flush=True)
         if r["loop_cpu_s"]:
             print(f"         CPU: ukgen process {r['process_cpu_s']:.1f} s (without gcc), integration loop "
                   f"{r['loop_cpu_s']:.1f} s, ratio {r['process_cpu_s'] / r['loop_cpu_s']:.2f}", flush=True)
         if r["phases"]:
-            print("         phases (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["phases"].items()), flush=True)
+            print("         phases (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["phases"].items())
+                  + (f"; the run without constraints' own loop {r['compare_loop_s']:.2f}" if r["compare_loop_s"] else ""),
+                  flush=True)
+        if r["cpu_phases"]:
+            print("         CPU phases (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_phases"].items()),
+                  flush=True)
         for w in r["warnings"][:3]:
             print(f"         {w.strip()}")
 

@@ -73,15 +73,18 @@ def _run(args: argparse.Namespace) -> int:
                           integrator=args.integrator, drop=args.drop, progress=None, plant=plant,
                           tau_limit=args.tau_limit)
     inner = res.summary.setdefault("wall_time_phases_s", {})
+    inner_cpu = res.summary.setdefault("cpu_time_phases_s", {})
     # loading, the precheck, the derivation and the code generation (System does them before the run)
     res.summary["wall_time_phases_s"] = {
         "load_derive_generate": round(time.perf_counter() - started - sum(inner.values()), 3), **inner}
+    res.summary["cpu_time_phases_s"] = {  # from the process start: imports included
+        "load_derive_generate": round(time.process_time() - sum(inner_cpu.values()), 3), **inner_cpu}
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:
         compare = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
                                   integrator=args.integrator, drop=res.constraints + res.dropped, progress=False,
-                                  plant=plant)
+                                  plant=plant, vectorized_plant=True)
     out = Path(args.out) if args.out else Path("out") / res.name
     check_output_dir(out)
     with staged_folder(out) as stage:  # all files appear together (or none), never through a symlink

@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
+from ukgen.sim.vector_eval import vectorize_lambdified
 from ukgen.symbolic.derivation import Derivation
 
 
 class Plant:
     """``q'' = (Mb + dM)^-1 (tau - (Cb + dC) q' - Gb - dG - fb - df)`` at nominal parameter values."""
 
-    def __init__(self, d: Derivation, random_values: dict[str, float] | None = None) -> None:
+    def __init__(self, d: Derivation, random_values: dict[str, float] | None = None,
+                 vectorized: bool = False) -> None:
         self.n = d.model.n
         subs = {d.params[k]: v for k, v in d.model.parameters.items()}
         # uncertainty.random at its nominal values, or at one sweep sample's values
@@ -23,11 +25,23 @@ class Plant:
         args = [d.t, *d.q, *d.qd]
         self._M = sp.lambdify(args, Mt, "numpy", cse=True)
         self._F = sp.lambdify(args, Ft, "numpy", cse=True)
+        #: ``vectorized``: F by NumPy array operations across its entries, bit-identical to the lambdified
+        #: function (ukgen.sim.vector_eval; None when its source form is not supported)
+        self._Fv = vectorize_lambdified(self._F, 2 * self.n) if vectorized else None
         self._Minv = None
         if not Mt.free_symbols:  # constant true mass matrix: factor once
             M0 = np.array(Mt.tolist(), dtype=float)
             if np.all(np.isfinite(M0)) and np.linalg.matrix_rank(M0) == self.n:
                 self._Minv = np.linalg.inv(M0)
+
+    def vectorized(self) -> "Plant":
+        """This plant with F evaluated by array operations across its entries (bit-identical; a shallow copy
+        that shares the lambdified functions)."""
+        import copy
+
+        other = copy.copy(self)
+        other._Fv = vectorize_lambdified(self._F, 2 * self.n)
+        return other
 
     def mass(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return np.asarray(self._M(t, *q, *qd), dtype=float).reshape(self.n, self.n)
@@ -35,7 +49,10 @@ class Plant:
     def accel(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The true acceleration; NaN when the true mass matrix is singular or a value is not finite."""
         with np.errstate(all="ignore"):
-            F = np.asarray(self._F(t, *q, *qd), dtype=float).reshape(self.n)
+            if self._Fv is not None and type(t) is float and q.dtype == qd.dtype == np.float64:
+                F = self._Fv(t, q, qd)
+            else:
+                F = np.asarray(self._F(t, *q, *qd), dtype=float).reshape(self.n)
             if self._Minv is not None:
                 return self._Minv @ (tau - F)
             M = self.mass(t, q, qd)

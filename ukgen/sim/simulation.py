@@ -220,7 +220,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
              progress: bool | None = None, cond_limit: float = DEFAULT_COND_LIMIT,
              arrival_tol: float = DEFAULT_ARRIVAL_TOL, rtol: float = 1e-8, atol: float = 1e-10,
              derivation: Derivation | None = None, ctrl=None, plant=None,
-             tau_limit: float | None = None) -> SimulationResult:
+             tau_limit: float | None = None, vectorized_plant: bool = False) -> SimulationResult:
     """Simulate the true plant of a spec in closed loop with its generated controller.
 
     ``drop`` names constraints to remove before generating the controller (all of them:
@@ -252,7 +252,8 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     drop = list(dict.fromkeys(drop))
     all_names = [c.name for c in spec.constraints]
     phases: dict[str, float] = {}
-    lap = time.perf_counter()
+    cpu: dict[str, float] = {}  # the same phases in CPU seconds of the process (steadier on a loaded host)
+    lap, cpu_lap = time.perf_counter(), time.process_time()
     if ctrl is None:
         if drop:
             # every constraint dropped (the run without constraints): tau = 0, no spec text to rewrite
@@ -270,9 +271,14 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
                          f"({spec.n} coordinates, {len(active)} active constraints)")
     builtin = plant is None
     phases["generate_controller"] = time.perf_counter() - lap
-    lap = time.perf_counter()
-    plant = cached(d, "plant", lambda: NaturalPlant(d) if is_actuated(d) else Plant(d)) if builtin else plant
+    cpu["generate_controller"] = time.process_time() - cpu_lap
+    lap, cpu_lap = time.perf_counter(), time.process_time()
+    if builtin and vectorized_plant and not is_actuated(d):  # F by array operations, bit-identical (vector_eval)
+        plant = cached(d, "plant_vectorized", lambda: cached(d, "plant", lambda: Plant(d)).vectorized())
+    elif builtin:
+        plant = cached(d, "plant", lambda: NaturalPlant(d) if is_actuated(d) else Plant(d))
     phases["plant_setup"] = time.perf_counter() - lap
+    cpu["plant_setup"] = time.process_time() - cpu_lap
     n = spec.n
     q0 = np.array(sim.q0, dtype=float)
     qd0 = np.array(sim.qd0 if sim.qd0 is not None else [0.0] * n, dtype=float)
@@ -291,6 +297,7 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     runtime = time.perf_counter() - t0
     cpu_loop = time.process_time() - cpu0  # on a loaded host the CPU time is the steadier figure
     phases["integration"] = runtime
+    cpu["integration"] = cpu_loop
 
     t = np.array([r[0] for r in rec])
     Y = np.array([r[1] for r in rec]).reshape(len(rec), 2 * n + nalpha)
@@ -357,7 +364,9 @@ def simulate(spec_path: Spec | str | Path, controller: str = "numpy", t_final: f
     res.summary = summarize(res)
     res.summary.update(extra)
     phases["post_processing"] = time.perf_counter() - t0 - runtime
+    cpu["post_processing"] = time.process_time() - cpu0 - cpu_loop
     res.summary["wall_time_phases_s"] = {k: round(v, 3) for k, v in phases.items()}
+    res.summary["cpu_time_phases_s"] = {k: round(v, 3) for k, v in cpu.items()}
     res.summary["cpu_time_integration_s"] = round(cpu_loop, 3)
     if not builtin:
         res.summary.update(plant.summary())  # 'plant', 'mujoco' (or the plant's own key), 'sampling'
