@@ -17,7 +17,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ukgen.core.errors import Location
+from ukgen.core.errors import Location, SpecError
+from ukgen.core.fsutil import input_file_problem
 from ukgen.spec.yamlnode import Node
 
 #: ``joint:NAME`` or ``body:NAME:x|y|yaw`` (a coordinate's state)
@@ -43,6 +44,16 @@ class MujocoSection:
     forces: dict[str, MapEntry] = field(default_factory=dict)
     location: Location | None = None
     path: str = ""
+    model_location: Location | None = None  # where simulation.mujoco.model was written
+
+    def check_model(self) -> None:
+        """A located :class:`SpecError` if the spec's model path cannot be read as a file (a directory,
+        missing, unreadable): ``file:line:col: simulation.mujoco.model: MuJoCo model PATH: is a directory ...``."""
+        if self.model_path is None:
+            return
+        why = input_file_problem(self.model_path)
+        if why:
+            raise SpecError(f"MuJoCo model {self.model_path}: {why}", self.model_location, f"{self.path}.model")
 
 
 def _entries(node: Node, keys: list[str] | None, pattern: re.Pattern, what: str) -> dict[str, MapEntry]:
@@ -71,6 +82,7 @@ def parse_mujoco_section(node: Node, coordinates: list[str]) -> MujocoSection:
             raise m["model"].error("an empty model path")
         p = Path(sec.model)
         sec.model_path = p if p.is_absolute() else Path(node.file).parent / p
+        sec.model_location = m["model"].loc
     if "map" in m and m["map"].value is not None:
         mm = m["map"].mapping(optional=["coordinates", "forces"])
         if "coordinates" in mm:
