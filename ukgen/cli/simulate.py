@@ -11,7 +11,7 @@ from ukgen.cli.main import command, path_arg, positive_float
 from ukgen.core.errors import UkgenError
 from ukgen.core.fsutil import check_output_dir, staged_folder
 from ukgen.sim.report import summary_lines, write_outputs
-from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS
+from ukgen.sim.simulation import CONTROLLERS, INTEGRATORS, generated_controller, simulate
 from ukgen.system import load
 
 
@@ -69,9 +69,12 @@ def _run(args: argparse.Namespace) -> int:
     line = precheck_line(system, args.drop)  # fast path of `ukgen check`: initial and steady state
     if line:
         print(line, flush=True)
-    res = system.simulate(controller=args.controller, t_final=args.t_final, dt=args.dt,
-                          integrator=args.integrator, drop=args.drop, progress=None, plant=plant,
-                          tau_limit=args.tau_limit)
+    # the controller's generated files from the per-user cache when this spec was generated before by this
+    # ukgen (ukgen.sim.gencache, keyed by content); with --drop, simulate() generates the reduced one
+    ctrl = None if args.drop else generated_controller(system.spec, args.controller, system=system)
+    res = simulate(system.spec, controller=args.controller, t_final=args.t_final, dt=args.dt,
+                   integrator=args.integrator, drop=args.drop, progress=None, plant=plant,
+                   tau_limit=args.tau_limit, derivation=system.derive(), ctrl=ctrl)
     inner = res.summary.setdefault("wall_time_phases_s", {})
     inner_cpu = res.summary.setdefault("cpu_time_phases_s", {})
     # loading, the precheck, the derivation and the code generation (System does them before the run)

@@ -167,20 +167,27 @@ def _check_column_names(spec: Spec) -> None:
                          "'s', or a coordinate 'status'): rename them")
 
 
-def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = "spec.yaml"):
+def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = "spec.yaml", system=None):
     """Generate the controller for a spec (a loaded :class:`Spec`, or spec text) and load it.
 
     ``kind`` is ``numpy`` (the generated module, imported) or ``c`` (the generated C,
-    compiled with the system compiler by :class:`ukgen.codegen.runtime.CController`).
+    compiled with the system compiler by :class:`ukgen.codegen.runtime.CController`). The generated files
+    come from the per-user cache of :mod:`ukgen.sim.gencache` when the same spec was generated before by
+    the same ukgen (keyed by content); ``system``: the :class:`ukgen.System` of ``spec``, whose derivation
+    a miss reuses.
     """
     from ukgen.codegen.build import generate_files
     from ukgen.codegen.runtime import compile_controller
+    from ukgen.sim.gencache import generated_files
 
     if kind not in CONTROLLERS:
         raise UkgenError(f"unknown controller {kind!r} ({', '.join(CONTROLLERS)})")
     if not isinstance(spec, Spec):
         spec = parse_spec(spec, filename)
-    return compile_controller(generate_files(spec, targets=("numpy",) if kind == "numpy" else ("c",)), kind)
+    targets = ("numpy",) if kind == "numpy" else ("c",)
+    make = (lambda: system.generate(targets)) if system is not None else (lambda: generate_files(spec, targets=targets))
+    files, _hit = generated_files(spec, targets, make)
+    return compile_controller(files, kind)
 
 
 # ---------------------------------------------------------------------------
