@@ -87,7 +87,7 @@ def _fit(xs: list[float], ys: list[float]) -> float:
     return float(np.polyfit(np.log(xs), np.log(ys), 1)[0]) if len(xs) > 1 else float("nan")
 
 
-def build_table(robots: list[int], topologies: list[str]) -> None:
+def build_table(robots: list[int], topologies: list[str], keep: str | None = None) -> None:
     code = r"""
 import json, sys, time
 from ukgen.spec.loader import load_spec
@@ -153,6 +153,13 @@ int main(void)
         q[i] = q0[i];
         qd[i] = qd0[i];
     }
+#ifdef NCALLS  /* callgrind: a fixed number of calls */
+    for (i = 0; i < NCALLS; ++i) {
+        q[0] = q0[0] + 0 * tau[0];
+        status |= NAME_control(0.0, q, qd, a, &p, tau, beta, ad);
+        sink += tau[0];
+    }
+#else
     for (;;) {  /* calibrate to about 0.3 s */
         clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t0);
         for (i = 0; i < n; ++i) {
@@ -165,14 +172,33 @@ int main(void)
         if (sec > 0.3 || n > 100000000) break;
         n *= 4;
     }
+#endif
     printf("%.6g %d %g\n", sec / n * 1e6, status, sink);
     return 0;
 }
 """
 
 
+def _instructions(folder: Path, name: str, cc: str, calls: int = 3) -> float | None:
+    """Instructions per call of NAME_control (valgrind callgrind, collecting inside NAME_control
+    only, over ``calls`` calls; deterministic and insensitive to the host's load), None without
+    valgrind."""
+    import re
+    import shutil
+
+    if shutil.which("valgrind") is None:
+        return None
+    subprocess.run([cc, "-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L", f"-DNCALLS={calls}", "main.c", f"{name}.o",
+                    "-lm", "-o", "main_cg"], cwd=folder, check=True)
+    out = subprocess.run(["valgrind", "--tool=callgrind", f"--toggle-collect={name}_control",
+                          "--callgrind-out-file=callgrind.out", "./main_cg"], cwd=folder, capture_output=True,
+                         text=True, stdin=subprocess.DEVNULL)
+    m = re.search(r"Collected : (\d+)", out.stderr)
+    return int(m.group(1)) / calls if m else None
+
+
 def percall_table(robots: list[int], topologies: list[str], keep: str | None = None) -> None:
-    from ukgen.codegen.c import emit_c, work_layout
+    from ukgen.codegen.c import emit_c
     from ukgen.spec.loader import load_spec
     from ukgen.spec.scaffold import scaffold_formation
     from ukgen.symbolic.derivation import derive
@@ -186,8 +212,8 @@ def percall_table(robots: list[int], topologies: list[str], keep: str | None = N
             Path(tmp).mkdir(parents=True, exist_ok=True)
         for topo in topologies:
             rows = []
-            print(f"{topo}: N  k  build CPU s  C bytes  gcc -O2 s  solve  WORK bytes  stack bytes  us/call  status",
-                  flush=True)
+            print(f"{topo}: N  k  build CPU s  C bytes  gcc -O2 CPU s (wall)  parts  solve  WORK bytes  stack bytes  "
+                  "us/call  instructions/call  status", flush=True)
             for N in robots:
                 name = f"{topo}{N}"
                 path = Path(tmp) / f"{name}.yaml"
@@ -208,9 +234,13 @@ def percall_table(robots: list[int], topologies: list[str], keep: str | None = N
                 src = src.replace("{QD0}", "{" + ", ".join(repr(float(v)) for v in spec.simulation.qd0) + "}")
                 (folder / "main.c").write_text(src)
                 t0 = time.perf_counter()
+                r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 subprocess.run([cc, "-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L", "-fstack-usage", "-c",
                                 f"{name}.c", "-o", f"{name}.o"], cwd=folder, check=True)
+                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 compile_s = time.perf_counter() - t0
+                compile_cpu = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
+                nparts = sum(files[f"{name}.c"].count(f"PART {t} {name}_") for t in ("void", "int"))
                 subprocess.run([cc, "-std=c99", "-O2", "-D_POSIX_C_SOURCE=200809L", "main.c", f"{name}.o", "-lm",
                                 "-o", "main"], cwd=folder, check=True)
                 su = (folder / f"{name}.su").read_text()
@@ -222,15 +252,23 @@ def percall_table(robots: list[int], topologies: list[str], keep: str | None = N
                     print(f"  {N:5d} {plan.k:5d}  FAILED with the default stack: exit {out.returncode}", flush=True)
                     continue
                 us, status = float(out.stdout.split()[0]), int(out.stdout.split()[1])
-                work = work_layout(plan)["size"] * 8
-                rows.append((N, build_s, c_bytes, us))
-                print(f"  {N:5d} {plan.k:5d} {build_s:10.1f} {c_bytes:9d} {compile_s:8.1f}  {solve:8s} {work:9d} "
-                      f"{stack:10d} {us:9.2f}  {status}", flush=True)
+                work = 8 * int(files[f"{name}.h"].split(f"#define {name.upper()}_WORK_SIZE ")[1].split()[0])
+                ins = _instructions(folder, name, cc)
+                rows.append((N, build_s, c_bytes, us, compile_cpu, ins or float("nan")))
+                print(f"  {N:5d} {plan.k:5d} {build_s:10.1f} {c_bytes:9d} {compile_cpu:8.1f} ({compile_s:.1f}) {nparts:5d}  "
+                      f"{solve:8s} {work:9d} {stack:10d} {us:9.2f}  {ins if ins is None else round(ins)}  {status}",
+                      flush=True)
             if len(rows) > 1:
                 Ns = [r[0] for r in rows]
                 print(f"  exponents in N ({Ns[0]}..{Ns[-1]}): build CPU {_fit(Ns, [r[1] for r in rows]):.2f}, "
-                      f"C size {_fit(Ns, [r[2] for r in rows]):.2f}, per call {_fit(Ns, [r[3] for r in rows]):.2f}",
-                      flush=True)
+                      f"C size {_fit(Ns, [r[2] for r in rows]):.2f}, gcc CPU {_fit(Ns, [r[4] for r in rows]):.2f}, "
+                      f"per call {_fit(Ns, [r[3] for r in rows]):.2f}, instructions per call "
+                      f"{_fit(Ns, [r[5] for r in rows]):.2f}", flush=True)
+                for (n0, *a), (n1, *b) in zip(rows, rows[1:]):
+                    print(f"    {n0}..{n1}: build {_fit([n0, n1], [a[0], b[0]]):.2f}, C size "
+                          f"{_fit([n0, n1], [a[1], b[1]]):.2f}, gcc {_fit([n0, n1], [a[3], b[3]]):.2f}, per call "
+                          f"{_fit([n0, n1], [a[2], b[2]]):.2f}, instructions {_fit([n0, n1], [a[4], b[4]]):.2f}",
+                          flush=True)
 
 
 def simulate_figures(N: int, topology: str, controller: str, t_final: float) -> None:
@@ -267,8 +305,9 @@ def main() -> None:
     elif a.what == "percall":
         percall_table([int(x) for x in (a.robots or "64,256,512,1024").split(",")],
                       a.topology.split(",") if a.topology != "chain,ring,grid" else ["chain", "ring"], a.keep)
+        # grids: N must be a square for a full lattice; `--topology grid --robots 16,64,256`
     elif a.what == "build":
-        build_table([int(x) for x in (a.robots or "4,8,16,32").split(",")], a.topology.split(","))
+        build_table([int(x) for x in (a.robots or "4,8,16,32").split(",")], a.topology.split(","), a.keep)
     else:
         simulate_figures(int(a.robots or 64), a.topology.split(",")[0], a.controller, a.t_final)
 

@@ -256,3 +256,56 @@ def test_numpy_batch_of_one_and_chunks(tmp_path):
     chunked = npm.control(T, Q, QD, a)
     for x, y in zip(whole, chunked):
         assert x.shape == y.shape and np.array_equal(x, y)
+
+
+@pytest.mark.parametrize("N,topology,routine_only", [(6, "chain", False), (4, "grid", False), (5, "ring", True)])
+def test_split_body_equals_one_function(N, topology, routine_only, tmp_path, monkeypatch):
+    """Large bodies are split into parts of at most PART_STATEMENTS statements (lowered here so a
+    small formation splits): the same results bit for bit as the code in one function (control,
+    constraints), -Werror clean with gcc and clang in double and float (on the chain: the same
+    template code), the workspace harness passes under the default stack, and the parts are
+    bounded."""
+    import re
+
+    import ukgen.codegen.c as cgen
+    from ukgen.codegen.build import plan_for
+
+    spec = tmp_path / f"{topology}{N}.yaml"
+    spec.write_text(scaffold_formation(N, topology, 2, f"{topology}{N}"))
+    if routine_only:
+        monkeypatch.setattr(linalg, "MAX_STATEMENTS", 0)
+    plan = plan_for(spec)
+    name = plan.name
+
+    def emit(folder, precision="double"):
+        folder.mkdir()
+        for fn, body in cgen.emit_c(plan, precision).items():
+            (folder / fn).write_text(body)
+        return folder / f"{name}.c"
+
+    c_one = emit(tmp_path / "one")
+    monkeypatch.setattr(cgen, "SPLIT_ABOVE", 0)
+    monkeypatch.setattr(cgen, "PART_STATEMENTS", 40)
+    c_parts = emit(tmp_path / "parts")
+    text = c_parts.read_text()
+    assert cgen.emit_c(plan)[c_parts.name] == text  # deterministic
+    bodies = re.findall(rf"PART (?:void|int) {name}_(?:part|abc)\d+\([^)]*\)\n{{\n(.*?)\n}}\n", text, re.S)
+    assert len(bodies) >= 4 and f"{name}_part0(t, q, qd, alpha_hat, p, v);" in text
+    assert f"{name}_abc0(" in text
+    assert all(len([ln for ln in b.splitlines() if "(void)" not in ln and "return" not in ln]) <= 40 for b in bodies)
+    d = ukgen.derive_file(spec)
+    a_one, a_parts = CController(c_one), CController(c_parts)
+    rng = np.random.default_rng(5)
+    for t, q, qd in valid_states(d, 20, 3):
+        a = list(rng.uniform(0.5, 5, d.phi_hat.shape[0]))
+        r1, r2 = a_one.control(t, q, qd, a), a_parts.control(t, q, qd, a)
+        assert r1[3] == r2[3] and all(np.array_equal(x, y) for x, y in zip(r1[:3], r2[:3]))
+        k1, k2 = a_one.constraints(t, q, qd), a_parts.constraints(t, q, qd)
+        assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(k1, k2))
+    for precision in ("double", "float") if topology == "chain" else ():
+        c_file = emit(tmp_path / precision, precision)
+        for cc in ("gcc", "clang"):
+            out = subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Wdouble-promotion", "-pedantic", "-Werror",
+                                  "-c", str(c_file), "-o", str(c_file.with_suffix(".o"))], capture_output=True, text=True)
+            assert out.returncode == 0, (cc, precision, out.stderr[-3000:])
+    assert compile_harness(c_parts, d.model.spec.simulation.q0, tmp_path).split()[:2] == ["status", "0"]

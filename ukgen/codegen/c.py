@@ -8,13 +8,14 @@ factorisation.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import sympy as sp
 
 from ukgen.synthesis.allocation import ACTUATOR_FLAGS, ALLOC_TOL, JACOBI_EPS, JACOBI_SWEEPS, REALISE_TOL
 from ukgen.synthesis.conditioning import COND_TOL, DAMPING, RANK_TOL
-from ukgen.synthesis.controller import STATUS_FLAGS, Plan, parse_ref, ref
+from ukgen.synthesis.controller import GAIN, STATUS_FLAGS, Plan, parse_ref, ref
 from ukgen.codegen.common import (check_identifiers, environment, fast_paths, header_comment, mass_checks, name_table,
                                   packed_entries, print_statements, shared_patterns, tail_sums)
 from ukgen.codegen.printers import balanced_sum, c_literal, make_printer
@@ -52,9 +53,18 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     temps = [s for s, _ in ck.temps] + [s for s, _ in kk.temps]
     abc_names = name_table(plan, scalar, flat, temps)
     names = name_table(plan, scalar, local, temps)
-    doprint = make_printer("c", names, precision)
-    abc_print = make_printer("c", abc_names, precision)
+    # mass tests that cannot fail (positive numbers at build time) are not emitted, nor their
+    # locals where nothing else reads them (cppcheck: knownConditionTrueFalse, unreadVariable)
+    constant_masses = {m for m in mass_checks(plan) if _positive_constant(plan, m)}
+    read = set().union(*[e.free_symbols for _, e in plan.pre + plan.post + plan.tail])
+    unread = {m for m in constant_masses if m not in read}
+    split = split_body(plan, unread)
     real = f"{plan.name}_real"
+    if split is not None:
+        names.update({s: f"v[{i}]" for s, i in split.slots.items()})
+        number = make_printer("c", {}, precision)
+        names.update({s: f"(({real})({number(e)}))" for s, e in split.constants.items()})
+    doprint = make_printer("c", names, precision)
     decl = "const " + real + " {lhs} = {rhs};"
     assign = "{lhs} = {rhs};"
 
@@ -84,11 +94,6 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
             out.append(fmt.format(lhs=names[lhs], rhs=doprint(rhs)))
         return out
 
-    # mass tests that cannot fail (positive numbers at build time) are not emitted, nor their
-    # locals where nothing else reads them (cppcheck: knownConditionTrueFalse, unreadVariable)
-    constant_masses = {m for m in mass_checks(plan) if _positive_constant(plan, m)}
-    read = set().union(*[e.free_symbols for _, e in plan.pre + plan.post + plan.tail])
-    unread = {m for m in constant_masses if m not in read}
     betas = [names[ref("beta", i)] for i in range(k)]
     lit = "F" if precision == "float" else ""
     suffix = "f" if precision == "float" else ""
@@ -104,18 +109,16 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision, f"the nominal value of {kname!r}") for kname, v in plan.defaults.items()},
         alpha0=[_literal(v, precision, "alpha0") for v in plan.alpha0],
-        ctrl_temps=print_statements(ck.temps, names, doprint, decl),
-        ctrl_out=mixed([st for st in ck.outputs if st[0] not in unread]),
-        abc_temps=print_statements(kk.temps, abc_names, abc_print, decl),
-        abc_out=print_statements(kk.outputs, abc_names, abc_print, assign),
-        stages=_stages(plan, mixed),
-        fast=fast_paths(plan, mixed, doprint),
+        ctrl_temps=[] if split else print_statements(ck.temps, names, doprint, decl),
+        ctrl_out=[] if split else mixed([st for st in ck.outputs if st[0] not in unread]),
+        stages={} if split else _stages(plan, mixed),
+        fast={} if split else fast_paths(plan, mixed, doprint),
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, [m for m in mass_checks(plan) if m not in constant_masses], names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
         rhs_names={S: [names[ref(x, i)] for i in plan.order[S]] for S, x in (("S1", "x"), ("S2", "y"))},
-        tail=mixed(plan.tail),
-        stores=_interleaved_stores(n, betas, plan.nalpha),
+        tail=[] if split else mixed(plan.tail),
+        stores=_interleaved_stores([names[ref("tau", j)] for j in range(n)], betas, plan.nalpha),
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
         + [[(j, names[ref("w", j)]) for j in range(n)]] if runtime_mass else [],
         coordinates=plan.coordinates, constraint_names=plan.constraints,
@@ -123,11 +126,16 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         # plain sums: non-finite if any term is (or on overflow, which the emitted code re-tests)
         input_sum=balanced_sum(["t", *[f"q[{j}]" for j in range(n)], *[f"qd[{j}]" for j in range(n)],
                                 *[f"alpha_hat[{a}]" for a in range(plan.nalpha)]]),
-        output_sum=balanced_sum([f"tau_{j}" for j in range(n)] + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]),
+        output_sum=balanced_sum([names[ref("tau", j)] for j in range(n)]
+                                + [f"alpha_hat_dot_{a}" for a in range(plan.nalpha)]),
         **tail_sums(plan, names),
+        parts=[], nv=0,
     )
+    if split is not None:
+        ctx.update(_split_context(plan, split, names, doprint, real))
+    ctx.update(_constraints_context(plan, abc_names, precision, real))
     ctx.update(_actuator_context(plan, names, doprint, precision, lit, real, ctx))
-    ctx.update(_sparse_context(plan, names, precision, ctx["op_count"]))
+    ctx.update(_sparse_context(plan, names, precision, ctx["op_count"], split.nv if split else 0))
     env = environment()
     return {
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
@@ -155,14 +163,20 @@ def _actuator_context(plan: Plan, names: dict, doprint: Callable[[sp.Expr], str]
                 jacobi_eps=JACOBI_EPS[precision] + lit, jacobi_sweeps=JACOBI_SWEEPS)
 
 
-def _interleaved_stores(n: int, betas: list[str], nalpha: int) -> list[str]:
+def _interleaved_stores(taus: list[str], betas: list[str], nalpha: int) -> list[str]:
     """``tau[0] = ...; beta[0] = ...; alpha_hat_dot[0] = ...; tau[1] = ...`` in turn."""
-    columns = [[f"tau[{j}] = tau_{j};" for j in range(n)], [f"beta[{i}] = {b};" for i, b in enumerate(betas)],
+    columns = [[f"tau[{j}] = {t};" for j, t in enumerate(taus)], [f"beta[{i}] = {b};" for i, b in enumerate(betas)],
                [f"alpha_hat_dot[{a}] = alpha_hat_dot_{a};" for a in range(nalpha)]]
     return [col[r] for r in range(max(map(len, columns))) for col in columns if r < len(col)]
 
 
-def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]) -> dict[str, dict]:
+_STAGE_COMMENTS = {
+    "S2": ("beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)", "u = A^T y, v = Mb u (sparse)"),
+    "S1": ("S1 = A Mb^-1 A^T (sparse)", "p1 = A^T x (sparse)"),
+}
+
+
+def _stage_lists(plan: Plan) -> dict[str, tuple[list[tuple[sp.Symbol, sp.Expr]], list[tuple[sp.Symbol, sp.Expr]]]]:
     """The sparse products around the two solves, in the order that keeps the fewest values live:
     everything but S1, solve S2, u and v; then S1, solve S1, p1 (S1 reuses S2's products). With a
     diagonal Mb there is no u, v or p1: tau comes from x and y directly (``Plan.tail``)."""
@@ -170,16 +184,236 @@ def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[
         r = parse_ref(lhs)
         return r[0] if r is not None else ""
 
-    return {
-        "S2": {"before_comment": "beta = A qd - c, S2 = A A^T, x = b + A Mb^-1 w, y = beta (sparse)",
-               "before": mixed([st for st in plan.pre if kind(st[0]) != "S1"]),
-               "after_comment": "u = A^T y, v = Mb u (sparse)",
-               "after": mixed([st for st in plan.post if kind(st[0]) != "p1"])},
-        "S1": {"before_comment": "S1 = A Mb^-1 A^T (sparse)",
-               "before": mixed([st for st in plan.pre if kind(st[0]) == "S1"]),
-               "after_comment": "p1 = A^T x (sparse)",
-               "after": mixed([st for st in plan.post if kind(st[0]) == "p1"])},
-    }
+    return {"S2": ([st for st in plan.pre if kind(st[0]) != "S1"], [st for st in plan.post if kind(st[0]) != "p1"]),
+            "S1": ([st for st in plan.pre if kind(st[0]) == "S1"], [st for st in plan.post if kind(st[0]) == "p1"])}
+
+
+def _stages(plan: Plan, mixed: Callable[[list[tuple[sp.Symbol, sp.Expr]]], list[str]]) -> dict[str, dict]:
+    """The stages' comments and printed statements (``mixed``: statements -> lines)."""
+    return {S: {"before_comment": _STAGE_COMMENTS[S][0], "before": mixed(before),
+                "after_comment": _STAGE_COMMENTS[S][1], "after": mixed(after)}
+            for S, (before, after) in _stage_lists(plan).items()}
+
+
+#: NAME_control's straight-line code beyond this many statements is split into static functions of
+#: at most PART_STATEMENTS statements ("parts", NAME_part0, NAME_part1, ...): the time and memory of
+#: gcc -O2 grow faster than the size of a function (register allocation over one basic block of
+#: tens of thousands of values), so a 256-robot chain in one function took minutes to compile.
+#: Values used by more than one part (or by the code around the solves) live in the workspace
+#: (``v``, NAME_WORK_SIZE includes them); a part's own temporaries stay locals.
+SPLIT_ABOVE = 6000
+PART_STATEMENTS = 300
+
+
+@dataclass
+class SplitBody:
+    """NAME_control's statements in parts: ``segments[key]`` the parts (statement lists) of one
+    place in the body (``kernel``, ``S2.before``, ``S2.factor``, ``S2.solve``, ``S2.after``, the
+    same for S1, ``tail``); ``slots[s]`` the workspace index of each value kept there; ``nv`` their
+    number."""
+
+    segments: dict[str, list[list[tuple[sp.Symbol, sp.Expr]]]]
+    slots: dict[sp.Symbol, int]
+    nv: int
+    #: values that are numbers (a pin's row of A, numeric masses): printed as that number, cast
+    #: to the real type, wherever they are read (as the compiler folds a const local), never stored
+    constants: dict[sp.Symbol, sp.Expr]
+    #: the straight-line test's comparisons by the factor part that computes their pivot:
+    #: ``tests[(system, part within the segment)]``; that part returns whether they all hold
+    tests: dict[tuple[str, int], list[sp.Basic]]
+
+
+def _locality_order(temps: list[tuple[sp.Symbol, sp.Expr]],
+                    outputs: list[tuple[sp.Symbol, sp.Expr]]) -> list[tuple[sp.Symbol, sp.Expr]]:
+    """The kernel's statements with each temporary placed just before the first output that needs
+    it (depth first, dependencies in their original order) instead of every temporary first: the
+    same statements, computed in an order that keeps most temporaries inside one part. Temporaries
+    no output reads are dropped."""
+    index = {lhs: i for i, (lhs, _) in enumerate(temps)}
+    rhs_of = dict(temps)
+    done: set[sp.Symbol] = set()
+    out: list[tuple[sp.Symbol, sp.Expr]] = []
+
+    def deps(e: sp.Expr) -> list[sp.Symbol]:
+        return sorted((s for s in e.free_symbols if s in index), key=index.__getitem__)
+
+    for lhs, rhs in outputs:
+        stack: list[tuple[sp.Symbol, bool]] = [(s, False) for s in reversed(deps(rhs))]
+        while stack:
+            s, expanded = stack.pop()
+            if s in done:
+                continue
+            if expanded:
+                done.add(s)
+                out.append((s, rhs_of[s]))
+                continue
+            stack.append((s, True))
+            stack.extend((d, False) for d in reversed(deps(rhs_of[s])) if d not in done)
+        out.append((lhs, rhs))
+    return out
+
+
+def split_body(plan: Plan, unread: set[sp.Symbol] | None = None) -> SplitBody | None:
+    """NAME_control's body in parts (None when it has at most ``SPLIT_ABOVE`` statements, or for a
+    run-time Mb or actuators, whose code around the solves works on arrays of the body)."""
+    ck = plan.control_kernel
+    fast = {S: prog for S, prog in plan.fast.items() if prog is not None}
+    total = len(ck.temps) + len(ck.outputs) + len(plan.pre) + len(plan.post) + len(plan.tail) + sum(
+        len(prog.factor) + len(prog.solve) for prog in fast.values())
+    if total <= SPLIT_ABOVE or plan.mass_mode == "runtime" or plan.alloc is not None:
+        return None
+    if unread is None:
+        constant = {m for m in mass_checks(plan) if _positive_constant(plan, m)}
+        read = set().union(*[e.free_symbols for _, e in plan.pre + plan.post + plan.tail])
+        unread = {m for m in constant if m not in read}
+    lists: dict[str, list[tuple[sp.Symbol, sp.Expr]]] = {
+        "kernel": _locality_order(ck.temps, [st for st in ck.outputs if st[0] not in unread])}
+    for S, (before, after) in _stage_lists(plan).items():
+        lists[f"{S}.before"] = before
+        if S in fast:
+            lists[f"{S}.factor"] = fast[S].factor
+            lists[f"{S}.solve"] = fast[S].solve
+        lists[f"{S}.after"] = after
+    lists["tail"] = list(plan.tail)
+    order = ["kernel", "S2.before", "S2.factor", "S2.solve", "S2.after", "S1.before", "S1.factor", "S1.solve",
+             "S1.after", "tail"]
+    count: dict[sp.Symbol, int] = {}
+    for stmts in lists.values():
+        for lhs, _ in stmts:
+            count[lhs] = count.get(lhs, 0) + 1
+    constants = {lhs: rhs for stmts in lists.values() for lhs, rhs in stmts if count[lhs] == 1 and rhs.is_number}
+    lists = {key: [st for st in stmts if st[0] not in constants] for key, stmts in lists.items()}
+    segments = {key: [lists[key][i:i + PART_STATEMENTS] for i in range(0, len(lists[key]), PART_STATEMENTS)]
+                for key in order if key in lists}
+    # what the code around the parts reads: the tests, the guards and masses, ph, the looped
+    # routine's inputs and right-hand sides, beta, tau and the gain
+    outside = {GAIN, *mass_checks(plan), *(ref("guard", g) for g in range(plan.nguard)),
+               *(ref("ph", a) for a in range(plan.nalpha)), *(ref("beta", i) for i in range(plan.k)),
+               *(ref(x, i) for x in ("x", "y") for i in range(plan.k)), *(ref("tau", j) for j in range(plan.n))}
+    for S in ("S1", "S2"):
+        outside.update(sym for _, sym in plan.permuted_entries(S))
+        outside.update(sym for sym, _ in plan.den_entries(S))
+    # each comparison of the test runs in the part that computes its pivot (while it is in a
+    # register), the part returns whether its comparisons hold
+    tests: dict[tuple[str, int], list[sp.Basic]] = {}
+    for S, prog in fast.items():
+        where = {lhs: i for i, chunk in enumerate(segments[f"{S}.factor"]) for lhs, _ in chunk}
+        args = prog.test.args if isinstance(prog.test, sp.And) else [prog.test]
+        for arg in args:
+            part = max((where[sym] for sym in arg.free_symbols if sym in where), default=None)
+            if part is None:  # a comparison of no factor value: tested around the parts
+                outside.update(arg.free_symbols)
+                part = -1
+            tests.setdefault((S, part), []).append(arg)
+    slots = _slots([chunk for key in order for chunk in segments.get(key, [])], _inputs(plan) | set(constants),
+                   outside)
+    return SplitBody(segments, slots, len(slots), constants, tests)
+
+
+def _inputs(plan: Plan) -> set[sp.Symbol]:
+    return {plan.t, *plan.q, *plan.qd, *plan.params.values(), *plan.alpha, sp.Symbol("COND_TOL")}
+
+
+def _slots(chunks: list[list[tuple[sp.Symbol, sp.Expr]]], fixed: set[sp.Symbol],
+           outside: set[sp.Symbol]) -> dict[sp.Symbol, int]:
+    """Which values of the parts ``chunks`` are kept in ``v`` (index by first appearance): every
+    value not in ``fixed`` (inputs, arrays) that is assigned more than once, assigned in no part,
+    read in a part other than its own, or read by the code around the parts (``outside``)."""
+    defined: dict[sp.Symbol, list[int]] = {}
+    used: dict[sp.Symbol, set[int]] = {}
+    first: list[sp.Symbol] = []
+    for part, stmts in enumerate(chunks):
+        for lhs, rhs in stmts:
+            for sym in sorted(rhs.free_symbols, key=str):
+                used.setdefault(sym, set()).add(part)
+                if sym not in defined:
+                    first.append(sym)
+            if lhs not in defined:
+                first.append(lhs)
+            defined.setdefault(lhs, []).append(part)
+
+    def kept(sym: sp.Symbol) -> bool:
+        if sym in fixed:
+            return False
+        where = defined.get(sym)
+        if where is None or len(where) > 1 or sym in outside:
+            return True
+        return bool(used.get(sym, set()) - {where[0]})
+
+    slots: dict[sp.Symbol, int] = {}
+    for sym in first:
+        if sym not in slots and kept(sym):
+            slots[sym] = len(slots)
+    return slots
+
+
+def split_constraints(plan: Plan) -> tuple[list[list[tuple[sp.Symbol, sp.Expr]]], dict[sp.Symbol, int]] | None:
+    """NAME_constraints' statements in parts and the temporaries they share (in a local array of
+    NAME_constraints), or None when it has at most ``SPLIT_ABOVE`` statements."""
+    kk = plan.constraints_kernel
+    if len(kk.temps) + len(kk.outputs) <= SPLIT_ABOVE:
+        return None
+    stmts = _locality_order(kk.temps, kk.outputs)
+    chunks = [stmts[i:i + PART_STATEMENTS] for i in range(0, len(stmts), PART_STATEMENTS)]
+    arrays = {lhs for lhs, _ in kk.outputs}
+    return chunks, _slots(chunks, _inputs(plan) | arrays, set())
+
+
+def _split_context(plan: Plan, split: SplitBody, names: dict, doprint: Callable[[sp.Expr], str], real: str) -> dict:
+    """Template values of a split body: the parts' text and the calls that replace the statements."""
+    parts: list[dict] = []
+    calls: dict[str, list[str]] = {}
+    for key, chunks in split.segments.items():
+        calls[key] = []
+        system = key.split(".")[0]
+        for i, stmts in enumerate(chunks):
+            lines = []
+            for lhs, rhs in stmts:
+                if lhs in split.slots:
+                    lines.append(f"{names[lhs]} = {doprint(rhs)};")
+                else:
+                    lines.append(f"const {real} {names[lhs]} = {doprint(rhs)};")
+            call = f"{plan.name}_part{len(parts)}(t, q, qd, alpha_hat, p, v)"
+            test = split.tests.get((system, i)) if key.endswith(".factor") else None
+            if test:
+                lines.append(f"return {doprint(sp.And(*test))};")
+                calls[key].append(f"ok = {call} && ok;")
+            else:
+                calls[key].append(call + ";")
+            parts.append(dict(type="int" if test else "void", lines=lines))
+    fast = {}
+    for S, prog in plan.fast.items():
+        if prog is None:
+            fast[S] = None
+            continue
+        around = split.tests.get((S, -1))
+        fast[S] = {"factor": ["int ok = 1;"] + calls.get(f"{S}.factor", []), "solve": calls.get(f"{S}.solve", []),
+                   "test": "ok" if not around else f"ok && {doprint(sp.And(*around))}"}
+    stages = {S: {"before_comment": _STAGE_COMMENTS[S][0], "before": calls.get(f"{S}.before", []),
+                  "after_comment": _STAGE_COMMENTS[S][1], "after": calls.get(f"{S}.after", [])} for S in ("S2", "S1")}
+    tail = ([f"{names[GAIN]} = gain;"] if GAIN in split.slots else []) + calls["tail"]
+    return dict(parts=parts, nv=split.nv, ctrl_temps=calls["kernel"], ctrl_out=[], stages=stages, fast=fast,
+                tail=tail)
+
+
+def _constraints_context(plan: Plan, abc_names: dict, precision: str, real: str) -> dict:
+    """Template values of NAME_constraints: its statements, or (for a large kernel) its parts, the
+    calls and the size of the array of shared temporaries."""
+    kk = plan.constraints_kernel
+    split = split_constraints(plan)
+    if split is None:
+        abc_print = make_printer("c", abc_names, precision)
+        return dict(abc_temps=print_statements(kk.temps, abc_names, abc_print, "const " + real + " {lhs} = {rhs};"),
+                    abc_out=print_statements(kk.outputs, abc_names, abc_print, "{lhs} = {rhs};"), abc_parts=[], abc_nv=0)
+    chunks, slots = split
+    names = dict(abc_names)
+    names.update({sym: f"v[{i}]" for sym, i in slots.items()})
+    doprint = make_printer("c", names, precision)
+    parts = [[(f"{names[lhs]} = {doprint(rhs)};" if lhs in slots or parse_ref(lhs) is not None
+               else f"const {real} {names[lhs]} = {doprint(rhs)};") for lhs, rhs in stmts] for stmts in chunks]
+    args = "t, q, qd, p, A, b, c" + (", guard" if plan.nguard else "") + (", v" if slots else "")
+    return dict(abc_temps=[f"{plan.name}_abc{i}({args});" for i in range(len(parts))], abc_out=[], abc_parts=parts,
+                abc_nv=len(slots))
 
 
 def _positive_constant(plan: Plan, target: sp.Symbol) -> bool:
@@ -205,11 +439,13 @@ INLINE_BODY_OPS = 3000
 _TABLE_LINE = 16
 
 
-def work_layout(plan: Plan) -> dict[str, int]:
+def work_layout(plan: Plan, nv: int | None = None) -> dict[str, int]:
     """Offsets (in reals) of the parts of the workspace and its size ``size``: the looped routine's
     part (S, den, x, L, D and scratch: ``2 nnz + 8 k``, the larger of the two systems), after it a
     run-time Mb's factorisation and ``Z``, and (from offset 0 again, used after both solves) the
-    allocation's ``K``, right-hand side, solution, copy of ``K`` and ``V``."""
+    allocation's ``K``, right-hand side, solution, copy of ``K`` and ``V``; last, for a split body
+    (:func:`split_body`; ``nv``: its number of kept values, computed when None), the values ``v``
+    the parts share."""
     n, k = plan.n, plan.k
     ks = max(2 * plan.pattern[S].nnz + 8 * k for S in ("S1", "S2"))
     out = {"ksolve": ks, "size": ks}
@@ -219,10 +455,16 @@ def work_layout(plan: Plan) -> dict[str, int]:
     if plan.alloc is not None:
         m = plan.alloc.p
         out["size"] = max(out["size"], 2 * n * m + n + m + m * m)
+    if nv is None:
+        split = split_body(plan)
+        nv = split.nv if split is not None else 0
+    if nv:
+        out["v"] = out["size"]
+        out["size"] += nv
     return out
 
 
-def _sparse_context(plan: Plan, names: dict, precision: str, op_count: int) -> dict:
+def _sparse_context(plan: Plan, names: dict, precision: str, op_count: int, nv: int) -> dict:
     """Template values of the looped routine: the index tables (one set when S1 and S2 share a
     pattern), what fills the workspace, the workspace layout and size."""
     shared, which = shared_patterns(plan)
@@ -238,10 +480,12 @@ def _sparse_context(plan: Plan, names: dict, precision: str, op_count: int) -> d
             arrays=[(a, _table_lines(v)) for a, v in arrays.items()]))
     packed = {S: packed_entries(plan, S, names) for S in ("S1", "S2")}
     big = max([plan.k + 1] + [v for _, pat, _ in shared for v in pat.rowidx + pat.colptr])
-    layout = work_layout(plan)
+    layout = work_layout(plan, nv)
     size = layout["size"]
     real_bytes = 4 if precision == "float" else 8
     detail = ", ".join(f"{S}: {plan.pattern[S].nnz} entries of L" for S in ("S2", "S1"))
+    if nv:
+        detail += f"; then {nv} values shared by the parts of the body"
     return dict(patterns=tables, pat=which, spack={S: v[0] for S, v in packed.items()},
                 dpack={S: v[1] for S, v in packed.items()},
                 nnz={S: plan.pattern[S].nnz for S in ("S1", "S2")},
