@@ -6,6 +6,7 @@ the same bytes; the key follows the spec's bytes, its file name and ukgen's sour
 """
 from __future__ import annotations
 
+import json
 import os
 import stat
 import subprocess
@@ -97,5 +98,7 @@ def test_simulate_from_the_cache_writes_the_same_trajectory(tmp_path):
                        stdin=subprocess.DEVNULL)
         outs.append(out)
         assert len(_entries(tmp_path / "xdg" / "ukgen" / "generated")) == 1
+        summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        assert summary["generated_files_from_cache"] is (run == "hit")
     for name in ("trajectory.csv", "trajectory_without_constraints.csv"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name

@@ -82,6 +82,8 @@ def _run(args: argparse.Namespace) -> int:
         "load_derive_generate": round(time.perf_counter() - started - sum(inner.values()), 3), **inner}
     res.summary["cpu_time_phases_s"] = {  # from the process start: imports included
         "load_derive_generate": round(time.process_time() - sum(inner_cpu.values()), 3), **inner_cpu}
+    if ctrl is not None:  # whether load_derive_generate skipped the synthesis and emitters (ukgen.sim.gencache)
+        res.summary["generated_files_from_cache"] = bool(getattr(ctrl, "generated_files_from_cache", False))
     compare = None
     wants_compare = res.constraints and (res.bands or res.robots)
     if wants_compare and not args.no_compare:

@@ -186,8 +186,10 @@ def generated_controller(spec: Spec | str, kind: str = "numpy", filename: str = 
         spec = parse_spec(spec, filename)
     targets = ("numpy",) if kind == "numpy" else ("c",)
     make = (lambda: system.generate(targets)) if system is not None else (lambda: generate_files(spec, targets=targets))
-    files, _hit = generated_files(spec, targets, make)
-    return compile_controller(files, kind)
+    files, hit = generated_files(spec, targets, make)
+    ctrl = compile_controller(files, kind)
+    ctrl.generated_files_from_cache = hit  # ukgen simulate reports it in summary.json
+    return ctrl
 
 
 # ---------------------------------------------------------------------------
