@@ -38,6 +38,7 @@ class PlantLayout:
     defaults: tuple[float, ...]    # nominal value of every field
     bands: tuple[str, ...]         # band constraints whose d NAME_plant_band_d evaluates
     diagonal: bool                 # the true mass matrix is structurally diagonal
+    nosc: int = 0                  # oscillators sin/cos(a t + b) (NAME_plant_osc), see find_oscillators
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -62,6 +63,28 @@ def plant_expressions(d: Derivation) -> tuple[sp.Matrix, sp.Matrix]:
     Mt = d.M + d.dM
     F = (d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df
     return Mt, F
+
+
+def find_oscillators(exprs: list[sp.Expr], t: sp.Symbol, state: set[sp.Symbol]) -> list[tuple[sp.Expr, sp.Expr]]:
+    """``(u, du/dt)`` for every argument ``u`` of a ``sin`` or ``cos`` in ``exprs`` that is affine in ``t``
+    with coefficients free of the state (``w t + phi`` of a disturbance, ``w`` and ``phi`` parameters or
+    random variables), in a deterministic order.
+
+    Along a time grid these are rotations: ``(sin u, cos u)`` at ``t + h`` is ``(sin u, cos u)`` at ``t``
+    turned by the angle ``h du/dt``, which the chunk kernel uses instead of a libm call per stage.
+    """
+    args: set[sp.Expr] = set()
+    for e in exprs:
+        args |= {f.args[0] for f in e.atoms(sp.sin, sp.cos)}
+    out = []
+    for u in sorted(args, key=sp.default_sort_key):
+        if t not in u.free_symbols or u.free_symbols & state:
+            continue
+        rate = sp.diff(u, t)
+        if t in rate.free_symbols or rate.has(sp.Derivative):
+            continue
+        out.append((u, rate))
+    return out
 
 
 def band_expressions(d: Derivation) -> list[tuple[str, sp.Expr]]:
@@ -97,6 +120,16 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     defaults = tuple(float(d.model.parameters[p]) for p in params) + tuple(float(random_nominal.get(r, 0.0)) for r in rand)
 
     Mt, F = plant_expressions(d)
+    state_syms = set(d.q) | set(d.qd)
+    oscs = find_oscillators([*Mt, *F], d.t, state_syms)
+    clocks: list[sp.Symbol] = []  # sin u_0, cos u_0, sin u_1, ...: osc[] of NAME_plant_osc
+    osc_sub: dict[sp.Expr, sp.Symbol] = {}
+    for j, (u, _) in enumerate(oscs):
+        s, c = sp.Symbol(f"osc.s{j}"), sp.Symbol(f"osc.c{j}")  # never a spec identifier
+        clocks += [s, c]
+        osc_sub[sp.sin(u)], osc_sub[sp.cos(u)] = s, c
+    if osc_sub:
+        Mt, F = Mt.xreplace(osc_sub), F.xreplace(osc_sub)
     diagonal = all(Mt[i, j] == 0 for i in range(n) for j in range(n) if i != j)
     outputs: list[tuple[sp.Symbol, sp.Expr]] = []
     mass_names: dict[tuple[int, int], sp.Symbol] = {}
@@ -111,6 +144,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     outputs += list(zip(force, F))
     symbols = {d.t: "t", **{s: f"q[{j}]" for j, s in enumerate(d.q)}, **{s: f"qd[{j}]" for j, s in enumerate(d.qd)},
                **{s: f"p->{nm}" for nm, s in d.params.items()}, **{s: f"p->{nm}" for nm, s in rand.items()}}
+    symbols.update({s: f"osc[{i}]" for i, s in enumerate(clocks)})
     taken = set(symbols) | {s for s, _ in outputs}
     kern = cse(outputs, taken)
     names = dict(symbols)
@@ -119,7 +153,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     extra = set().union(*[e.free_symbols for _, e in kern.temps + kern.outputs]) - set(names)
     if extra:  # a symbol the plant does not know (cannot happen for a derivation's own symbols)
         raise UkgenError(f"{spec.file}: the true plant uses unknown symbol(s) {', '.join(sorted(map(str, extra)))}")
-    time_temps, state_temps, stored = split_time_terms(kern.temps, kern.outputs, d.t, set(d.q) | set(d.qd))
+    time_temps, state_temps, stored = split_time_terms(kern.temps, kern.outputs, d.t, state_syms, clocks)
     time_names = dict(names)
     names.update({s: f"tt[{i}]" for i, s in enumerate(stored)})  # what the state part reads from tt[]
     doprint = make_printer("c", names, "double")
@@ -129,6 +163,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     time_decl += [f"tt[{i}] = {time_names[s]};" for i, s in enumerate(stored)]
     state_free = set().union(*[e.free_symbols for _, e in state_temps + kern.outputs])
     time_free = set().union(*[e.free_symbols for _, e in time_temps])
+    time_free |= {s for s in stored if s in set(clocks)}
     rand_syms = set(d.params.values()) | set(rand.values())
 
     rhs = dict(kern.outputs)
@@ -165,7 +200,8 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
         band_uses_q=bool(band_uses & set(d.q)),
         uses_t=d.t in state_free, uses_q=bool(state_free & set(d.q)), uses_qd=bool(state_free & set(d.qd)),
         uses_p=bool(state_free & rand_syms), uses_tt=bool(stored), ntime=len(stored), time_body=time_decl,
-        time_uses_t=d.t in time_free, time_uses_p=bool(time_free & rand_syms),
+        time_uses_t=d.t in time_free, time_uses_p=bool(time_free & rand_syms), time_uses_osc=bool(time_free & set(clocks)),
+        nosc=len(oscs), osc_body=osc_code(oscs, symbols, d.t),
         singular=PLANT_SINGULAR,
     )
     env = environment()
@@ -173,7 +209,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
         f"{name}_plant.h": env.get_template("c/plant.h.jinja").render(**ctx),
         f"{name}_plant.c": env.get_template("c/plant.c.jinja").render(**ctx),
     }
-    layout = PlantLayout(name, n, params, tuple(rand), defaults, tuple(b for b, _ in bands), diagonal)
+    layout = PlantLayout(name, n, params, tuple(rand), defaults, tuple(b for b, _ in bands), diagonal, len(oscs))
     return files, layout
 
 
@@ -192,25 +228,50 @@ def emit_chunk_c(layout: PlantLayout, spec_file: str, spec_sha256: str) -> dict[
     of the controller) and ``NAME_plant.c`` (see templates/c/chunk.c.jinja)."""
     check_identifiers([layout.name, *layout.fields])
     ctx = dict(name=layout.name, NAME=layout.name.upper(), fields=layout.fields, nbands=len(layout.bands),
-               summary=CHUNK_SUMMARY, stops=CHUNK_STOPS, comment=header_comment(__version__, spec_file, spec_sha256))
+               summary=CHUNK_SUMMARY, stops=CHUNK_STOPS, nosc=layout.nosc, comment=header_comment(__version__, spec_file, spec_sha256))
     return {f"{layout.name}_chunk.c": environment().get_template("c/chunk.c.jinja").render(**ctx)}
 
 
+def osc_code(oscs: list[tuple[sp.Expr, sp.Expr]], symbols: dict, t: sp.Symbol) -> dict[str, list[str]]:
+    """C statements of ``NAME_plant_osc`` (``osc[2j] = sin u_j``, ``osc[2j+1] = cos u_j`` at ``t``) and of
+    ``NAME_plant_osc_rate`` (``rate[j] = du_j/dt``, parameters only)."""
+    if not oscs:
+        return {"osc": [], "rate": []}
+    outs = []
+    for j, (u, _) in enumerate(oscs):
+        outs += [(sp.Symbol(f"osc_{2 * j}"), sp.sin(u)), (sp.Symbol(f"osc_{2 * j + 1}"), sp.cos(u))]
+    rates = [(sp.Symbol(f"rate_{j}"), r) for j, (_, r) in enumerate(oscs)]
+    code = {}
+    for key, outputs, target in (("osc", outs, "osc"), ("rate", rates, "rate")):
+        kern = cse(outputs, set(symbols) | {s for s, _ in outputs})
+        names = {k: v for k, v in symbols.items() if not v.startswith("osc[")}
+        names.update({s: s.name for s, _ in kern.temps})
+        names.update({s: f"{target}[{i}]" for i, (s, _) in enumerate(outputs)})
+        pr = make_printer("c", names, "double")
+        code[key] = [f"const double {names[s]} = {pr(e)};" for s, e in kern.temps]
+        code[key] += [f"{names[s]} = {pr(e)};" for s, e in kern.outputs]
+    return code
+
+
 def split_time_terms(temps: list[tuple[sp.Symbol, sp.Expr]], outputs: list[tuple[sp.Symbol, sp.Expr]], t: sp.Symbol,
-                     state: set[sp.Symbol]) -> tuple[list, list, list[sp.Symbol]]:
+                     state: set[sp.Symbol], clocks: list[sp.Symbol] = ()) -> tuple[list, list, list[sp.Symbol]]:
     """Split CSE temporaries into the part that depends on ``t`` but not on the state (``sin(w t)`` of a
     disturbance: evaluated once per distinct time, RK4's two midpoint stages share it) and the rest.
 
+    ``clocks``: symbols that stand for functions of ``t`` alone (the oscillators' sin and cos), read by
+    the time part; the state part gets the ones it uses through ``tt[]`` like time temporaries.
+
     Returns (time temporaries with the parameter-only ones they need, the state part's temporaries with
-    the parameter-only ones it needs, the time temporaries the state part reads, in order).
+    the parameter-only ones it needs, the time temporaries and clocks the state part reads, in order).
     """
+    timed = {t, *clocks}
     deps = {s: e.free_symbols for s, e in temps}
     kind: dict[sp.Symbol, str] = {}  # 'Q' state, 'T' time only, 'P' parameters / constants only
     for s, e in temps:
         fs = deps[s]
         if fs & state or any(kind.get(x) == "Q" for x in fs):
             kind[s] = "Q"
-        elif t in fs or any(kind.get(x) == "T" for x in fs):
+        elif fs & timed or any(kind.get(x) == "T" for x in fs):
             kind[s] = "T"
         else:
             kind[s] = "P"
@@ -228,7 +289,8 @@ def split_time_terms(temps: list[tuple[sp.Symbol, sp.Expr]], outputs: list[tuple
 
     state_roots = set().union(*[e.free_symbols for _, e in outputs]) if outputs else set()
     state_need = closure(state_roots, "QP")
-    stored_set = {x for x in set().union(state_roots, *[deps[y] for y in state_need]) if kind.get(x) == "T"}
+    reads = set().union(state_roots, *[deps[y] for y in state_need])
+    stored_set = {x for x in reads if kind.get(x) == "T" or x in clocks}
     time_need = closure(stored_set, "TP")
-    stored = [s for s, _ in temps if s in stored_set]
+    stored = [s for s, _ in temps if s in stored_set] + [c for c in clocks if c in stored_set]
     return ([st for st in temps if st[0] in time_need], [st for st in temps if st[0] in state_need], stored)
