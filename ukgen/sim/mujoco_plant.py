@@ -102,6 +102,8 @@ class MujocoPlant:
         """The plant of ``spec.simulation.mujoco``; ``mjcf`` (``--mjcf``) replaces its model, the map stays."""
         sec = getattr(spec.simulation, "mujoco", None)
         path = Path(mjcf) if mjcf is not None else (sec.model_path if sec is not None else None)
+        if mjcf is None and sec is not None:
+            sec.check_model()  # the spec's own model path: an error at its line (file:line:col: simulation.mujoco.model)
         if path is None:
             raise UkgenError(f"{spec.file}: the MuJoCo plant needs a model: --mjcf MODEL.xml, or "
                              "simulation.mujoco.model in the spec")
