@@ -260,6 +260,53 @@ def test_mjcf_directory_is_not_no_such_file(tmp_path, capsys):
     assert rc == 2 and "--mjcf: an empty path" in err, err
 
 
+def test_spec_mujoco_model_directory_is_located(tmp_path, capsys):
+    """``simulation.mujoco.model`` naming a directory (or a missing file) gave 'MuJoCo model PATH: no such file'
+    without the spec line; now the line, column and key path of the value."""
+    pytest.importorskip("mujoco")
+    (tmp_path / "model_dir").mkdir()
+    text = SYSTEM.format(**SYSTEM_OK).replace(
+        "simulation: {t_final: 1, dt: 0.001, initial: {q: [0, 0], qd: [0, 0]}}\n",
+        "simulation:\n  t_final: 1\n  dt: 0.001\n  initial: {q: [0, 0], qd: [0, 0]}\n  mujoco:\n    model: model_dir\n")
+    spec = tmp_path / "mj.yaml"
+    spec.write_text(text, encoding="utf-8")
+    line, col = _where(text, "model:", "model_dir")
+    rc, err = _run(["simulate", str(spec), "--plant", "mujoco", "--no-plots", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and err == (f"ukgen: error: {spec}:{line}:{col}: simulation.mujoco.model: MuJoCo model "
+                               f"{tmp_path / 'model_dir'}: is a directory, not a file\n"), err
+
+
+def test_check_input_file_says_why(tmp_path, monkeypatch):
+    """The check behind ``--mjcf``: each reason in words; a FIFO without a writer does not hang it."""
+    import os
+
+    from ukgen.core.errors import UkgenError
+    from ukgen.core.fsutil import check_input_file
+
+    (tmp_path / "d").mkdir()
+    (tmp_path / "f").write_text("x", encoding="utf-8")
+    (tmp_path / "link").symlink_to(tmp_path / "gone")
+    for path, why in ((tmp_path / "d", "is a directory, not a file"), (tmp_path / "nope", "no such file"),
+                      (tmp_path / "f" / "x", "no such file (a part of its path is a file, not a folder)"),
+                      (tmp_path / "link", "no such file (a symbolic link to a missing file)"), ("", "the path is empty")):
+        with pytest.raises(UkgenError) as info:
+            check_input_file(path, "MuJoCo model")
+        assert str(info.value) == f"MuJoCo model {str(path) or repr('')}: {why}"
+    assert check_input_file(tmp_path / "f") == tmp_path / "f"
+    os.mkfifo(tmp_path / "fifo")
+    assert check_input_file(tmp_path / "fifo") == tmp_path / "fifo"
+    real_open = os.open
+
+    def refuse(path, *args, **kwargs):
+        if str(path) == str(tmp_path / "f"):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", refuse)
+    with pytest.raises(UkgenError, match=r"MuJoCo model .*/f: permission denied$"):
+        check_input_file(tmp_path / "f", "MuJoCo model")
+
+
 # --------------------------------------------------------------------------- F13c: output paths
 OUTPUT_CASES = {
     "build": (["build", "{spec}", "--target", "numpy", "-o"], "-o/--out",
