@@ -43,6 +43,7 @@ class BatchPlant:
         self.constant_mass = not (Mt.free_symbols & state)
         self._Minv: np.ndarray | None = None
         self._rows: list[list[int]] = []
+        self._diag: tuple[list[int], np.ndarray] | None = None
         self._values = np.zeros((len(self.random), 1))
         self.n_entries = n * n
 
@@ -51,6 +52,7 @@ class BatchPlant:
         self._values = np.asarray(values, dtype=float).reshape(len(self.random), -1)
         B = self._values.shape[1]
         self._Minv = None
+        self._diag = None
         if self.constant_mass:
             M = self.mass(0.0, np.zeros((self.n, B)), np.zeros((self.n, B)))
             Minv = np.full_like(M, np.nan)
@@ -66,6 +68,12 @@ class BatchPlant:
             # in the same step, so the plant stops at the same sample either way.
             nz = np.any(self._Minv != 0, axis=2) | ~np.all(np.isfinite(self._Minv), axis=2)
             self._rows = [[j for j in range(self.n) if nz[i, j]] for i in range(self.n)]
+            # one entry per row (a diagonal or permuted-diagonal M): all rows in one product, the same
+            # multiplications as row by row
+            self._diag = None
+            if all(len(c) == 1 for c in self._rows):
+                perm = [c[0] for c in self._rows]
+                self._diag = (perm, np.ascontiguousarray(self._Minv[np.arange(self.n), perm]))
 
     def _stack(self, fn, t: float, Q: np.ndarray, QD: np.ndarray, shape: tuple[int, ...],
                values: np.ndarray | None = None) -> np.ndarray:
@@ -84,6 +92,9 @@ class BatchPlant:
         """True accelerations (n, B); NaN columns where the true mass matrix is singular."""
         with np.errstate(all="ignore"):
             R = TAU - self._stack(self._F, t, Q, QD, (self.n,))
+            if self._diag is not None:
+                perm, D = self._diag
+                return D * (R if perm == list(range(self.n)) else R[perm])
             if self._Minv is not None:  # entry by entry in a fixed order: a column's result is the same for any B
                 Minv = self._Minv
                 out = np.empty_like(R)
@@ -107,6 +118,12 @@ class BatchPlant:
                     except np.linalg.LinAlgError:
                         pass
                 return out
+
+
+def _as_shape(x, dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` as an array of ``dtype`` broadcast to ``shape`` (no broadcast view when it has that shape)."""
+    a = np.asarray(x, dtype=dtype)
+    return a if a.shape == shape else np.broadcast_to(a, shape)
 
 
 #: observer(k, t, y, tau, beta, status, recorded): called at every sample for the columns ``recorded``
@@ -136,15 +153,15 @@ def run_rk4_batch(plant: BatchPlant, ctrl, y0: np.ndarray, values: np.ndarray, d
         for k in range(steps + 1):
             t = k * dt
             tau, beta, ahd, st = ctrl.control(t, y[:n], y[n:2 * n], y[2 * n:])
-            tau = np.broadcast_to(np.asarray(tau, dtype=float), (n, B))
-            ahd = np.broadcast_to(np.asarray(ahd, dtype=float), (y.shape[0] - 2 * n, B))
+            tau = _as_shape(tau, float, (n, B))
+            ahd = _as_shape(ahd, float, (y.shape[0] - 2 * n, B))
             beta = np.asarray(beta, dtype=float).reshape(-1, B)
-            st = np.broadcast_to(np.asarray(st, dtype=np.int64), (B,))
+            st = _as_shape(st, np.int64, (B,))
             observe(k, t, y, tau, beta, st, alive)
             k_end[alive] = k
             if k == steps:
                 break
-            bad_ctrl = alive & ~(np.all(np.isfinite(tau), axis=0) & np.all(np.isfinite(ahd), axis=0))
+            bad_ctrl = alive & ~(np.isfinite(tau).all(axis=0) & np.isfinite(ahd).all(axis=0))
             stop[bad_ctrl] = STOP_NONFINITE_CONTROL
             alive &= ~bad_ctrl
             if not alive.any():
@@ -154,7 +171,7 @@ def run_rk4_batch(plant: BatchPlant, ctrl, y0: np.ndarray, values: np.ndarray, d
             k3 = f(t + dt / 2, y + dt / 2 * k2, tau, ahd)
             k4 = f(t + dt, y + dt * k3, tau, ahd)
             y_new = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            bad = alive & ~np.all(np.isfinite(y_new), axis=0)
+            bad = alive & ~np.isfinite(y_new).all(axis=0)
             if bad.any():
                 k1_bad = ~np.all(np.isfinite(k1), axis=0)
                 for b in np.flatnonzero(bad):

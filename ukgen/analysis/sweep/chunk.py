@@ -129,12 +129,29 @@ class _Reducer:
         for row in beta:  # row by row: a column's value does not depend on the batch size
             ss = ss + row * row
         bn = np.sqrt(ss)
-        bn = np.where((st & ERROR_BITS) != 0, np.nan, bn)
+        bad = (st & ERROR_BITS) != 0
+        if bad.any():
+            bn = np.where(bad, np.nan, bn)
+        tm = np.max(np.abs(tau), axis=0)
+        if rec.all():  # every plant recorded (the usual case): the same values without the masks
+            self.bn_final = bn
+            if k >= self.k_tr:
+                self.bn_max = np.maximum(self.bn_max, bn)
+                self.after_seen[:] = True
+            self.tau_max = np.maximum(self.tau_max, tm)
+            self.status |= st
+            for j, b in enumerate(self.ctx.band_objs):
+                dv = np.asarray(b.d(t, *y[:n]), dtype=float)
+                np.minimum(self.dmin[:, j], dv, out=self.dmin[:, j])
+                np.maximum(self.dmax[:, j], dv, out=self.dmax[:, j])
+            if k % self.every == 0:
+                self.env[:, k // self.every] = bn
+            return
         self.bn_final = np.where(rec, bn, self.bn_final)
         if k >= self.k_tr:
             self.bn_max = np.where(rec, np.maximum(self.bn_max, bn), self.bn_max)
             self.after_seen |= rec
-        self.tau_max = np.where(rec, np.maximum(self.tau_max, np.max(np.abs(tau), axis=0)), self.tau_max)
+        self.tau_max = np.where(rec, np.maximum(self.tau_max, tm), self.tau_max)
         self.status[rec] |= st[rec]
         for j, b in enumerate(self.ctx.band_objs):
             dv = np.broadcast_to(np.asarray(b.d(t, *y[:n]), dtype=float), rec.shape)
