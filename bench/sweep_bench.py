@@ -8,8 +8,11 @@
 2. the Dask engine with 2 workers against 1 worker (each a ``LocalCluster`` started and warmed before the
    timing: the figures are the campaign's steady state, the workers' start-up is printed apart).
 
-Usage: ``.venv/bin/python -m bench.sweep_bench [--spec specs/formation_random.yaml] [--chunk 1000]
-[--t-final 0.5] [--single 5] [--dask-samples 4000]``. The C chunk kernel's figures: bench/sweep_c_bench.py.
+Usage: ``.venv/bin/python -m bench.sweep_bench [--spec specs/formation_random.yaml] [--chunks 1000,2000,4000]
+[--chunk 1000] [--t-final 0.5] [--single 5] [--dask-samples 4000] [--no-dask]``. The C chunk kernel
+(``--controller c``) is timed on the same chunks in the same rounds, so the three rates (single loop,
+batched NumPy, C) and their ratios come from one run; bench/sweep_c_bench.py has its rounds and the
+10 000 x 20 s figure.
 """
 from __future__ import annotations
 
@@ -65,6 +68,21 @@ def single(ctx, samples: int, steps: int, dt: float) -> tuple[float, float]:
     return samples * steps / loop, samples * steps / (loop + setup)
 
 
+def c_kernel(ctx, chunk: int, steps: int, dt: float) -> float:
+    """plant-steps/s of the C chunk kernel on the same chunk (compiled or found in the cache first)."""
+    from ukgen.analysis.sweep.c_kernel import kernel_for, run_chunk_c
+    from ukgen.analysis.sweep.chunk import transient_index
+    from ukgen.analysis.sweep.sampling import initial_states, sample
+
+    kernel_for(ctx)
+    idx = np.arange(chunk)
+    values, dq, dqd = sample(ctx.spec, 0, idx)
+    y0 = initial_states(ctx.spec, ctx.alpha0, dq, dqd)
+    t0 = time.perf_counter()
+    run_chunk_c(ctx, idx, values, y0, steps, dt, max(1, steps // 400), transient_index(steps, dt, steps * dt))
+    return chunk * steps / (time.perf_counter() - t0)
+
+
 def dask_rate(spec, workers: int, samples: int, chunk: int, t_final: float) -> tuple[float, float]:
     """(plant-steps/s of a warmed campaign, the cluster's start-up + warm-up in s) on a LocalCluster."""
     from dask.distributed import LocalCluster
@@ -86,7 +104,9 @@ def dask_rate(spec, workers: int, samples: int, chunk: int, t_final: float) -> t
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--spec", default=str(ROOT / "specs" / "formation_random.yaml"))
-    ap.add_argument("--chunk", type=int, default=1000)
+    ap.add_argument("--chunk", type=int, default=1000, help="chunk of the Dask figure")
+    ap.add_argument("--chunks", default="1000,2000,4000",
+                    help="chunk sizes of the batched NumPy and C figures (comma-separated)")
     ap.add_argument("--t-final", type=float, default=0.5)
     ap.add_argument("--single", type=int, default=5, help="samples of the single-plant loop")
     ap.add_argument("--dask-samples", type=int, default=4000)
@@ -105,15 +125,25 @@ def main() -> None:
     T, dt, steps = horizon(spec, a.t_final, None)
     print(f"# ukgen sweep speed: {spec.name}, {steps} steps of dt = {dt:g} s, {os.cpu_count()} CPU(s), "
           f"load average {os.getloadavg()[0]:.2f} at the start")
-    rb = r1 = r1s = 0.0
-    for _ in range(a.rounds):  # interleaved, best of each: a busy machine slows both alike
-        rb = max(rb, batched(ctx, a.chunk, steps, dt))
+    chunks = [int(c) for c in a.chunks.split(",")]
+    rb = dict.fromkeys(chunks, 0.0)
+    rc = dict.fromkeys(chunks, 0.0)
+    r1 = r1s = 0.0
+    for _ in range(a.rounds):  # interleaved, best of each: a busy machine slows all alike
+        for c in chunks:
+            rb[c] = max(rb[c], batched(ctx, c, steps, dt))
+            rc[c] = max(rc[c], c_kernel(ctx, c, steps, dt))
         x, y = single(ctx, a.single, steps, dt)
         r1, r1s = max(r1, x), max(r1s, y)
-    print(f"batched NumPy chunk of {a.chunk}: {rb:,.0f} plant-steps/s (best of {a.rounds} interleaved rounds)")
     print(f"single-plant loop (ukgen simulate's run_rk4), {a.single} samples: {r1:,.0f} plant-steps/s loop only, "
-          f"{r1s:,.0f} with the per-sample plant set-up")
-    print(f"ratio batched / single: {rb / r1:.1f}x (loop only), {rb / r1s:.1f}x (with set-up)   [target >= 100x]")
+          f"{r1s:,.0f} with the per-sample plant set-up (best of {a.rounds} interleaved rounds, as every figure)")
+    print("| chunk | batched NumPy plant-steps/s | batched / single (loop only, with set-up) [>= 100x] "
+          "| C kernel plant-steps/s | C / batched [>= 10x] | C / single |")
+    print("|---|---|---|---|---|---|")
+    for c in chunks:
+        print(f"| {c} | {rb[c]:,.0f} | {rb[c] / r1:.1f}x, {rb[c] / r1s:.1f}x | {rc[c]:,.0f} | {rc[c] / rb[c]:.1f}x "
+              f"| {rc[c] / r1:.0f}x |")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
     if not a.no_dask:
         chunk = a.chunk  # the same batch size as the local figure: the ratio is the engine's
         d1, w1 = dask_rate(spec, 1, a.dask_samples, chunk, T)
