@@ -307,9 +307,9 @@ def test_numpy_api_accepts_plain_numbers(generated):
 # Sibling of item 9: float builds with constants outside float's range.
 # ---------------------------------------------------------------------------------------------
 def test_float_literals_out_of_range(tmp_path):
-    """A constant that rounds to zero in float (1e-50, a nominal value 1e-60) is printed as 0.0F,
-    which is what the compiler makes of it, without the -Woverflow error; one beyond FLT_MAX
-    (1e300, as a constant or a nominal value) is a clear build error for float and fine in double."""
+    """A constant that rounds to zero in float (1e-50, a nominal value 1e-60) or beyond FLT_MAX (1e300, as a
+    constant or a nominal value) is a clear build error for float (review F10: 0.0F was a silent wrong
+    value) and fine in double."""
     from ukgen.codegen.build import build
     from ukgen.core.errors import UkgenError
 
@@ -318,9 +318,10 @@ def test_float_literals_out_of_range(tmp_path):
     spec = tmp_path / "tiny" / "coupled_carts.yaml"
     spec.parent.mkdir()
     spec.write_text(tiny)
-    folder, _ = build(spec, tmp_path / "tiny-out", targets=("c",), precision="float")
-    assert not _compile_all([(folder / "coupled_carts.c", "float")])
-    assert "p->tiny = 0.0F;" in (folder / "coupled_carts.c").read_text()
+    with pytest.raises(UkgenError, match="below the range of float"):
+        build(spec, tmp_path / "tiny-out", targets=("c",), precision="float")
+    folder, _ = build(spec, tmp_path / "tiny-double", targets=("c",))
+    assert not _compile_all([(folder / "coupled_carts.c", "double")])
     for label, text in (("constant", base.replace("G: [0, ks*s]", "G: [0, ks*s + 1e300*s**3]")),
                         ("nominal value", base.replace("  g: 1.0\n", "  g: 1.0\n  big: 1e300\n")
                          .replace("G: [0, ks*s]", "G: [0, ks*s + big*s]"))):

@@ -126,7 +126,8 @@ CASES = [
     ("velocity-in-band", sub(BASE, "(y1 - y2)**2,", "(y1 - y2)**2 + x1_dot,"), ("x1_dot", 1, 0),
      "constraints[0].band.d", "unknown symbol 'x1_dot'"),
     # -- duplicate and reserved names
-    ("duplicate-parameter", sub(BASE, "  r: 1\n", "  r: 1\n  r: 2\n"), ("r: 2", 1, 0), None, "duplicate key"),
+    ("duplicate-parameter", sub(BASE, "  r: 1\n", "  r: 1\n  r: 2\n"), ("r: 2", 1, 0), "parameters.r",
+     "duplicate key 'r' \\(first written at line"),
     ("duplicate-robot", sub(BASE, "{name: b,", "{name: a,"), ("name: a", 2, 6), "formation.robots[1].name",
      "duplicate robot name 'a'"),
     ("duplicate-constraint", sub(BASE, "controller:", f"  - name: gap\n    {BAND}\ncontroller:"), ("gap", 2, 0),
@@ -220,8 +221,8 @@ CASES = [
      "larger than t_final"),
     ("dim-4", sub(BASE, "formation:\n", "formation:\n  dim: 4\n"), ("4\n", 1, 0), "formation.dim", r"\[2, 3\]"),
     # -- YAML-level problems
-    ("duplicate-yaml-key", sub(BASE, "  k1: 1\n", "  k1: 1\n  k1: 2\n"), ("k1: 2", 1, 0), None,
-     "invalid YAML: .*duplicate key"),
+    ("duplicate-yaml-key", sub(BASE, "  k1: 1\n", "  k1: 1\n  k1: 2\n"), ("k1: 2", 1, 0), "controller.k1",
+     "duplicate key 'k1' \\(first written at line"),
     ("tab-indentation", sub(BASE, "  kappa: 1\n", "\tkappa: 1\n"), ("\tkappa", 1, 0), None, "invalid YAML"),
     ("empty-document", "", None, None, "the document root: expected a mapping of the spec.s sections"),
     ("scalar-document", "42\n", None, None, "the document root: expected a mapping .*got the number 42"),

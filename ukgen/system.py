@@ -91,6 +91,10 @@ class System:
             else:
                 if precision not in ("double", "float"):
                     raise UkgenError(f"unknown precision {precision!r} (double or float)")
+                if precision == "float":  # numbers float cannot hold, located at their line (review F10)
+                    from ukgen.spec.floatrange import check_float_range
+
+                    check_float_range(self.spec)
                 self._files[key] = emit(self.plan(), targets, precision)
         return dict(self._files[key])
 

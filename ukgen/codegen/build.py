@@ -45,8 +45,13 @@ def generate_files(spec: SpecLike, targets: tuple[str, ...] = TARGETS, precision
         return emit_casadi(build_model(as_spec(spec)), precision)
     if backend != "ukgen":
         raise UkgenError(f"unknown backend {backend!r} ({', '.join(BACKENDS)})")
-    if plan is None:
+    if plan is None or precision == "float":
         spec = as_spec(spec)
+    if precision == "float":  # numbers float cannot hold, located at their line (review F10)
+        from ukgen.spec.floatrange import check_float_range
+
+        check_float_range(spec)
+    if plan is None:
         plan = plan_for(spec)
     return emit(plan, targets, precision)
 
