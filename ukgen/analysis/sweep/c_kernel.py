@@ -39,9 +39,12 @@ from ukgen.synthesis.controller import Plan, synthesize
 #: controller and plant functions (extern in their own files, included here) may be inlined into the
 #: time loop although the library is position-independent: without it GCC keeps every call, and
 #: callgrind counts 1625 instructions per plant-step on formation_random instead of 1312 (results are
-#: bit-identical). No fast-math, so every operation is rounded as written (ISO C mode keeps
-#: -ffp-contract=off: no fused multiply-adds either); no -march, so a cached library runs on any x86-64.
-KERNEL_FLAGS = ("-O3", "-fno-semantic-interposition")
+#: bit-identical). -fno-math-errno: sqrt becomes the sqrtsd instruction without the errno branch and
+#: call for a negative argument (the kernel never reads errno; the value, NaN there, is the same):
+#: about 9 % more plant-steps/s on formation_random, bit-identical final states. No fast-math, so every
+#: operation is rounded as written (ISO C mode keeps -ffp-contract=off: no fused multiply-adds either);
+#: no -march, so a cached library runs on any x86-64.
+KERNEL_FLAGS = ("-O3", "-fno-semantic-interposition", "-fno-math-errno")
 #: default number of envelope intervals (the envelope has about this many + 1 points)
 ENVELOPE_POINTS = 500
 
