@@ -208,6 +208,16 @@ def test_duplicate_key_names_its_key_path(tmp_path, capsys, template, fields, ol
     assert err.count("\n") == 1
 
 
+def test_duplicate_non_scalar_key_names_its_mapping(tmp_path, capsys):
+    """A list written twice as a key (``? [a]``): the mapping's path, not a made-up key."""
+    text = SYSTEM.format(**SYSTEM_OK).replace("  m: 1.0\n", "  ? [a]\n  : 1\n  ? [a]\n  : 2\n  m: 1.0\n", 1)
+    spec = tmp_path / "dup.yaml"
+    spec.write_text(text, encoding="utf-8")
+    rc, err = _run(["derive", str(spec)], capsys)
+    assert rc == 2 and err.startswith(f"ukgen: error: {spec}:6:5: parameters: duplicate key <a sequence as a key> "
+                                      "(first written at line 4)"), err
+
+
 # --------------------------------------------------------------------------- F13b: input paths
 SPEC_COMMANDS = [["derive"], ["build", "--target", "numpy"], ["check"], ["simulate", "--no-plots"],
                  ["sweep", "--samples", "1"], ["embed-check", "--no-qemu"]]

@@ -105,7 +105,8 @@ def _duplicate_key(exc: DuplicateKeyError, text: str, filename: str) -> SpecErro
         return SpecError(f"invalid YAML: {problem}", Location(filename, line, col))
     path, key, first = found
     where = f"line {first[0] + 1}" if first[0] + 1 != line else f"column {first[1] + 1}"
-    return SpecError(f"duplicate key {key!r} (first written at {where}): a key may appear only once in a "
+    shown = repr(key) if not key.startswith("<") else key
+    return SpecError(f"duplicate key {shown} (first written at {where}): a key may appear only once in a "
                      "mapping", Location(filename, line, col), path)
 
 
@@ -122,9 +123,10 @@ def _find_key(root: Any, at: tuple[int, int]) -> tuple[str, str, tuple[int, int]
         if isinstance(node, MappingNode):
             firsts: dict[str, tuple[int, int]] = {}
             for knode, vnode in node.value:
-                key = str(knode.value) if isinstance(knode, ScalarNode) else "?"
+                scalar = isinstance(knode, ScalarNode)
+                key = str(knode.value) if scalar else f"<a {type(knode).__name__[:-4].lower()} as a key>"
                 kpos = (knode.start_mark.line, knode.start_mark.column)
-                child = f"{path}.{key}" if path else key
+                child = (f"{path}.{key}" if path else key) if scalar else path
                 if kpos == at and key in firsts:
                     return child, key, firsts[key]
                 firsts.setdefault(key, kpos)
