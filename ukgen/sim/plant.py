@@ -23,7 +23,7 @@ class Plant:
         Mt = (d.M + d.dM).xreplace(subs)
         Ft = ((d.C + d.dC) * sp.Matrix(d.qd) + d.G + d.dG + d.f + d.df).xreplace(subs)
         args = [d.t, *d.q, *d.qd]
-        self._M = sp.lambdify(args, Mt, "numpy", cse=True)
+        self._Mt, self._args, self._Mfn = Mt, args, None  # M lambdified on first use (0.5 s at N = 64)
         self._F = sp.lambdify(args, Ft, "numpy", cse=True)
         #: ``vectorized``: F by NumPy array operations across its entries, bit-identical to the lambdified
         #: function (ukgen.sim.vector_eval; None when its source form is not supported)
@@ -33,6 +33,14 @@ class Plant:
             M0 = np.array(Mt.tolist(), dtype=float)
             if np.all(np.isfinite(M0)) and np.linalg.matrix_rank(M0) == self.n:
                 self._Minv = np.linalg.inv(M0)
+
+    @property
+    def _M(self):
+        """The lambdified true mass matrix, made on first use: with a constant M only the stop checks of
+        a run that goes non-finite (and the actuated plant) read it."""
+        if self._Mfn is None:
+            self._Mfn = sp.lambdify(self._args, self._Mt, "numpy", cse=True)
+        return self._Mfn
 
     def vectorized(self) -> "Plant":
         """This plant with F evaluated by array operations across its entries (bit-identical; a shallow copy
