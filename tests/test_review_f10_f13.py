@@ -384,3 +384,13 @@ def test_yaml_oddities_are_named_in_words(tmp_path, capsys, old, new, message):
     rc, err = _run(["derive", str(spec)], capsys)
     doc = text.splitlines().index("---") + 1 if "---" in text else 0
     assert rc == 2 and err.startswith(f"ukgen: error: {spec}{message.format(doc=doc)}"), err
+
+
+@pytest.mark.parametrize("option, value", [("--tau-limit", "1e-320"), ("--dt", "5e-324"), ("--t-final", "1e301")])
+def test_command_line_numbers_obey_the_spec_range(tmp_path, capsys, option, value):
+    """``--tau-limit 1e-320`` was accepted (an event at every step), ``--dt 5e-324`` gave 't_final / dt = ... = inf
+    steps': a number on the command line now has the spec's range, 1e-300 .. 1e300 (argument error, exit 2)."""
+    spec = ROOT / "specs" / "coupled_carts.yaml"
+    rc, err = _run(["simulate", str(spec), "--no-plots", "--out", str(tmp_path / "o"), option, value], capsys)
+    assert rc == 2 and f"argument {option}: expected a positive number within 1e-300 .. 1e300, got '{value}'" in err, err
+    assert not (tmp_path / "o").exists()

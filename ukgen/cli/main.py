@@ -67,6 +67,8 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"expected a finite positive number, got {text!r}")
+    if not 1e-300 <= v <= 1e300:  # as numbers in a spec (a subnormal 1e-320 printed as 9.99989e-321, inf steps)
+        raise argparse.ArgumentTypeError(f"expected a positive number within 1e-300 .. 1e300, got {text!r}")
     return v
 def _load_plugins() -> None:
     """Import the modules that register further subcommands."""
