@@ -131,6 +131,10 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
     if osc_sub:
         Mt, F = Mt.xreplace(osc_sub), F.xreplace(osc_sub)
     diagonal = all(Mt[i, j] == 0 for i in range(n) for j in range(n) if i != j)
+    # a diagonal true mass that depends on the parameters only: qdd_i = r_i * (1 / M_ii), the reciprocal
+    # loop-invariant in the chunk kernel's time loop (as BatchPlant multiplies by the inverse)
+    timed_or_state = state_syms | {d.t, *clocks}
+    constant_mass = diagonal and not any(Mt[i, i].free_symbols & timed_or_state for i in range(n))
     outputs: list[tuple[sp.Symbol, sp.Expr]] = []
     mass_names: dict[tuple[int, int], sp.Symbol] = {}
     for i in range(n):
@@ -202,7 +206,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
         uses_p=bool(state_free & rand_syms), uses_tt=bool(stored), ntime=len(stored), time_body=time_decl,
         time_uses_t=d.t in time_free, time_uses_p=bool(time_free & rand_syms), time_uses_osc=bool(time_free & set(clocks)),
         nosc=len(oscs), osc_body=osc_code(oscs, symbols, d.t),
-        singular=PLANT_SINGULAR,
+        singular=PLANT_SINGULAR, constant_mass=constant_mass,
     )
     env = environment()
     files = {
