@@ -32,7 +32,7 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", type=_address, default=None, metavar="ADDR",
                    help="address of a running dask scheduler (tcp://host:port)")
     p.add_argument("--chunk", type=positive_int, default=None,
-                   help="plants integrated together in one batch (default 1000 locally; on dask about N / (4 K))")
+                   help="plants integrated together in one batch (default: numpy 4000, fewer for large systems; c 1000; on dask at most about N / (4 K))")
     p.add_argument("--controller", choices=["numpy", "c"], default="numpy",
                    help="numpy: the generated NumPy module on a batch; c: the C chunk kernel (default numpy)")
     p.add_argument("--t-final", type=positive_float, default=None, help="horizon in s (default: the spec's)")

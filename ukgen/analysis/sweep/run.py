@@ -36,6 +36,26 @@ from ukgen.spec.loader import Spec
 CONTROLLERS = ("numpy", "c")
 DEFAULT_BETA_TOL = 1e-2
 DEFAULT_CHUNK = 1000
+#: the NumPy controller's default chunk: the batched loop is bound by NumPy's per-call overhead, so larger
+#: batches are faster up to about 4000 plants (formation_random: 4.6e5 plant-steps/s at 1000, 7.3e5 at
+#: 4000, 7.2e5 at 8000; bench/sweep_bench.py --chunks), capped so that a batch of the controller's n x n,
+#: k x n and k x k arrays stays near NUMPY_CHUNK_ENTRIES doubles (large formations)
+NUMPY_CHUNK = 4000
+NUMPY_CHUNK_ENTRIES = 4_000_000
+
+
+def default_chunk(spec: Spec, controller: str, engine: str, samples: int, workers: int | None) -> int:
+    """The chunk size when ``--chunk`` is not given (results are the same for any chunk size): the C
+    kernel runs plant after plant, so 1000 (progress and Ctrl-C granularity); the NumPy batch as large as
+    pays (:data:`NUMPY_CHUNK`, fewer for large systems); a Dask campaign at least 4 chunks per worker."""
+    if controller == "c":
+        chunk = DEFAULT_CHUNK
+    else:
+        n, k = spec.n, len(spec.constraints)
+        chunk = min(NUMPY_CHUNK, max(100, NUMPY_CHUNK_ENTRIES // (n * n + k * n + k * k)))
+    if engine != "local":
+        chunk = max(1, min(chunk, -(-samples // (4 * (workers or 2)))))
+    return chunk
 #: points of the envelope's time grid (the decimation of ||beta||(t) the tasks return)
 DEFAULT_ENVELOPE_POINTS = 400
 
@@ -104,7 +124,7 @@ def sweep(spec: Spec, samples: int, seed: int = 0, engine: str = "local", worker
                          "be the same (see 'Robustness campaigns' in the README; one plant: ukgen simulate)")
     T, h, steps = horizon(spec, t_final, dt)
     if chunk is None:
-        chunk = DEFAULT_CHUNK if engine == "local" else max(1, min(DEFAULT_CHUNK, -(-samples // (4 * (workers or 2)))))
+        chunk = default_chunk(spec, controller, engine, samples, workers)
     if chunk < 1:
         raise UkgenError("--chunk must be at least 1")
     jobs = plan_jobs(spec, samples, seed, chunk, steps, h, T, envelope_points, controller)
