@@ -394,3 +394,21 @@ def test_command_line_numbers_obey_the_spec_range(tmp_path, capsys, option, valu
     rc, err = _run(["simulate", str(spec), "--no-plots", "--out", str(tmp_path / "o"), option, value], capsys)
     assert rc == 2 and f"argument {option}: expected a positive number within 1e-300 .. 1e300, got '{value}'" in err, err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("old, new, path, message", [
+    ("  w: 2.0\n", "  w: 1e-400\n", "parameters.w", "the number 1e-400 is below the double range"),
+    ("  w: 2.0\n", "  w: " + "9" * 401 + "\n", "parameters.w", "a number with 401 digits (at most 400"),
+    ("initial: {q: [0, 0]", "initial: {q: [0, 2.5e-310]", "simulation.initial.q[1]", "the number 2.5e-310 is below"),
+])
+def test_refused_yaml_numbers_name_their_key_path(tmp_path, capsys, old, new, path, message):
+    """A YAML number below the double range or with too many digits was 'invalid YAML: ...' without a key path."""
+    text = SYSTEM.format(**SYSTEM_OK)
+    assert old in text
+    text = text.replace(old, new, 1)
+    spec = tmp_path / "num.yaml"
+    spec.write_text(text, encoding="utf-8")
+    value = new.strip().split()[-1].strip("[]")
+    line, col = _where(text, path.split(".")[-1].split("[")[0] + ":", value)
+    rc, err = _run(["derive", str(spec)], capsys)
+    assert rc == 2 and err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: {message}"), err

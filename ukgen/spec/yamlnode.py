@@ -35,6 +35,10 @@ C_KEYWORDS = set(
 )
 
 
+class _LiteralError(ConstructorError):
+    """A number literal ukgen refuses (too many digits, below the double range), at the scalar's mark."""
+
+
 class _Constructor(RoundTripConstructor):
     """ruamel's round-trip constructor, refusing integers Python cannot convert (> 4300 digits)
     with the node's position instead of a bare ValueError."""
@@ -42,8 +46,8 @@ class _Constructor(RoundTripConstructor):
     def construct_yaml_int(self, node):  # type: ignore[no-untyped-def]
         digits = sum(ch.isdigit() for ch in str(node.value))
         if digits > MAX_DIGITS:
-            raise ConstructorError(None, None, f"a number with {digits} digits (at most {MAX_DIGITS}: larger "
-                                   "numbers are beyond the double range)", node.start_mark)
+            raise _LiteralError(None, None, f"a number with {digits} digits (at most {MAX_DIGITS}: larger "
+                                "numbers are beyond the double range)", node.start_mark)
         return super().construct_yaml_int(node)
 
 
@@ -51,7 +55,7 @@ class _Constructor(RoundTripConstructor):
         value = super().construct_yaml_float(node)
         why = tiny_literal(str(node.value), float(value))
         if why:
-            raise ConstructorError(None, None, why, node.start_mark)
+            raise _LiteralError(None, None, why, node.start_mark)
         return value
 
 
@@ -76,6 +80,16 @@ def load_yaml(text: str, filename: str) -> "Node":
                         Location(filename, 1, 1)) from None
     except DuplicateKeyError as exc:
         raise _duplicate_key(exc, text, filename) from None
+    except _LiteralError as exc:  # a spec error in a well-formed document: with the value's key path
+        mark = exc.problem_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
+        try:
+            path = _path_at(YAML(typ="rt").compose(text), (line - 1, col - 1))
+        except Exception:  # noqa: BLE001 - cannot happen for a document that composed once; keep the message
+            path = None
+        if path is None:
+            raise SpecError(f"invalid YAML: {exc.problem}", Location(filename, line, col)) from None
+        raise SpecError(str(exc.problem), Location(filename, line, col), path) from None
     except Exception as exc:  # ruamel raises many types; all are the user's input problem
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         line = mark.line + 1 if mark is not None else None
@@ -131,6 +145,27 @@ def _find_key(root: Any, at: tuple[int, int]) -> tuple[str, str, tuple[int, int]
                     return child, key, firsts[key]
                 firsts.setdefault(key, kpos)
                 stack.append((vnode, child))
+        elif isinstance(node, SequenceNode):
+            stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
+    return None
+
+
+def _path_at(root: Any, at: tuple[int, int]) -> str | None:
+    """The key path of the scalar value written at ``at`` (0-based line, column) in a composed tree."""
+    stack: list[tuple[Any, str]] = [(root, "")]
+    seen: set[int] = set()
+    while stack:
+        node, path = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, ScalarNode):
+            if (node.start_mark.line, node.start_mark.column) == at:
+                return path
+        elif isinstance(node, MappingNode):
+            for knode, vnode in node.value:
+                key = str(knode.value) if isinstance(knode, ScalarNode) else "?"
+                stack.append((vnode, f"{path}.{key}" if path else key))
         elif isinstance(node, SequenceNode):
             stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
     return None
