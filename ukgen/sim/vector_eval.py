@@ -251,5 +251,5 @@ def vectorize_lambdified(fn: Callable, nstate: int) -> Callable | None:
     and ``t`` a Python float; ``None`` if the function's source is not of the form this module reads."""
     try:
         return _Compiler(fn, nstate).build()
-    except (_Unsupported, OSError, TypeError, SyntaxError, ValueError):
+    except (_Unsupported, OSError, TypeError, SyntaxError, ValueError, ArithmeticError):
         return None
