@@ -97,3 +97,66 @@ def test_oscillator_code_compiles_warning_free(osc, tmp_path):
         for f in ("osc_plant.c", "osc_chunk.c"):
             res = subprocess.run([cc, *WARN, f], cwd=tmp_path, capture_output=True, text=True)
             assert res.returncode == 0 and not res.stderr, (cc, f, res.stderr)
+
+
+DRIVER = r"""
+#include "osc_chunk.c"
+#include <stdio.h>
+int main(void)
+{
+    osc_plant_params p;
+    double rate[OSC_PLANT_NOSC], rc[OSC_PLANT_NOSC], rs[OSC_PLANT_NOSC], o1[2 * OSC_PLANT_NOSC], o2[2 * OSC_PLANT_NOSC];
+    const double dt = 1e-3, h2 = dt / 2;
+    const long k0 = 19968;  /* an anchor near t = 20 s */
+    int i, j;
+    osc_plant_default_params(&p);
+    p.w = 200.0;
+    p.ph = 1.0;
+    osc_plant_osc_rate(&p, rate);
+    for (j = 0; j < OSC_PLANT_NOSC; ++j) {
+        rc[j] = cos(rate[j] * h2);
+        rs[j] = sin(rate[j] * h2);
+    }
+    osc_plant_osc((double)k0 * dt, &p, o1);
+    for (i = 1; i <= 2 * OSC_CHUNK_OSC_ANCHOR; ++i) {
+        osc_chunk_rotate(o1, rc, rs, o2);
+        for (j = 0; j < 2 * OSC_PLANT_NOSC; ++j) {
+            printf("%.17g%c", o2[j], j + 1 < 2 * OSC_PLANT_NOSC ? ' ' : '\n');
+            o1[j] = o2[j];
+        }
+    }
+    return 0;
+}
+"""
+
+
+def test_rotated_values_as_close_to_exact_as_libm(osc, tmp_path):
+    """The emitted NAME_plant_osc and the kernel's rotation, compiled and run over the 128 rotations
+    between two anchors at t ~ 20 s with w = 200 rad/s: every value within 2x (+1e-13) of what libm gives
+    at the rounded stage times, both against SymPy's exact sin/cos at the exact times (30 digits)."""
+    import math
+
+    s, d, src = osc
+    for fname, text in src.files:
+        (tmp_path / fname).write_text(text, encoding="utf-8")
+    (tmp_path / "driver.c").write_text(DRIVER, encoding="utf-8")
+    subprocess.run(["gcc", "-std=c99", "-O2", "-o", "driver", "driver.c", "-lm"], cwd=tmp_path, check=True)
+    rows = np.loadtxt(subprocess.run(["./driver"], cwd=tmp_path, capture_output=True, text=True,
+                                     check=True).stdout.splitlines())
+    Mt, F = plant_c.plant_expressions(d)
+    oscs = plant_c.find_oscillators([*Mt, *F], d.t, set(d.q) | set(d.qd))
+    r = d.random
+    dt, h2, k0 = 1e-3, 1e-3 / 2, 19968
+    worst_rot = worst_libm = 0.0
+    for i in range(rows.shape[0]):
+        t_exact = sp.Integer(k0) * sp.Float(dt, 40) + (i + 1) * sp.Float(h2, 40)
+        t_round = k0 * dt + (i + 1) * h2  # the kernel's libm path rounds the stage time
+        for j, (u, _) in enumerate(oscs):
+            ue = u.subs({r["w"]: 200, r["ph"]: sp.Float(1.0, 40), d.t: t_exact})
+            ur = float(u.subs({r["w"]: 200.0, r["ph"]: 1.0, d.t: t_round}))
+            for col, fn, mfn in ((2 * j, sp.sin, math.sin), (2 * j + 1, sp.cos, math.cos)):
+                exact = float(fn(ue).evalf(30))
+                worst_rot = max(worst_rot, abs(rows[i, col] - exact))
+                worst_libm = max(worst_libm, abs(mfn(ur) - exact))
+    print(f"rotations {worst_rot:.2e}, libm at the rounded times {worst_libm:.2e}")
+    assert worst_rot <= 2 * worst_libm + 1e-13, (worst_rot, worst_libm)
