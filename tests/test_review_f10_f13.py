@@ -412,3 +412,17 @@ def test_refused_yaml_numbers_name_their_key_path(tmp_path, capsys, old, new, pa
     line, col = _where(text, path.split(".")[-1].split("[")[0] + ":", value)
     rc, err = _run(["derive", str(spec)], capsys)
     assert rc == 2 and err.startswith(f"ukgen: error: {spec}:{line}:{col}: {path}: {message}"), err
+
+
+@pytest.mark.parametrize("template, fields, old, new, path", [
+    (SYSTEM, SYSTEM_OK, "parameters:\n  m: 1.0\n", "parameters: &p\n  m: 1.0\n  n: *p\n", "parameters.n"),
+    (FORMATION, FORMATION_OK, "version: 1\n", "&root\nversion: 1\nsimulation: *root\n", "simulation"),
+])
+def test_recursive_alias_is_refused(tmp_path, capsys, template, fields, old, new, path):
+    """ruamel loads an alias inside its own anchored node as null ('parameters.n: expected a number, got nothing
+    (null)') or as the recursive mapping itself ('simulation.version: unknown key'); now one message naming it."""
+    text = template.format(**fields).replace(old, new, 1)
+    spec = tmp_path / "rec.yaml"
+    spec.write_text(text, encoding="utf-8")
+    rc, err = _run(["derive", str(spec)], capsys)
+    assert rc == 2 and f": {path}: a recursive YAML alias" in err and err.count("\n") == 1, err

@@ -100,7 +100,40 @@ def load_yaml(text: str, filename: str) -> "Node":
         if line is None:
             line, col = _position_of(exc, text)
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
+    if "&" in text and "*" in text:  # anchors and aliases: ruamel makes a recursive alias None, silently
+        _check_recursive_alias(text, filename)
     return Node(data, filename, "", 1, 1)
+
+
+def _check_recursive_alias(text: str, filename: str) -> None:
+    """An alias inside the node it refers to (``p: &a {m: *a}``): ruamel loads it as ``m: null`` (which a section
+    such as ``simulation`` would read as absent) or as a recursive mapping ('unknown key' deep inside it).
+    Refused at the anchored node, with the key path of the alias."""
+    root = YAML(typ="rt").compose(text)
+    stack: list[tuple[Any, str, bool]] = [(root, "", False)]
+    open_nodes: set[int] = set()
+    done: set[int] = set()
+    while stack:
+        node, path, leaving = stack.pop()
+        if leaving:
+            open_nodes.discard(id(node))
+            done.add(id(node))
+            continue
+        if id(node) in open_nodes:
+            mark = node.start_mark
+            raise SpecError(f"a recursive YAML alias: the value is the node anchored at line {mark.line + 1}, column "
+                            f"{mark.column + 1}, which contains it (a spec is a tree: write the value out)",
+                            Location(filename, mark.line + 1, mark.column + 1), path)
+        if id(node) in done or isinstance(node, ScalarNode):
+            continue
+        open_nodes.add(id(node))
+        stack.append((node, path, True))
+        if isinstance(node, MappingNode):
+            for knode, vnode in reversed(node.value):
+                key = str(knode.value) if isinstance(knode, ScalarNode) else "?"
+                stack.append((vnode, f"{path}.{key}" if path else key, False))
+        elif isinstance(node, SequenceNode):
+            stack.extend((item, f"{path}[{i}]", False) for i, item in reversed(list(enumerate(node.value))))
 
 
 def _duplicate_key(exc: DuplicateKeyError, text: str, filename: str) -> SpecError:
