@@ -24,6 +24,8 @@ from ukgen.spec.yamlscan import prescan
 #: What to say when YAML flow style has cut an expression at a comma.
 FLOW_HINT = ("YAML flow style ({...} or [...]) ends a value at each comma, so an expression with a "
              "comma (atan2(y, x), min(a, b)) was split: quote the expression or use block style")
+#: A YAML anchor ``&name`` (after a blank, a line start or a flow indicator; "R&D" or "a & b" are not).
+_ANCHOR = re.compile(r"(?:^|[\s\[{,])&[^\s\[\]{},]", re.M)
 #: Characters that start the rest of an expression, not a YAML comment's text.
 _OPERATOR_START = tuple("+-*/)(,")
 
@@ -100,7 +102,7 @@ def load_yaml(text: str, filename: str) -> "Node":
         if line is None:
             line, col = _position_of(exc, text)
         raise SpecError(f"invalid YAML: {problem}", Location(filename, line, col)) from None
-    if "&" in text and "*" in text:  # anchors and aliases: ruamel makes a recursive alias None, silently
+    if _ANCHOR.search(text):  # an anchor (and so perhaps an alias inside it): one more pass, only then
         _check_recursive_alias(text, filename)
     return Node(data, filename, "", 1, 1)
 
