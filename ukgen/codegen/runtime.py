@@ -180,17 +180,20 @@ CACHE_MAX_ENTRIES = 2000
 CACHE_MIN_AGE_S = 86400.0
 
 
-def _evict(out_dir: Path) -> None:
+def _evict(out_dir: Path, suffix: str = ".so", max_entries: int | None = None) -> None:
+    """Delete the least recently used ``*suffix`` entries of a cache folder beyond ``max_entries`` (default
+    CACHE_MAX_ENTRIES) and stale ``*suffix.tmp`` files, never one younger than CACHE_MIN_AGE_S."""
     import time
 
+    limit = CACHE_MAX_ENTRIES if max_entries is None else max_entries
     old = time.time() - CACHE_MIN_AGE_S
     try:
         entries = [(e.stat(follow_symlinks=False).st_mtime, e.path, e.name) for e in os.scandir(out_dir)]
     except OSError:
         return
-    libs = sorted((m, p) for m, p, n in entries if n.endswith(".so") and not n.startswith("."))
-    stale = [p for m, p, n in entries if n.endswith(".so.tmp") and m < old]
-    stale += [p for m, p in libs[:max(0, len(libs) - CACHE_MAX_ENTRIES)] if m < old]
+    libs = sorted((m, p) for m, p, n in entries if n.endswith(suffix) and not n.startswith("."))
+    stale = [p for m, p, n in entries if n.endswith(suffix + ".tmp") and m < old]
+    stale += [p for m, p in libs[:max(0, len(libs) - limit)] if m < old]
     for p in stale:
         with contextlib.suppress(OSError):
             os.unlink(p)
