@@ -25,8 +25,12 @@ from typing import Iterable
 
 import sympy as sp
 
-#: Beyond this many factor statements the looped routine alone is used (code size).
-MAX_STATEMENTS = 4000
+#: Beyond this many factor statements the looped routine alone is used (code size). The C
+#: emitter splits long straight-line code into functions of bounded size (``ukgen.codegen.c``,
+#: ``SPLIT_ABOVE``), so compile time no longer limits this: chains and rings up to about 5000
+#: robots and grids with up to ~15 000 entries of L stay straight-line (grid 144, 2533 entries:
+#: 788 k instructions per call in the looped routine at 4000).
+MAX_STATEMENTS = 32000
 COND_TOL = sp.Symbol("COND_TOL")
 
 
