@@ -102,3 +102,17 @@ def test_simulate_from_the_cache_writes_the_same_trajectory(tmp_path):
         assert summary["generated_files_from_cache"] is (run == "hit")
     for name in ("trajectory.csv", "trajectory_without_constraints.csv"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+def test_eviction_removes_the_least_recently_used_old_entries(cache, monkeypatch):
+    monkeypatch.setattr(gencache, "MAX_ENTRIES", 3)
+    system = ukgen.load(SPEC)
+    generated_controller(system.spec, "numpy", system=system)
+    [fresh] = _entries(cache)
+    old = [cache / f"{c * 64}.json" for c in "abc"]
+    for i, p in enumerate(old):  # unused for years, a the least recently
+        p.write_text("{}", encoding="utf-8")
+        os.chmod(p, 0o600)
+        os.utime(p, (1e9 + i, 1e9 + i))
+    gencache.store("d" * 64, {"x.py": ""})  # 5 entries, 3 kept: a and b go, c stays, the fresh ones stay
+    assert {p.name for p in _entries(cache)} == {fresh.name, f"{'c' * 64}.json", f"{'d' * 64}.json"}

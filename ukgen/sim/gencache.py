@@ -23,7 +23,6 @@ import hashlib
 import json
 import os
 import tempfile
-import time
 from importlib import resources
 from pathlib import Path, PurePath
 
@@ -55,10 +54,9 @@ def source_hash() -> str:
     """sha256 over every file of the ukgen package and its templates (names and bytes), once per process."""
     global _SOURCE_HASH
     if _SOURCE_HASH is None:
-        import ukgen
-
         h = hashlib.sha256()
-        for tag, root in (("ukgen", Path(ukgen.__file__).parent), ("templates", resources.files("ukgen.templates"))):
+        package = Path(__file__).resolve().parents[1]  # the ukgen package folder (ukgen/sim/gencache.py)
+        for tag, root in (("ukgen", package), ("templates", resources.files("ukgen.templates"))):
             for name, data in _tree_files(root):
                 for part in (tag.encode(), name.encode(), data):
                     h.update(len(part).to_bytes(8, "little"))
@@ -71,7 +69,7 @@ def key(spec, targets: tuple[str, ...], precision: str = "double", backend: str 
     """The cache key of the files generated for a loaded spec."""
     import sympy
 
-    from ukgen import __version__
+    from ukgen.core.version import __version__
 
     h = hashlib.sha256()
     for part in (__version__, source_hash(), sympy.__version__, spec.text, PurePath(spec.file).name,
@@ -124,19 +122,9 @@ def store(k: str, files: dict[str, str]) -> None:
 
 
 def _evict(folder: Path) -> None:
-    from ukgen.codegen.runtime import CACHE_MIN_AGE_S
+    from ukgen.codegen.runtime import _evict as evict  # the compile cache's policy: LRU, never younger than a day
 
-    old = time.time() - CACHE_MIN_AGE_S
-    try:
-        entries = [(e.stat(follow_symlinks=False).st_mtime, e.path, e.name) for e in os.scandir(folder)]
-    except OSError:
-        return
-    kept = sorted((m, p) for m, p, n in entries if n.endswith(".json") and not n.startswith("."))
-    stale = [p for m, p, n in entries if n.endswith(".json.tmp") and m < old]
-    stale += [p for m, p in kept[:max(0, len(kept) - MAX_ENTRIES)] if m < old]
-    for p in stale:
-        with contextlib.suppress(OSError):
-            os.unlink(p)
+    evict(folder, ".json", MAX_ENTRIES)
 
 
 def generated_files(spec, targets: tuple[str, ...], make=None) -> tuple[dict[str, str], bool]:
