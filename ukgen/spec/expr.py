@@ -121,9 +121,11 @@ class Backend:
     functions: Mapping[str, Callable[..., object]] = {}
 
 
-def lower(expr: Expr, backend: Backend) -> object:
-    """Evaluate the tree with the backend's arithmetic (iteratively, no recursion limit issues)."""
-    cache: dict[int, object] = {}
+def lower(expr: Expr, backend: Backend, cache: dict[int, object] | None = None) -> object:
+    """Evaluate the tree with the backend's arithmetic (iteratively, no recursion limit issues).
+    ``cache``: a dict to fill with the value of every subtree, by ``id`` of its node."""
+    if cache is None:
+        cache = {}
     stack: list[tuple[Expr, bool]] = [(expr, False)]
     while stack:
         node, ready = stack.pop()

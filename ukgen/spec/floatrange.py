@@ -22,12 +22,13 @@ expressions) is refused by the C printer (:func:`ukgen.codegen.printers.c_litera
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import Any, Iterator
 
 import numpy as np
 
 from ukgen.core.errors import Location, SpecError
-from ukgen.spec.expr import CONSTANTS, Expr
+from ukgen.spec.expr import CONSTANTS, Backend, Expr, lower
 from ukgen.spec.numeric import FloatBackend
 
 FLT_MIN = float(np.finfo(np.float32).tiny)  # smallest normal float, 2^-126
@@ -124,9 +125,6 @@ def _flat(items: Any) -> Iterator[Any]:
     yield from out
 
 
-_FUNCTIONS = FloatBackend.functions
-
-
 def _written(expr: Expr, value: float) -> bool:
     """Whether ``value`` is a number literal of ``expr`` as written (or the whole expression)."""
     stack = [expr]
@@ -185,50 +183,48 @@ def _chain(node: Expr, value: dict[int, float]) -> tuple[list[Expr], float]:
     return operands, sign
 
 
+class _Symbolic:
+    """The value of a subtree with a symbol (or one that cannot be evaluated): absorbs every operation."""
+
+    def _absorb(self, *_args: object) -> "_Symbolic":
+        return self
+
+    __add__ = __radd__ = __mul__ = __rmul__ = __pow__ = __rpow__ = __neg__ = _absorb
+
+
+_SYMBOLIC = _Symbolic()
+
+
+def _absorbing(fn):
+    def call(*args):
+        if any(a is _SYMBOLIC for a in args):
+            return _SYMBOLIC
+        try:
+            return fn(*args)
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError):  # a domain error: other checks say so
+            return _SYMBOLIC
+
+    return call
+
+
+class _ConstantBackend(Backend):
+    """Floats for numbers and ``pi``, :data:`_SYMBOLIC` for every other symbol (the float evaluator's functions)."""
+
+    functions = {name: _absorbing(fn) for name, fn in FloatBackend.functions.items()}
+
+    def number(self, value: Fraction) -> float:
+        return float(value)
+
+    def symbol(self, name: str) -> object:
+        return CONSTANTS[name] if name in CONSTANTS else _SYMBOLIC
+
+
 def _constant_values(expr: Expr) -> dict[int, float]:
     """``id(node) -> float`` for every subexpression without symbols (``pi`` is a number) whose float
-    value is finite and real (iteratively: a chain of 2000 operators is deeper than Python's stack)."""
-    value: dict[int, float] = {}
-    symbolic: set[int] = set()
-    stack: list[tuple[Expr, bool]] = [(expr, False)]
-    while stack:
-        node, ready = stack.pop()
-        key = id(node)
-        if key in value or key in symbolic:
-            continue
-        if not ready and node.args:
-            stack.append((node, True))
-            stack.extend((a, False) for a in node.args)
-            continue
-        if node.op == "sym" and str(node.value) not in CONSTANTS:
-            symbolic.add(key)
-            continue
-        if any(id(a) in symbolic or id(a) not in value for a in node.args):
-            symbolic.add(key)  # a symbol below, or a constant that could not be evaluated
-            continue
-        args = [value[id(a)] for a in node.args]
-        try:
-            if node.op == "num":
-                v = float(node.value)  # type: ignore[arg-type]
-            elif node.op == "sym":
-                v = CONSTANTS[str(node.value)]
-            elif node.op == "add":
-                v = args[0] + args[1]
-            elif node.op == "mul":
-                v = args[0] * args[1]
-            elif node.op == "pow":
-                v = args[0] ** args[1]
-            elif node.op == "neg":
-                v = -args[0]
-            elif node.op == "call":
-                v = _FUNCTIONS[str(node.value)](*args)
-            else:  # pragma: no cover - the parser builds no other nodes
-                raise ValueError(node.op)
-        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
-            symbolic.add(key)
-            continue
-        if isinstance(v, complex) or not math.isfinite(float(v)):
-            symbolic.add(key)
-            continue
-        value[key] = float(v)
-    return value
+    value is finite and real, by :func:`ukgen.spec.expr.lower` (one evaluator for the whole package)."""
+    cache: dict[int, object] = {}
+    try:
+        lower(expr, _ConstantBackend(), cache)
+    except (ZeroDivisionError, OverflowError, ValueError, TypeError):  # 1/0, 10.0**400: refused at load anyway
+        return {}
+    return {key: v for key, v in cache.items() if isinstance(v, float) and math.isfinite(v)}
