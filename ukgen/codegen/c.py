@@ -104,7 +104,8 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         nguard=plan.nguard, mass_mode=plan.mass_mode,
         rank_tol=RANK_TOL[precision] + lit, cond_tol=COND_TOL[precision] + lit,
         damping=DAMPING[precision] + lit, row_scale=[_literal(v, precision) for v in plan.row_scale],
-        den={S: [(names[s2], _literal(f, precision)) for s2, f in plan.den_entries(S)] for S in ("S1", "S2")},
+        den={S: [(i, names[s2], _literal(f, precision)) for i, (s2, f) in enumerate(plan.den_entries(S))]
+             for S in ("S1", "S2")},
         fn={f: f + suffix for f in _MATH},
         params=plan.param_names, gains=plan.gains,
         defaults={kname: _literal(v, precision, f"the nominal value of {kname!r}") for kname, v in plan.defaults.items()},
@@ -116,7 +117,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
         guards=_distinct(plan, [ref("guard", g) for g in range(plan.nguard)], names),
         masses=_distinct(plan, [m for m in mass_checks(plan) if m not in constant_masses], names),
         ph=[names[ref("ph", a)] for a in range(plan.nalpha)],
-        rhs_names={S: [names[ref(x, i)] for i in plan.order[S]] for S, x in (("S1", "x"), ("S2", "y"))},
+        rhs_names={S: list(enumerate(names[ref(x, i)] for i in plan.order[S])) for S, x in (("S1", "x"), ("S2", "y"))},
         tail=[] if split else mixed(plan.tail),
         stores=_interleaved_stores([names[ref("tau", j)] for j in range(n)], betas, plan.nalpha),
         zcols=[[(j, names[ref("A", i, j)]) for ii, j in plan.A_nz if ii == i] for i in range(k)]
@@ -136,6 +137,7 @@ def emit_c(plan: Plan, precision: str = "double") -> dict[str, str]:
     ctx.update(_constraints_context(plan, abc_names, precision, real))
     ctx.update(_actuator_context(plan, names, doprint, precision, lit, real, ctx))
     ctx.update(_sparse_context(plan, names, precision, ctx["op_count"], split.nv if split else 0))
+    ctx["gather"] = _gathers(plan, ctx) if split is not None else {}
     env = environment()
     return {
         f"{plan.name}.h": env.get_template("c/NAME.h.jinja").render(**ctx),
@@ -394,6 +396,46 @@ def _split_context(plan: Plan, split: SplitBody, names: dict, doprint: Callable[
     tail = ([f"{names[GAIN]} = gain;"] if GAIN in split.slots else []) + calls["tail"]
     return dict(parts=parts, nv=split.nv, ctrl_temps=calls["kernel"], ctrl_out=[], stages=stages, fast=fast,
                 tail=tail)
+
+
+def _gathers(plan: Plan, ctx: dict) -> dict:
+    """A split body's looped-routine inputs and outputs that live in ``v``, as index tables (one
+    loop each instead of a statement per entry, which made the body's own function long): the
+    entries of ``spack``/``dpack``/``rhs_names``/``den`` read from ``v`` are taken out of those
+    lists (the rest, numbers, stay statements)."""
+    import re
+
+    slot = re.compile(r"v\[(\d+)\]\Z")
+    out = {}
+    for S in ("S2", "S1"):
+        nnz = ctx["nnz"][S]
+        rhs_at = nnz + 2 * plan.k
+        pack, rest = [], {"spack": [], "dpack": [], "rhs": [], "den": []}
+        for key, base in (("spack", 0), ("dpack", nnz)):
+            for idx, nm in ctx[key][S]:
+                m = slot.match(nm)
+                (pack.append((base + idx, int(m.group(1)))) if m else rest[key].append((idx, nm)))
+        back = []
+        for i, nm in ctx["rhs_names"][S]:
+            m = slot.match(nm)
+            if m:
+                pack.append((rhs_at + i, int(m.group(1))))
+                back.append((rhs_at + i, int(m.group(1))))
+            else:
+                rest["rhs"].append((i, nm))
+        den = []
+        for i, s2, f in ctx["den"][S]:
+            m = slot.match(s2)
+            (den.append((i, int(m.group(1)), f)) if m else rest["den"].append((i, s2, f)))
+        ctx["spack"][S], ctx["dpack"][S], ctx["den"][S] = rest["spack"], rest["dpack"], rest["den"]
+        out[S] = dict(pack_dst=_table_lines([d for d, _ in pack]), pack_src=_table_lines([v for _, v in pack]),
+                      npack=len(pack), back_dst=_table_lines([d for d, _ in back]),
+                      back_src=_table_lines([v for _, v in back]), nback=len(back),
+                      den_dst=_table_lines([i for i, _, _ in den]), den_src=_table_lines([v for _, v, _ in den]),
+                      den_floor=[", ".join(f for _, _, f in den[i:i + 8]) + ("," if i + 8 < len(den) else "")
+                                 for i in range(0, len(den), 8)] or ["0"], nden=len(den),
+                      rhs_rest=rest["rhs"])
+    return out
 
 
 def _constraints_context(plan: Plan, abc_names: dict, precision: str, real: str) -> dict:
