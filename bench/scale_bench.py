@@ -13,7 +13,9 @@ Prints figures measured in this run (no timing asserts anywhere):
 * ``build``: CPU seconds per stage (load, model, derive, synthesize, emit C, emit NumPy), k, n,
   generated C bytes, and the fitted exponents of CPU and C size in N (log-log least squares);
 * ``percall``: build CPU (in one process: derive, synthesize, emit C), the C file's size, gcc -O2
-  compile time, whether the straight-line factorisation or the looped sparse routine runs,
+  compile CPU time (and wall), the number of parts the straight-line code is split into
+  (``ukgen.codegen.c.SPLIT_ABOVE``), whether the straight-line factorisation or the looped sparse
+  routine runs, instructions per call (valgrind callgrind, when installed: deterministic),
   NAME_WORK_SIZE, gcc's -fstack-usage of NAME_control, and the time per call of NAME_control at the
   spec's initial state (CPU time of the process, CLOCK_PROCESS_CPUTIME_ID: on a shared host the
   wall time per call includes other tenants' time slices), run under ``ulimit -s 8192`` (the
