@@ -58,7 +58,7 @@ def single(ctx, samples: int, steps: int, dt: float) -> tuple[float, float]:
     loop = setup = 0.0
     for j in range(samples):
         t0 = time.perf_counter()
-        plant = Plant(ctx.d, dict(zip(ctx.random_names, values[j])))
+        plant = Plant(ctx.d, dict(zip(ctx.random_names, values[j]))).vectorized()  # as simulate runs it
         t1 = time.perf_counter()
         rec, stop = run_rk4(plant, ctx.ctrl, y0[j], ctx.n, dt, steps, names, _Bar())
         t2 = time.perf_counter()
