@@ -41,7 +41,8 @@ from ukgen.synthesis.controller import Plan, synthesize
 #: callgrind counts 1625 instructions per plant-step on formation_random instead of 1312 (results are
 #: bit-identical). -fno-math-errno: sqrt becomes the sqrtsd instruction without the errno branch and
 #: call for a negative argument (the kernel never reads errno; the value, NaN there, is the same):
-#: about 9 % more plant-steps/s on formation_random, bit-identical final states. No fast-math, so every
+#: bit-identical final states; +9 % plant-steps/s on formation_random in an A/B under load, no measurable
+#: change on a quiet host with the plant's reciprocal masses and oscillator rotations in. No fast-math, so every
 #: operation is rounded as written (ISO C mode keeps -ffp-contract=off: no fused multiply-adds either);
 #: no -march, so a cached library runs on any x86-64.
 KERNEL_FLAGS = ("-O3", "-fno-semantic-interposition", "-fno-math-errno")
