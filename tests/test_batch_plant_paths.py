@@ -49,6 +49,8 @@ def test_one_product_path_is_the_row_path(which, tmp_path):
     assert bp._diag is not None
     if which == "swap":
         assert bp._diag[0] == [1, 0]
+    else:
+        assert bp._diag[0] is None  # a diagonal M: no permutation
     Q, QD, TAU = rng.normal(0, 1, (3, bp.n, B))
     fast = bp.accel(0.3, Q, QD, TAU)
     bp._diag = None  # the row-by-row path

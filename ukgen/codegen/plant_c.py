@@ -205,7 +205,7 @@ def emit_plant_c(d: Derivation, random_nominal: Mapping[str, float] | None = Non
         uses_t=d.t in state_free, uses_q=bool(state_free & set(d.q)), uses_qd=bool(state_free & set(d.qd)),
         uses_p=bool(state_free & rand_syms), uses_tt=bool(stored), ntime=len(stored), time_body=time_decl,
         time_uses_t=d.t in time_free, time_uses_p=bool(time_free & rand_syms), time_uses_osc=bool(time_free & set(clocks)),
-        nosc=len(oscs), osc_body=osc_code(oscs, symbols, d.t),
+        nosc=len(oscs), osc_body=osc_code(oscs, symbols),
         singular=PLANT_SINGULAR, constant_mass=constant_mass,
     )
     env = environment()
@@ -236,7 +236,7 @@ def emit_chunk_c(layout: PlantLayout, spec_file: str, spec_sha256: str) -> dict[
     return {f"{layout.name}_chunk.c": environment().get_template("c/chunk.c.jinja").render(**ctx)}
 
 
-def osc_code(oscs: list[tuple[sp.Expr, sp.Expr]], symbols: dict, t: sp.Symbol) -> dict[str, list[str]]:
+def osc_code(oscs: list[tuple[sp.Expr, sp.Expr]], symbols: dict) -> dict[str, list[str]]:
     """C statements of ``NAME_plant_osc`` (``osc[2j] = sin u_j``, ``osc[2j+1] = cos u_j`` at ``t``) and of
     ``NAME_plant_osc_rate`` (``rate[j] = du_j/dt``, parameters only)."""
     if not oscs:

@@ -43,7 +43,7 @@ class BatchPlant:
         self.constant_mass = not (Mt.free_symbols & state)
         self._Minv: np.ndarray | None = None
         self._rows: list[list[int]] = []
-        self._diag: tuple[list[int], np.ndarray] | None = None
+        self._diag: tuple[list[int] | None, np.ndarray] | None = None
         self._values = np.zeros((len(self.random), 1))
         self.n_entries = n * n
 
@@ -70,10 +70,10 @@ class BatchPlant:
             self._rows = [[j for j in range(self.n) if nz[i, j]] for i in range(self.n)]
             # one entry per row (a diagonal or permuted-diagonal M): all rows in one product, the same
             # multiplications as row by row
-            self._diag = None
             if all(len(c) == 1 for c in self._rows):
                 perm = [c[0] for c in self._rows]
-                self._diag = (perm, np.ascontiguousarray(self._Minv[np.arange(self.n), perm]))
+                D = np.ascontiguousarray(self._Minv[np.arange(self.n), perm])
+                self._diag = (None if perm == list(range(self.n)) else perm, D)  # None: no row permutation
 
     def _stack(self, fn, t: float, Q: np.ndarray, QD: np.ndarray, shape: tuple[int, ...],
                values: np.ndarray | None = None) -> np.ndarray:
@@ -94,7 +94,7 @@ class BatchPlant:
             R = TAU - self._stack(self._F, t, Q, QD, (self.n,))
             if self._diag is not None:
                 perm, D = self._diag
-                return D * (R if perm == list(range(self.n)) else R[perm])
+                return D * (R if perm is None else R[perm])
             if self._Minv is not None:  # entry by entry in a fixed order: a column's result is the same for any B
                 Minv = self._Minv
                 out = np.empty_like(R)
